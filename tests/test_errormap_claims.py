@@ -110,6 +110,21 @@ def test_seed000_example_is_refused(tmp_path, capsys, degree) -> None:
     assert not out.exists()
 
 
+def test_a_refused_bspline_map_names_the_spans_not_the_degree(tmp_path, capsys) -> None:
+    """The advice names the knob of the basis in use: a B-spline map has no --degree."""
+    from app.cli import main
+
+    out = tmp_path / "map"
+    with pytest.raises(SystemExit) as info:
+        main(["map", str(ROOT / "app/examples/seed000.csv"), "--machine",
+              str(ROOT / "examples/machine-cmm.toml"), "--out", str(out), "--basis", "bspline",
+              "--spans", "4"])
+    err = capsys.readouterr().err.strip()
+    assert info.value.code == 1 and len(err.splitlines()) == 1 and "map refused" in err
+    assert "fewer --spans" in err and "--degree" not in err
+    assert not out.exists()
+
+
 def test_seed000_square_wave_is_a_z_axis_error_to_a_rigid_body_model() -> None:
     """Why the residual test cannot fail the seed-000 square wave: it is constant on each of
     the three planes, so Z positioning and straightness (EZZ, EXZ, EYZ through three z

@@ -164,6 +164,7 @@ def assess(m: ErrorMap, commanded: np.ndarray, offset: np.ndarray, correction: n
     E = float(np.linalg.norm(datum_free(correction[:, :, None])[:, :, 0], axis=1).max())
     bound = max(E, 3.0 * point_sigma_mm)
     out = Assessment(rng, bound)
+    fewer = "fewer --spans" if m.kinematics.basis == "bspline" else "a lower --degree"
 
     use = [j for j, p in enumerate(m.params) if p.name not in FRAME]
     out.resolution = resolution(m, commanded)
@@ -192,14 +193,14 @@ def assess(m: ErrorMap, commanded: np.ndarray, offset: np.ndarray, correction: n
                             if k.split("[")[0] == name)
             status["reason"] = (f"order(s) P{', P'.join(orders)} fixed to 0 (not separable): "
                                 "their truncation bias is not in u; a richer grid along "
-                                f"{axis} or a lower --degree")
+                                f"{axis} or {fewer}")
         elif name in merged:
             status["reason"] = ("a parameter fixed to 0 merges into it (its truncation bias is "
                                 "not in u): more reflector offsets or a richer grid")
         elif u > bound:
             status["reason"] = (f"u {u * 1e3:.3g} µm exceeds the largest measured error "
                                 f"{bound * 1e3:.3g} µm: more offsets, a richer grid along "
-                                f"{axis} or a lower --degree")
+                                f"{axis} or {fewer}")
         else:
             status["determined"] = True
         out.components[name] = status
@@ -231,7 +232,7 @@ def assess(m: ErrorMap, commanded: np.ndarray, offset: np.ndarray, correction: n
                                 axis=1)
         out.rigid_max_mm = max(out.rigid_max_mm, float(np.max(rigid - 3 * urigid)))
     out.model_u_max_mm = worst_u
-    advice = "measure more reflector offsets or a richer grid, or use a lower --degree"
+    advice = f"measure more reflector offsets or a richer grid, or use {fewer}"
     if out.rigid_max_mm > RIGID_SHARE * bound:
         out.refusal = (f"the map moves the whole measured region by {out.rigid_max_mm * 1e3:.4g} "
                        f"µm against its reference position, {out.rigid_max_mm / bound:.0f} times "
