@@ -125,6 +125,99 @@ def recorded_temperature(columns: Mapping[str, object]) -> dict[str, float] | No
     return None
 
 
+TEMPERATURE_EVENT = "machine_temperature"
+"""The journal event of one machine temperature reading (procedures/temperature.py)."""
+TEMPERATURE_KEYS = ("machine_temperature_start_c", "machine_temperature_end_c",
+                    "machine_temperature_mean_c", "machine_temperature_span_k",
+                    "machine_temperature_readings", "machine_temperature_u_c",
+                    "machine_temperature_source")
+"""The session metadata a run's machine temperature readings make (:func:`temperature_metadata`)."""
+
+
+def temperature_metadata(records) -> dict[str, object]:
+    """The session metadata of the machine temperatures a run journaled: the first and last
+    reading, their mean and span (max − min), °C / K, how many, the largest u a reading's source
+    stated (K; "" when a reading had none of its own: typed), and the source(s); {} without
+    any reading.
+
+    Parameters
+    ----------
+    records : iterable of dict
+        Journal records (:func:`app.journal.read_journal`); the ``machine_temperature``
+        events with a ``temperature_c`` number count (a "not measured" one has null).
+    """
+    rows = [r for r in records if r.get("type") == "event" and r.get("kind") == TEMPERATURE_EVENT
+            and isinstance(r.get("temperature_c"), int | float)
+            and not isinstance(r.get("temperature_c"), bool)
+            and math.isfinite(r["temperature_c"])]
+    if not rows:
+        return {}
+    t = [float(r["temperature_c"]) for r in rows]
+    us = [r.get("u_c") for r in rows]
+    stated = all(isinstance(u, int | float) and math.isfinite(u) for u in us)
+    sources = list(dict.fromkeys(str(r.get("source") or "not recorded") for r in rows))
+    return dict(zip(TEMPERATURE_KEYS, (t[0], t[-1], sum(t) / len(t), max(t) - min(t), len(t),
+                                       max(us) if stated else "", "; ".join(sources)),
+                    strict=True))
+
+
+@dataclass(frozen=True)
+class RecordedTemperature:
+    """The machine temperature a run recorded, from the session's metadata.
+
+    Attributes
+    ----------
+    mean_c, start_c, end_c : float
+        °C.
+    span_k : float
+        max − min of the readings, K.
+    readings : int
+    u_c : float or None
+        The largest standard uncertainty a reading's source stated, K (None: typed values,
+        which have none of their own).
+    source : str
+    """
+
+    mean_c: float
+    start_c: float
+    end_c: float
+    span_k: float
+    readings: int
+    u_c: float | None
+    source: str
+
+    @property
+    def drift_u_k(self) -> float:
+        """The drift's standard uncertainty, K: the temperature during the run anywhere in the
+        span of the readings, rectangular (GUM 4.3.7: u = a/√3 for a half-width a = span/2)."""
+        return self.span_k / math.sqrt(12.0)
+
+    def u_mean_k(self, thermometer_u_c: float | None) -> float | None:
+        """u of the mean as the scales' temperature, K: √(u_reading² + u_drift²), the
+        reading's u shared by every reading (one sensor's calibration: it does not average
+        out); None when no u of the readings is known (typed, no ``thermometer_u_c``)."""
+        u = self.u_c if self.u_c is not None else thermometer_u_c
+        return None if u is None else math.hypot(u, self.drift_u_k)
+
+
+def recorded_of(metadata: Mapping[str, object]) -> RecordedTemperature | None:
+    """The machine temperature a session's metadata records (None: none recorded)."""
+    def number(key: str) -> float | None:
+        try:
+            v = float(str(metadata.get(key, "")))
+        except ValueError:
+            return None
+        return v if math.isfinite(v) else None
+
+    start, end, mean, span = (number(k) for k in TEMPERATURE_KEYS[:4])
+    n = number("machine_temperature_readings")
+    if None in (mean, start, end, span) or not n:
+        return None
+    return RecordedTemperature(mean, start, end, span, int(n),  # type: ignore[arg-type]
+                               number("machine_temperature_u_c"),
+                               str(metadata.get("machine_temperature_source", "")))
+
+
 def state_of(data: Mapping, where: str = "") -> MachineState:
     """The machine state model.json ``data`` records; "not recorded" for a map without it.
 
@@ -274,12 +367,15 @@ __all__ = [
     "INCREMENT_FLAG",
     "NOT_RECORDED",
     "MachineState",
+    "RecordedTemperature",
     "Thermal",
     "compensation_check",
     "compensation_of",
     "compensation_text",
     "compensation_warning",
+    "recorded_of",
     "state_of",
+    "temperature_metadata",
     "thermal_note",
     "thermal_of",
     "thermal_text",

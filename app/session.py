@@ -467,8 +467,9 @@ def build_session(journal_records: Iterable[dict], out_path: str | Path, machine
     start, station_begin/end, event, stop) with its seq and time; ``kind`` is the record's
     ``kind`` (or a stop's ``status``), the rest of its fields go to the JSON ``payload``.
     Metadata: the journal header's ``header`` fields, then the ``start`` record's fields
-    (operator, machine, plan, software, ``distance`` …; ``started`` = its time), then
-    ``metadata``; keys lower-cased.
+    (operator, machine, plan, software, ``distance`` …; ``started`` = its time), the machine
+    temperatures the run recorded (``machine_temperature_*``:
+    :func:`app.machine_state.temperature_metadata`), then ``metadata``; keys lower-cased.
 
     Parameters
     ----------
@@ -501,7 +502,10 @@ def build_session(journal_records: Iterable[dict], out_path: str | Path, machine
     start = next((r for r in records if r.get("type") == "start"), None)
     started = {"started": _iso(start.get("time"))} if start and start.get("time") else {}
     start_fields = {k: v for k, v in (start or {}).items() if k not in ("seq", "type", "time")}
-    meta = _metadata(header if isinstance(header, dict) else {}, start_fields, started, metadata)
+    from app.machine_state import temperature_metadata
+
+    meta = _metadata(header if isinstance(header, dict) else {}, start_fields, started,
+                     temperature_metadata(records), metadata)  # finding 2: start, end, mean
     events = []
     for r in records:
         if r.get("type") == "reading":

@@ -207,10 +207,13 @@ def _terms(terms: dict, included: list[dict], excluded: list[dict],
             + _xyz(u, "ppm") + " from u²(k) = (T − 20)² u²(α) + α² u²(T) + u²(α) u²(T), "
             "propagated into the map's covariance by re-solving it with each axis' "
             f"commanded coordinates × (1 + 1 ppm); its share of the volumetric u is at most "
-            f"{share:.2f} µm in the measured region" + _at_verdict(thermal))})
-        _replace(excluded, "machine temperature", [{"name": "thermal drift and gradients",
-                                                     "what": still["thermal drift and "
-                                                                   "gradients"]}])
+            f"{share:.2f} µm in the measured region" + _at_verdict(thermal)
+            + _temperature_source(thermal))})
+        recorded = (thermal.get("temperature_source") or {}).get("kind") == "recorded"
+        _replace(excluded, "machine temperature", [
+            {"name": "thermal gradients", "what": GRADIENTS} if recorded else
+            {"name": "thermal drift and gradients", "what": still["thermal drift and "
+                                                                  "gradients"]}])
         names.append("the scales' thermal expansion")
     elif thermal.get("note"):
         _replace(excluded, "machine temperature", [{"name": "machine temperature", "what": (
@@ -261,6 +264,27 @@ def _terms(terms: dict, included: list[dict], excluded: list[dict],
         compared.append({"name": "sample jitter", "what": spread["note"] + ": the stated σ is "
                          "taken as a whole reading's 1σ"})
     return names
+
+
+GRADIENTS = ("temperature gradients along the machine and between the scales and the "
+             "thermometer: every scale is taken at the one recorded temperature")
+"""What stays out of u when the run recorded the temperature (its drift is in)."""
+
+
+def _temperature_source(thermal: dict) -> str:
+    """Where T came from, for the machine temperature row: the run's readings (their mean,
+    span and drift term) or the plan's ``[conditions]``."""
+    src = thermal.get("temperature_source") or {}
+    if src.get("kind") == "recorded":
+        reading = src.get("reading_u_c")
+        return (f". T recorded during the run ({src.get('source')}): {src.get('readings')} "
+                f"readings, {src['start_c']:.3f} °C at the start, {src['end_c']:.3f} °C at the "
+                f"end, mean {src['mean_c']:.3f} °C, span {src['span_k']:.3f} K; u(T)² = "
+                f"u_reading² + span²/12 with u_reading {reading:g} K and the drift "
+                f"rectangular over the span (GUM 4.3.7): {src['drift_u_k']:.3f} K")
+    if src.get("kind") == "plan":
+        return ". T from the plan's [conditions], stated before the run (the run recorded none)"
+    return ""
 
 
 def _at_verdict(thermal: dict) -> str:

@@ -67,6 +67,7 @@ FAULT_TEXT = {
 _F64 = ModbusTcpClient.DATATYPE.FLOAT64
 _FUNCTION_NAMES = {
     0x03: "read holding registers (0x03)",
+    0x04: "read input registers (0x04)",
     0x06: "write single register (0x06)",
     0x10: "write multiple registers (0x10)",
 }
@@ -101,6 +102,45 @@ def exception_text(code: int) -> str:
         return f"{code} ({ExcCodes(code).name})"
     except ValueError:
         return str(code)
+
+
+TEMPERATURE_TYPES = {"float64": 4, "float32": 2, "int16": 1, "uint16": 1}
+"""Encodings of a temperature sensor register and the registers each takes."""
+
+
+@dataclass(frozen=True)
+class TemperatureSensor:
+    """A machine (scale) temperature sensor behind a Modbus register (the machine file's
+    ``[controller.temperature]``, docs/machine-modbus.md "Temperature sensor").
+
+    Attributes
+    ----------
+    register : int
+        Its first register's address (absolute: the map's ``base`` does not apply).
+    table : {"input", "holding"}
+        Input registers (function 0x04) or holding registers (0x03).
+    type : {"float64", "float32", "int16", "uint16"}
+        IEEE-754 values in the controller's word order, or an integer count × ``scale``.
+    scale : float
+        °C per count of an integer register (1 for the floats).
+    u_c : float
+        The sensor's standard uncertainty, K (its calibration and resolution).
+    """
+
+    register: int
+    table: str = "input"
+    type: str = "float32"
+    scale: float = 1.0
+    u_c: float = 0.1
+
+    def decode(self, registers: Sequence[int], word_order: WordOrder) -> float:
+        """The temperature the registers hold, °C."""
+        regs = list(registers)
+        if self.type in ("int16", "uint16"):
+            raw = regs[0] - 65536 if self.type == "int16" and regs[0] >= 32768 else regs[0]
+            return float(raw) * self.scale
+        kind = _F64 if self.type == "float64" else ModbusTcpClient.DATATYPE.FLOAT32
+        return float(ModbusTcpClient.convert_from_registers(regs, kind, word_order=word_order))
 
 
 @dataclass(frozen=True)
@@ -158,6 +198,8 @@ class ModbusMachine:
         :meth:`move_to` (the machine file's ``[controller] move_timeout``).
     client_factory : callable, optional
         ``client_factory(host, port, timeout)`` returning a pymodbus-style sync client (tests).
+    temperature : TemperatureSensor, optional
+        The machine's scale temperature sensor (:meth:`read_temperature`); None: it has none.
     """
 
     def __init__(
@@ -178,8 +220,10 @@ class ModbusMachine:
         position_tolerance: float = 0.001,
         move_timeout: float = 120.0,
         client_factory: Callable[[str, int, float], Any] | None = None,
+        temperature: TemperatureSensor | None = None,
     ) -> None:
         self.host, self.port = host, int(port)
+        self.temperature = temperature
         self.travel = _check_travel(travel)
         if word_order not in ("big", "little"):
             raise ValueError(f"word_order must be 'big' or 'little', not {word_order!r}")
@@ -257,6 +301,35 @@ class ModbusMachine:
         )
         self._check_heartbeat(status.heartbeat)
         return status
+
+    def read_temperature(self) -> tuple[float, float]:
+        """One reading of the machine's temperature sensor: (°C, its standard uncertainty K).
+
+        Raises
+        ------
+        ProtocolError
+            No sensor is configured, the register cannot be read, or it holds no finite number.
+        """
+        sensor = self.temperature
+        if sensor is None:
+            raise ProtocolError("no temperature sensor register is configured")
+        count = TEMPERATURE_TYPES[sensor.type]
+        function = 0x04 if sensor.table == "input" else 0x03
+        name = "read_input_registers" if function == 0x04 else "read_holding_registers"
+
+        def request() -> Any:  # the client looked up now: a reconnect may have made a new one
+            return getattr(self._client, name)(sensor.register, count=count,
+                                               device_id=self.device_id)
+
+        reply = self._request(request, function, sensor.register - self.base, count)
+        regs = list(getattr(reply, "registers", []))
+        if len(regs) != count:
+            raise ProtocolError(f"read of {count} registers at {sensor.register} returned "
+                                f"{len(regs)}")
+        value = sensor.decode(regs, self.word_order)
+        if not math.isfinite(value):
+            raise ProtocolError(f"temperature register {sensor.register} holds {value!r}")
+        return value, sensor.u_c
 
     def move_to(self, x: float, y: float, z: float, timeout: float) -> None:
         """Move to (x, y, z), mm, and return when in position.

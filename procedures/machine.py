@@ -16,12 +16,15 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.cells import MAX_LENGTH_MM as LENGTH_LIMIT_MM
 from app.errors import InputError
 from app.paths import check_input
 from app.textcheck import a_described, control_character, describe
+
+if TYPE_CHECKING:
+    from drivers.modbus_machine import TemperatureSensor
 
 AXES = ("X", "Y", "Z")
 MACHINE_KINDS = ("cmm", "machine-tool")
@@ -366,6 +369,9 @@ class ControllerConfig:
         Further :class:`~drivers.modbus_machine.ModbusMachine` keyword arguments
         (heartbeat_timeout, reconnect_attempts, backoff, poll_interval, position_tolerance,
         move_timeout).
+    temperature : TemperatureSensor or None
+        ``[controller.temperature]``: the register of the machine's scale temperature sensor
+        (``volmap run`` records it; docs/machine-modbus.md "Temperature sensor").
     """
 
     kind: str = "manual"
@@ -377,6 +383,7 @@ class ControllerConfig:
     feed: float = 50.0
     timeout: float = 1.0
     tuning: dict[str, float] = field(default_factory=dict)
+    temperature: TemperatureSensor | None = None
 
 
 @dataclass(frozen=True)
@@ -495,7 +502,8 @@ class MachineConfig:
             raise InputError(f"controller.kind: is {c.kind!r}, not 'modbus'", str(self.path))
         return {"host": c.host, "port": c.port, "travel": self.driver_travel(),
                 "device_id": c.device_id, "base": c.base, "word_order": c.word_order,
-                "timeout": c.timeout, "feed": c.feed, **c.tuning}
+                "timeout": c.timeout, "feed": c.feed, **c.tuning,
+                **({"temperature": c.temperature} if c.temperature is not None else {})}
 
 
 def load_machine(path: str | Path) -> MachineConfig:
@@ -711,9 +719,32 @@ def _read_controller(root: Section) -> ControllerConfig:
         if c.has(name):
             tuning[name] = c.number(name, integer=integer, minimum=0 if integer else None,
                                     positive=not integer)
+    temperature = _read_temperature_sensor(c)
     c.finish()
     return ControllerConfig("modbus", host, port, device_id, base, word_order, feed, timeout,
-                            tuning)
+                            tuning, temperature)
+
+
+def _read_temperature_sensor(c: Section) -> TemperatureSensor | None:
+    """``[controller.temperature]``: register, table, type, scale (integers only), u_c."""
+    from drivers.modbus_machine import TEMPERATURE_TYPES, TemperatureSensor
+
+    t = c.table("temperature", required=False)
+    if t is None:
+        return None
+    register = t.number("register", integer=True, minimum=0)
+    kind = t.string("type", "float32", choices=tuple(TEMPERATURE_TYPES))
+    if register > 65536 - TEMPERATURE_TYPES[kind]:
+        raise t.error("register", f"{register} leaves no room for a {kind} (0 … "
+                      f"{65536 - TEMPERATURE_TYPES[kind]})")
+    table = t.string("table", "input", choices=("input", "holding"))
+    integer = kind in ("int16", "uint16")
+    if t.has("scale") and not integer:
+        raise t.error("scale", f"applies to int16 and uint16 registers, not {kind}")
+    scale = t.number("scale", positive=True) if integer else 1.0  # °C per count
+    u_c = t.number("u_c", positive=True, maximum=(10.0, "10 K: not a temperature sensor"))
+    t.finish()
+    return TemperatureSensor(register, table, kind, scale, u_c)
 
 
 def _read_tolerances(root: Section) -> dict[str, Any]:

@@ -29,7 +29,7 @@ from procedures.machine import (
     Section,
     TomlDoc,
     load_machine,
-    read_per_axis_table,
+    read_per_axis,
 )
 
 APPROACHES = ("direct", "positive", "negative")
@@ -235,7 +235,11 @@ class Plan:
         The tracker's calibration as the plan states it (``[tracker]``; all empty without).
     conditions : PerAxis or None
         ``[conditions]``: the machine's scale temperature(s), °C, and their standard
-        uncertainty, K, for the correction of the map to 20 °C (app/errormap/thermal.py).
+        uncertainty, K, for the correction of the map to 20 °C (app/errormap/thermal.py),
+        when the run records none (the fallback).
+    thermometer_u_c : float or None
+        ``[conditions] thermometer_u_c``: the standard uncertainty of the thermometer whose
+        readings the technician types at the run's temperature prompts, K.
     """
 
     path: Path
@@ -249,6 +253,7 @@ class Plan:
     measure: MeasureSettings
     tracker: TrackerCalibration = TrackerCalibration()
     conditions: PerAxis | None = None
+    thermometer_u_c: float | None = None
 
     def points(self) -> list[PlannedPoint]:
         """Every nominal position: offset by offset, grid order within an offset."""
@@ -330,7 +335,7 @@ def load_plan(path: str | Path) -> Plan:
     stations = _stations(root)
     measure = _measure(root)
     tracker = _tracker(root)
-    conditions = read_conditions(root)
+    conditions, thermometer_u_c = read_conditions_table(root)
     root.finish()
     if conditions is not None and machine.expansion is None:
         raise root.error("conditions.machine_temperature_c", "the correction to 20 °C also "
@@ -342,7 +347,7 @@ def load_plan(path: str | Path) -> Plan:
                          f"{len(grid.points)} points × {measure.repeats} repeats = {stops} stops "
                          f"is more than the {MAX_STOPS} a plan may hold", str(path))
     plan = Plan(Path(path), machine_path, machine, name, notes, grid, offsets, stations, measure,
-                tracker, conditions)
+                tracker, conditions, thermometer_u_c)
     _check_travel(plan, doc)
     _check_distinct(plan, doc)
     return plan
@@ -496,10 +501,29 @@ MACHINE_TEMPERATURE_C = (-20.0, 60.0)
 
 def read_conditions(root: Section) -> PerAxis | None:
     """``[conditions]``: the machine's scale temperature(s) and their u (None without)."""
-    return read_per_axis_table(root, "conditions", "machine_temperature_c",
-                               "machine_temperature_u_c", MACHINE_TEMPERATURE_C,
-                               (10.0, "10 K: not a measured temperature"),
-                               "machine temperature in °C")
+    return read_conditions_table(root)[0]
+
+
+THERMOMETER_U_C = (10.0, "10 K: not a thermometer's uncertainty")
+"""Largest ``thermometer_u_c``, K."""
+
+
+def read_conditions_table(root: Section) -> tuple[PerAxis | None, float | None]:
+    """``[conditions]``: (the scales' temperature(s) and their u stated before the run, the
+    standard uncertainty of the thermometer whose readings the technician types during the run,
+    K); (None, None) without the table."""
+    t = root.table("conditions", required=False)
+    if t is None:
+        return None, None
+    thermometer = t.number("thermometer_u_c", None, positive=True, maximum=THERMOMETER_U_C)
+    out = read_per_axis(t, "machine_temperature_c", "machine_temperature_u_c",
+                        MACHINE_TEMPERATURE_C, (10.0, "10 K: not a measured temperature"),
+                        "machine temperature in °C")
+    if out is None and thermometer is None:
+        raise t.error("machine_temperature_c", "missing (required in [conditions] unless "
+                      "thermometer_u_c is given)")
+    t.finish()
+    return out, thermometer
 
 
 def _grid_key(pattern: str, axis: str) -> str:

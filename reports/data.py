@@ -370,6 +370,20 @@ def component_range_with_u(model, name: str, region: dict | None = None
     return float((v.max() - v.min()) * f), float(np.std(ranges, ddof=1) * f)
 
 
+POSITIONING = ("EXX", "EYY", "EZZ")
+"""The components whose range the length-scale terms change to first order."""
+
+
+def _complete(check: dict, gaps: list[str]) -> dict:
+    """``check`` as judged when its U lacks the length-scale terms ``gaps``
+    (:func:`reports.decision.u_gaps`): a proven decision becomes "undecided" with the gaps as
+    ``incomplete`` (what it would be with this U alone stays in ``decision_without_gaps``)."""
+    if not gaps:
+        return check
+    return {**check, "decision_without_gaps": check["decision"], "decision": "undecided",
+            "incomplete": list(gaps)}
+
+
 def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
             region: dict | None = None) -> dict:
     """Check an error map — the machine before compensation — against the machine file's
@@ -378,7 +392,10 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
     Returns ``{"verdict": "pass"|"fail"|"undecided"|"no tolerances", "checks": [...],
     "unchecked": [...]}``: "fail" when any check proves non-conformance (value − U >
     tolerance), "pass" when every check proves conformance (value + U ≤ tolerance), else
-    "undecided". Each check: name, what, value, u, U, tolerance, unit, key, decision. The
+    "undecided". Each check: name, what, value, u, U, tolerance, unit, key, decision. A check
+    of a length (volumetric, EXX/EYY/EZZ) whose U lacks the machine temperature or the
+    tracker's scale (:func:`reports.decision.u_gaps`, review 2 finding 1) is "undecided" with
+    ``incomplete`` (the gaps, also the verdict's ``incomplete``) whatever its value. The
     volumetric checks use the modelled error over the grid (``pitch``, tool offset 0, frame
     terms removed; :func:`volumetric_with_u`); squareness its magnitude; components their range
     (max − min, u by Monte Carlo: :func:`component_range_with_u`). With a ``region``
@@ -386,10 +403,11 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
     outside, the map extrapolates and its values are not determined by the data.
     """
     from app.uncertainty_scope import network_statement
-    from reports.decision import iso14253
+    from reports.decision import iso14253, u_gaps
 
     checks = []
     used = set()
+    gaps = u_gaps(summary)  # review 2, finding 1: no proof from a U without its scale terms
     vol = volumetric_with_u(model, pitch, region)
     ref = ", ".join(f"{a} {float(r):g}" for a, r in zip("XYZ", model.kinematics.reference,
                                                         strict=True))
@@ -408,11 +426,11 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
         if tol is not None:
             used.add(key)
             u = float(np.hypot(u_a, u_b or 0.0))
-            checks.append({"name": "volumetric " + key.split("_")[1], "what": what,
-                           "value": value, "u": u, "u_lack_of_fit": u_b,
-                           "U": 2 * u, "tolerance": tol, "unit": "µm", "key": key,
-                           "decision": iso14253(value, u, tol) if lof is not None
-                           else "undecided"})
+            checks.append(_complete({"name": "volumetric " + key.split("_")[1], "what": what,
+                                     "value": value, "u": u, "u_lack_of_fit": u_b,
+                                     "U": 2 * u, "tolerance": tol, "unit": "µm", "key": key,
+                                     "decision": iso14253(value, u, tol) if lof is not None
+                                     else "undecided"}, gaps))
     for name in (*SQUARENESS, *COMPONENTS):
         tol, key = tolerance_for(name, tolerances)
         if tol is None:
@@ -431,9 +449,12 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
                         f"{component_range(model, name)[0]:.2f} {unit}, not judged)")
             else:
                 what = "range over the travel"
-        checks.append({"name": name, "what": what, "value": value, "u": u, "U": 2 * u,
-                       "tolerance": tol, "unit": unit, "key": key,
-                       "decision": iso14253(value, u, tol)})
+        check = {"name": name, "what": what, "value": value, "u": u, "U": 2 * u,
+                 "tolerance": tol, "unit": unit, "key": key,
+                 "decision": iso14253(value, u, tol)}
+        # positioning (EXX, EYY, EZZ) carries the scales' expansion and the tracker's scale;
+        # angles, squareness and straightness only to second order (k · slope, ~1e-10)
+        checks.append(_complete(check, gaps) if name in POSITIONING else check)
     unchecked = sorted(k for k in tolerances if k not in used)
     decisions = {c["decision"] for c in checks}
     if not checks:
@@ -449,6 +470,7 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
     # the figures above are relative to the reference position; the datum-free ones beside
     # them (not judged; docs/errormap.md "The reference position")
     return {"verdict": v, "checks": checks, "unchecked": unchecked, "volumetric": vol,
+            "incomplete": gaps if any(c.get("incomplete") for c in checks) else [],
             "region": region, "u_statement": "; ".join(filter(None, (
                 network_statement(summary.get("adjustment")), getattr(model, "u_statement", "")))),
             "datum": datum_summary(model, pitch, region)}

@@ -145,3 +145,76 @@ def flag_error_rate(n_readings: int | None) -> str:
         return said
     return (said + f": {n_readings * a0:.2g} expected in {n_readings}, at least one in "
             f"{_pct(1 - (1 - a0) ** n_readings)} of fault-free runs")
+
+
+LENGTH_SCALE_TERMS = (
+    ("machine temperature", "machine temperature not recorded"),
+    ("tracker scale", "tracker scale u not stated ([tracker] scale_u_ppm)"),
+)
+"""The two length-scale terms a decision on a length needs in its U (review 2, finding 1):
+(the ``uncertainty_contents`` row that is then included, what the verdict says without it).
+
+Both act as a common scale of the measured lengths: the scales' expansion
+α (T − 20 °C) (ppm per kelvin, 11.5 ppm/K for steel: 1 K is 15.5 µm over 1.35 m) and the
+tracker's length scale. Neither averages out, neither is seen by the χ² tests, and either can
+be larger than the whole random u. A U without them is not the measurement's uncertainty (GUM
+3.4.2: all significant contributions), so no proof is claimed from it: a decision of a check
+of a length is "undecided: U incomplete (…)" until both are in U. volmap invents no default
+for them — the temperature must be recorded (``volmap run``, or the plan's ``[conditions]``)
+with the machine file's ``[thermal]`` coefficient, and the tracker's scale u stated
+(``[tracker] scale_u_ppm``, from its certificate)."""
+
+
+def u_gaps(summary: dict | None) -> list[str]:
+    """What the map's U lacks of :data:`LENGTH_SCALE_TERMS`, in the verdict's words ([] when
+    both are included). ``summary``: the map's summary.json (``uncertainty_contents``,
+    ``thermal``); a summary without ``uncertainty_contents`` (an older volmap) lacks both."""
+    summary = summary or {}
+    contents = summary.get("uncertainty_contents") or {}
+    included = {str(r.get("name")) for r in contents.get("included") or ()
+                if isinstance(r, dict)}
+    gaps = []
+    for name, missing in LENGTH_SCALE_TERMS:
+        if name in included:
+            continue
+        if name == "machine temperature":
+            missing = _temperature_gap(summary.get("thermal"))
+        gaps.append(missing)
+    return gaps
+
+
+def _temperature_gap(thermal) -> str:
+    """Why the machine temperature is not in U, in a few words."""
+    if not isinstance(thermal, dict) or not thermal:
+        return "machine temperature not recorded"
+    note = str(thermal.get("note", ""))
+    if "thermometer_u_c" in note:
+        return "machine temperature recorded, its thermometer's u not stated ([conditions] " \
+               "thermometer_u_c)"
+    if "[thermal]" in note:
+        return ("machine temperature recorded, the scales' expansion coefficient not stated "
+                "(machine file [thermal])")
+    if thermal.get("corrected") and not thermal.get("propagated"):
+        return "machine temperature's u not propagated into the map"
+    return "machine temperature not recorded"
+
+
+def gaps_text(gaps: list[str]) -> str:
+    """``U incomplete (machine temperature not recorded, …)``."""
+    return "U incomplete (" + ", ".join(gaps) + ")"
+
+
+def incomplete_text(gaps: list[str]) -> str:
+    """``undecided: U incomplete (…)``: the decision of a check whose U lacks ``gaps``."""
+    return "undecided: " + gaps_text(gaps)
+
+
+def decision_text(check: dict) -> str:
+    """A check's decision in the report's and the demo's words: "pass: conformance proven",
+    "FAIL: non-conformance proven", "undecided" (U straddles the tolerance) or "undecided: U
+    incomplete (…)" (:func:`u_gaps`)."""
+    if check.get("incomplete"):
+        return incomplete_text(list(check["incomplete"]))
+    return {"conforms": "pass: conformance proven",
+            "does not conform": "FAIL: non-conformance proven",
+            "undecided": "undecided"}.get(check.get("decision", ""), str(check.get("decision")))

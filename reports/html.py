@@ -292,7 +292,11 @@ def _header(d: _Data, v: dict | None) -> str:
                         + esc(_no_tolerances(d)) + "</p>")
     else:
         failed = [c["name"] for c in v["checks"] if c["decision"] == "does not conform"]
-        open_ = [c["name"] for c in v["checks"] if c["decision"] == "undecided"]
+        from reports.decision import gaps_text
+
+        open_ = [c["name"] for c in v["checks"] if c["decision"] == "undecided"
+                 and not c.get("incomplete")]
+        short = [c["name"] for c in v["checks"] if c.get("incomplete")]
         verdict_html = (f"<p>Verdict on {esc(_machine_state(d))}, against the machine "
                         "file's tolerances (ISO 14253-1, U = 2u): "
                         + verdict_badge(v["verdict"])
@@ -300,6 +304,9 @@ def _header(d: _Data, v: dict | None) -> str:
                            else "")
                         + (f" Undecided (the uncertainty straddles the tolerance): "
                            f"{esc(', '.join(open_))}." if open_ else "")
+                        + (f" Undecided, {esc(gaps_text(v['incomplete']))}: "
+                           f"{esc(', '.join(short))} (no proof from a U without them)."
+                           if short else "")
                         + (" Based on a map whose network residuals are not in this session "
                            "(no volmap solve)." if d.solve is None else "")
                         + (f" The run did not finish ({esc(run['status'])}): the map rests on "
@@ -382,10 +389,7 @@ def _sec_verdict(d: _Data, v: dict | None) -> str:
     if v is None:
         parts.append(missing("No error map in this session (volmap map), so no verdict."))
     elif v["checks"]:
-        words = {"conforms": "pass: conformance proven",
-                 "does not conform": "FAIL: non-conformance proven",
-                 "undecided": "undecided"}
-        from reports.decision import COVERAGE, verdict_error_rate
+        from reports.decision import COVERAGE, decision_text, verdict_error_rate
 
         state = _machine_state(d)
         parts.append(f'<p class="note">{esc(state[0].upper() + state[1:])}. ISO 14253-1 with '
@@ -400,11 +404,16 @@ def _sec_verdict(d: _Data, v: dict | None) -> str:
                      f"position {esc(_reference_text(d.model))}, where every component is "
                      "zero (the machine file's kinematics.reference)."
                      + (f" <strong>{esc(v['u_statement'])}.</strong>" if v.get("u_statement")
+                        else "")
+                     + (" <strong>No proof is claimed for a length from this U: it lacks "
+                        + esc(", ".join(v["incomplete"])) + " (docs/reports.md, "
+                        "\"Verdict\": the scales' expansion and the tracker's scale act on "
+                        "every length and are not in U)</strong>." if v.get("incomplete")
                         else "") + "</p>")
         parts.append(table(["check", "what", "value", "u (1σ)", "U = 2u", "tolerance", "unit",
                             "machine-file key", "result"],
                            [[c["name"], c["what"], fmt(c["value"]), fmt(c["u"]), fmt(c["U"]),
-                             fmt(c["tolerance"]), c["unit"], c["key"], words[c["decision"]]]
+                             fmt(c["tolerance"]), c["unit"], c["key"], decision_text(c)]
                             for c in v["checks"]], numeric={2, 3, 4, 5}))
     else:
         parts.append(missing(_no_tolerances(d)[0].upper() + _no_tolerances(d)[1:]))

@@ -135,6 +135,13 @@ def temperature_parts(d) -> list[str]:
     if isinstance(thermal, dict) and thermal.get("corrected"):
         parts.append(thermal_text(thermal))
         return parts
+    recorded = (thermal.get("temperature_source") or {}) if isinstance(thermal, dict) else {}
+    if recorded.get("kind") == "recorded":  # recorded by the run, not corrected (finding 2)
+        parts.append(f"Machine scale temperature recorded during the run "
+                     f"({recorded.get('source')}): {recorded_text(recorded)}. The map is not "
+                     "corrected to 20 °C: "
+                     f"{str(thermal.get('note', '')).removesuffix(': not corrected')}.")
+        return parts
     # an imported table's extra columns are kept apart from the observations (review 2, 19)
     columns = {c: obs[c] for c in obs.columns} | {c: d.s.extra[c] for c in d.s.extra.columns}
     found = [c for c in MACHINE_TEMPERATURE_COLUMNS if c in columns]
@@ -167,15 +174,29 @@ def thermal_text(thermal: dict) -> str:
             return f"{values[0]:{digits}} {unit}"
         return ", ".join(f"{a} {float(v[a]):{digits}}" for a in "XYZ" if a in v) + f" {unit}"
 
-    return ("Machine scale temperatures (the plan's [conditions]): "
+    src = thermal.get("temperature_source") or {}
+    where = (f"recorded during the run ({src.get('source')}: {recorded_text(src)}; the mean "
+             "is used, its u includes the drift, rectangular over the span, GUM 4.3.7)"
+             if src.get("kind") == "recorded" else "the plan's [conditions]")
+    drift = ("Gradients along the machine are not corrected." if src.get("kind") == "recorded"
+             else "Temperature changes during the run and gradients along the machine are not "
+             "corrected.")
+    return (f"Machine scale temperatures ({where}): "
             + axes("temperature_c", "°C") + " (u " + axes("temperature_u_c", "K") + "); "
             "expansion coefficient of the scales (the machine file's [thermal]): "
             + axes("expansion_ppm_per_k", "ppm/K", ".3g") + " (u "
             + axes("expansion_u_ppm_per_k", "ppm/K", ".3g") + "). The error map is corrected "
             "to 20 °C for the scales' expansion, " + axes("correction_ppm", "ppm", ".3g")
             + " of the positions from the reference, with u " + axes("u_ppm", "ppm", ".3g")
-            + " in the map's uncertainty (Type B). Temperature changes during the run and "
-            "gradients along the machine are not corrected.")
+            + " in the map's uncertainty (Type B). " + drift)
+
+
+def recorded_text(src: dict) -> str:
+    """The run's machine temperature readings in a few words (summary.json
+    ``thermal.temperature_source``)."""
+    return (f"{src.get('readings')} readings, {src['start_c']:.3f} °C at the start, "
+            f"{src['end_c']:.3f} °C at the end, mean {src['mean_c']:.3f} °C, span "
+            f"{src['span_k']:.3f} K")
 
 
 def contents(d) -> dict:

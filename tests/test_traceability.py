@@ -125,8 +125,12 @@ def test_report_states_traceability_temperature_and_scope(traced) -> None:
     assert "Reference temperature 20 °C (ISO 1)" in section
     assert "compensated for the air by the tracker itself" in section
     assert re.search(r"Air temperature at the tracker: \d+\.\d\d … \d+\.\d\d °C", section)
-    assert "Machine temperatures are not recorded in this session" in section
-    assert "no thermal expansion correction of the machine was applied" in section
+    # the run recorded the simulator's machine temperature (finding 2); the machine file has
+    # no [thermal] coefficient, so the map is not corrected and says why
+    assert re.search(r"Machine scale temperature recorded during the run \(simulator "
+                     r"\(SIM:TEMP\?\)\): \d+ readings, (19|20)\.\d{3} °C at the start", section), section
+    assert ("The map is not corrected to 20 °C: the run recorded the machine temperature but "
+            "the machine file gives no [thermal] expansion_ppm_per_k.") in section
     scope = section[section.index("What the uncertainty contains"):]
     assert "σ = 0.1 µm + 0.15 ppm" in scope  # the plan's sigma, as map used it
     for name in ("reflector", "machine temperature", "tracker MPE"):

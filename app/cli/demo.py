@@ -61,6 +61,28 @@ timeout = 1.0
 volumetric_max_um = 15.0
 """
 
+DEMO_THERMAL = """
+[thermal]
+# the simulated machine's steel scales (drivers/sim/thermal.py: the world expands them with
+# this coefficient at the temperature it simulates); u: the spread of steels' coefficients
+expansion_ppm_per_k = 11.5
+expansion_u_ppm_per_k = 1.0
+"""
+"""The demo machine file's expansion coefficient: the simulated world's own (DEMO_EXPANSION)."""
+
+DEMO_EXPANSION_PPM_PER_K = 11.5
+"""α of the demo world's scales, ppm/K (the machine file's [thermal] states it)."""
+
+DEMO_TRACKER = """
+# The simulated tracker's length scale (drivers/sim/tracker_sim.py): its distances carry no
+# common scale error, only the per-reading 0.1 µm + 0.15 ppm; 0.15 ppm is stated as the scale's
+# standard uncertainty (the size of its specification's length-proportional part, 1σ), so the
+# verdict's U has a tracker scale term as a certificate's would be
+[tracker]
+scale_u_ppm = 0.15
+"""
+"""What the demo plan states of the tracker's calibration (review 2, finding 1)."""
+
 #: Simulated seconds per host second in the demo (drivers/sim/clock.py): the machine moves at
 #: its real feed over its real path, 10000 times faster than the wall clock.
 DEMO_TIME_SCALE = 10000.0
@@ -108,23 +130,27 @@ def run_demo(out_dir: Path, *, seed: int, force: bool, console) -> dict:
 
 def _demo(out_dir: Path, seed: int, console, t0: float) -> dict:
     from app.cli.run import execute
+    from drivers.sim.thermal import ScaleTemperature
     from drivers.sim.world import World
     from drivers.sim.world_process import ForkedWorld
     from procedures.machine import load_machine
     from procedures.plan import load_plan, starter_plan
 
     machine_path, plan_path = out_dir / "machine.toml", out_dir / "plan.toml"
-    machine_path.write_text(MACHINE_TOML, encoding="utf-8")
+    machine_path.write_text(MACHINE_TOML + DEMO_THERMAL, encoding="utf-8")
     text = starter_plan(load_machine(machine_path), machine_path.name)
     for key, value in QUICK_MEASURE.items():
         text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
-    plan_path.write_text(text, encoding="utf-8")
+    plan_path.write_text(text + DEMO_TRACKER, encoding="utf-8")
     plan = load_plan(plan_path)
 
     session = out_dir / "session.h5"
     # the simulators serve from a child process (on the other core, not sharing this one's
     # interpreter lock with the client: drivers/sim/world_process.py)
-    with ForkedWorld(World(seed=seed, time_scale=DEMO_TIME_SCALE)) as world:
+    # the world's scales expand as the machine file says, at the temperature it simulates and
+    # reports (SIM:TEMP?, which the run records at the start, every station and the end)
+    thermal = ScaleTemperature(expansion_ppm_per_k=DEMO_EXPANSION_PPM_PER_K)
+    with ForkedWorld(World(seed=seed, time_scale=DEMO_TIME_SCALE, temperature=thermal)) as world:
         addr = world.addresses
         console.print(f"simulators: machine {addr.machine_url}, tracker {addr.tracker_url}")
         run = execute(plan_path, addr.machine_url, addr.tracker_url, session, resume=False,
@@ -141,7 +167,8 @@ def _demo(out_dir: Path, seed: int, console, t0: float) -> dict:
     solve_dir = out_dir / "solve"
     found = _solve(session, solve_dir, plan)
     result = found.pop("_result")
-    found |= _compare(result, truth_model, plan, stations_truth)
+    found |= _compare(result, truth_model, plan, stations_truth,
+                      thermal.k_mean(run["moving_s"]))
     files_map = _map_and_export(session, result, plan, out_dir, truth_model)
     found |= files_map.pop("found")
     from reports.html import session_report, write_html
@@ -199,7 +226,7 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                                                  sigma_ppm=plan.measure.sigma_ppm),
                               scale_u_ppm=plan.tracker.scale_u_ppm,
                               budget=Budget.of(plan.path.read_text(encoding="utf-8"),
-                                               plan.machine, str(session)))
+                                               plan.machine, str(session), table.metadata))
     write_results(session, "map", {"model_json": json.dumps(model)},
                   attrs={"summary_json": json.dumps(summary)})
     m, data = read_model(out_dir / "map" / "model.json")
@@ -238,8 +265,10 @@ FOUND_ALPHA = 0.001
 """False-alarm rate of the demo's "found − true" decision."""
 
 
-def _compare(result, model, plan, stations_truth) -> dict:
-    """The adjusted corrections against the simulator's error model (up to the datum)."""
+def _compare(result, model, plan, stations_truth, k_mean: float = 0.0) -> dict:
+    """The adjusted corrections against the simulator's truth (up to the datum): its error
+    model, and its scales' expansion k·q at the mean of the temperature it simulated over the
+    run (``k_mean``: drivers/sim/thermal.py; the drift about the mean, ±α·0.005 K, is left)."""
     from scipy.special import chdtrc
 
     from app.adjustment.network import DATUM_DEFECT
@@ -252,6 +281,7 @@ def _compare(result, model, plan, stations_truth) -> dict:
     t = np.array([by_id[b].t for b in base])
     true_error = np.array([model.error(c[None], tt)[0] for c, tt in zip(commanded, t,
                                                                          strict=True)])
+    true_error = true_error + k_mean * commanded  # the scales' expansion from the origin
     diff = result.correction - true_error
     nominal = result.network.nominal
     r = nominal - nominal.mean(axis=0)
@@ -294,7 +324,7 @@ def _print(console, s: dict) -> None:
     from rich.markup import escape
 
     from reports.data import volumetric_labels
-    from reports.decision import COVERAGE, verdict_error_rate
+    from reports.decision import COVERAGE, gaps_text, verdict_error_rate
 
     f = s["found"]
     say = _Say(console)
@@ -361,9 +391,11 @@ def _print(console, s: dict) -> None:
             head, _, why = v["u_statement"].partition(" (")
             say(f"    {head}")
             say(f"    ({why}")
+        if v.get("incomplete"):  # review 2, finding 1: no proof from an incomplete U
+            say(f"    no proof from this U: {gaps_text(v['incomplete'])}")
         for c in v["checks"]:
             say(f"    {c['name']}: {c['value']:.2f} ± {c['U']:.2f} {c['unit']} (U) against "
-                f"{c['tolerance']:g} {c['unit']}: {c['decision']}")
+                f"{c['tolerance']:g} {c['unit']}: {c['result']}")
         z = v.get("datum")
         if z:  # which reference the figure belongs to, and the figure no reference moves
             ref = ", ".join(f"{a} {r:g}" for a, r in z["reference_mm"].items())
@@ -393,8 +425,14 @@ def _verdict(session: Path) -> dict | None:
     v = _verdict(_Data(read_session(session)))
     if not v:
         return None
+    from reports.decision import decision_text
+
     return {"verdict": v["verdict"], "u_statement": v.get("u_statement", ""),
-            "checks": [{k: c[k] for k in ("name", "value", "U", "tolerance", "unit", "decision")}
+            "incomplete": list(v.get("incomplete") or []),
+            "checks": [{**{k: c[k] for k in ("name", "value", "U", "tolerance", "unit",
+                                             "decision")},
+                        "result": decision_text(c),
+                        **({"incomplete": c["incomplete"]} if c.get("incomplete") else {})}
                        for c in v["checks"]],
             "datum": {k: v["datum"][k] for k in ("reference_mm", "datum_free_max_mm",
                                                  "datum_free_u_max_mm", "datum_free_rms_mm",

@@ -304,7 +304,8 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
 
     model["machine_state"] = MachineState(  # findings 3, 4, 20: the state the map describes
         compensation_of(table.metadata.get("compensation")),
-        thermal_of(budget.expansion, recorded_temperature(table.frame))).as_dict()
+        thermal_of(budget.expansion, recorded_temperature(table.frame)
+                   or budget.recorded_mean())).as_dict()
     (out_dir / "model.json").write_text(json.dumps(model, indent=1) + "\n", encoding="utf-8")
     frame_free = (correction - (m.error(commanded, offsets, frame=True)
                                 - m.error(commanded, offsets)))[seen]
@@ -428,6 +429,14 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
     summary["uncertainty_contents"] = uncertainty_contents(
         sigma.sigma_offset if sigma else None, sigma.sigma_ppm if sigma else None,
         summary["fit"], scale_u_ppm, scale_effect, terms, summary["adjustment"])
+    from reports.decision import LENGTH_SCALE_TERMS, gaps_text, u_gaps
+
+    gaps = u_gaps(summary)  # review 2, finding 1: what a decision on a length may claim
+    summary["decision_rule"] = {
+        "rule": "ISO 14253-1, U = 2u; a check of a length (volumetric, EXX, EYY, EZZ) is "
+                "proven only when U contains " + " and ".join(n for n, _ in LENGTH_SCALE_TERMS),
+        "u_complete_for_lengths": not gaps, "missing": gaps,
+        "lengths": "decidable" if not gaps else "undecided: " + gaps_text(gaps)}
     summary = json_safe(summary)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n",
                                           encoding="utf-8")
@@ -667,7 +676,7 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                               basis_kind, spans, direct_options=options if direct else None,
                               reject=reject, sigma=options,
                               scale_u_ppm=_scale_u_ppm(plan_text),
-                              budget=Budget.of(plan_text, machine, str(input)))
+                              budget=Budget.of(plan_text, machine, str(input), table.metadata))
     out_dir = Path(summary["files"][0]).parent
     remove_stale(out_dir, earlier, summary["files"])
     m_fit = summary["fit"]

@@ -36,6 +36,10 @@ class Budget:
         The scales' temperatures and expansion coefficients (None: not both stated).
     expansion_note : str
         Why there is no correction when only one of the two files states its part.
+    temperature_source : dict
+        Where the scales' temperature came from (summary.json ``thermal.temperature_source``):
+        ``kind`` "recorded" (the run's readings: mean, span, the drift term) or "plan" (the
+        plan's ``[conditions]``, stated before the run), and what it says.
     centring_um : dict of (float, float, float) to float
         Reflector offset t (mm, rounded to 1 µm) -> centring 1σ, µm per coordinate.
     mpe_um, mpe_ppm : float or None
@@ -44,6 +48,7 @@ class Budget:
 
     expansion: ScaleExpansion | None = None
     expansion_note: str = ""
+    temperature_source: dict = dataclasses.field(default_factory=dict)
     centring_um: dict = dataclasses.field(default_factory=dict)
     mpe_um: float | None = None
     mpe_ppm: float | None = None
@@ -56,6 +61,13 @@ class Budget:
             return None
         return expansion_shift(commanded, self.expansion.k() if k is None else k,
                                kin.reference)
+
+    def recorded_mean(self) -> dict[str, float] | None:
+        """The mean machine temperature the run recorded, per axis (°C), or None."""
+        src = self.temperature_source
+        if src.get("kind") != "recorded":
+            return None
+        return {a: float(src["mean_c"]) for a in ("X", "Y", "Z")}
 
     def centring_mm(self, offsets: np.ndarray, direct) -> np.ndarray | None:
         """Every point's centring 1σ, mm (None when none is stated, or with --direct: the
@@ -73,6 +85,7 @@ class Budget:
         out: dict = {}
         if self.expansion is not None:
             thermal = self.expansion.as_dict()
+            thermal["temperature_source"] = dict(self.temperature_source)
             thermal["propagated"] = thermal_g is not None
             thermal["method"] = ("measured errors corrected by -k_a (q_a - q_ref,a) per axis "
                                  "before the fit (app/errormap/thermal.py eq. 2); C_B = G "
@@ -85,7 +98,9 @@ class Budget:
                 thermal["volumetric_u_max_mm"] = float(u.max())
             out["thermal"] = thermal
         elif self.expansion_note:
-            out["thermal"] = {"corrected": False, "note": self.expansion_note}
+            out["thermal"] = {"corrected": False, "note": self.expansion_note,
+                              **({"temperature_source": dict(self.temperature_source)}
+                                 if self.temperature_source else {})}
         if self.centring_um:
             out["centring"] = {"u_um_by_offset_mm": [
                 {"t": list(k), "u_um": v} for k, v in self.centring_um.items()],
@@ -108,20 +123,24 @@ class Budget:
         return out
 
     @classmethod
-    def of(cls, plan_text: str, machine, where: str) -> Budget:
-        """The budget a session's plan text and the machine file state."""
-        if not plan_text:
+    def of(cls, plan_text: str, machine, where: str, metadata=None) -> Budget:
+        """The budget a session's plan text, the machine file and the session's ``metadata``
+        (the machine temperatures its run recorded: app/machine_state.py) state."""
+        from app.machine_state import recorded_of
+
+        recorded = recorded_of(metadata or {})
+        if not plan_text and recorded is None:
             return cls()
         from procedures.machine import TomlDoc
-        from procedures.plan import read_conditions
+        from procedures.plan import read_conditions_table
 
+        conditions, thermometer_u, centring, mpe = None, None, {}, (None, None)
         with tempfile.TemporaryDirectory() as folder:
             path = Path(folder) / "plan.toml"
             path.write_text(plan_text, encoding="utf-8")
             try:
                 root = TomlDoc(path, "plan").root()
-                conditions = read_conditions(root)
-                centring = {}
+                conditions, thermometer_u = read_conditions_table(root)
                 for e in root.tables("offsets"):
                     u = e.number("centring_u_um", None, minimum=0.0)
                     if u is not None:
@@ -132,14 +151,44 @@ class Budget:
                        if tracker is not None else (None, None))
             except InputError as exc:
                 raise InputError(f"the session's plan: {exc.message}", where) from None
-        expansion, note = None, ""
-        if conditions is not None and machine.expansion is not None:
-            t, a = conditions, machine.expansion
+        temperature, source, why = _scale_temperature(recorded, conditions, thermometer_u)
+        expansion, note = None, why
+        if temperature is not None and machine.expansion is not None:
+            t, a = temperature, machine.expansion
             expansion = ScaleExpansion(t.value, t.u, t.inputs, a.value, a.u, a.inputs)
-        elif conditions is not None:
-            note = ("the plan states the machine temperature but the machine file gives no "
-                    "[thermal] expansion_ppm_per_k: not corrected")
-        return cls(expansion, note, centring, *mpe)
+        elif temperature is not None:
+            note = (f"the {'run recorded' if source['kind'] == 'recorded' else 'plan states'} "
+                    "the machine temperature but the machine file gives no [thermal] "
+                    "expansion_ppm_per_k: not corrected")
+        return cls(expansion, note, source, centring, *mpe)
+
+
+def _scale_temperature(recorded, conditions, thermometer_u: float | None):
+    """(the scales' temperature as a PerAxis, its source for summary.json, why there is
+    none): the run's recorded readings first (their mean, u² = u_reading² + span²/12, the
+    drift rectangular over the span: GUM 4.3.7), else the plan's ``[conditions]``."""
+    from procedures.machine import PerAxis
+
+    if recorded is not None:
+        u = recorded.u_mean_k(thermometer_u)
+        source = {"kind": "recorded", "source": recorded.source, "readings": recorded.readings,
+                  "start_c": recorded.start_c, "end_c": recorded.end_c,
+                  "mean_c": recorded.mean_c, "span_k": recorded.span_k,
+                  "reading_u_c": recorded.u_c if recorded.u_c is not None else thermometer_u,
+                  "drift_u_k": recorded.drift_u_k,
+                  "drift": "rectangular over the span of the readings (max - min): u = span / "
+                           "sqrt(12) (GUM 4.3.7)",
+                  "plan_conditions_used": False}
+        if u is None:
+            return None, source, ("the run recorded the machine temperature as typed by the "
+                                  "technician, but the plan states no [conditions] "
+                                  "thermometer_u_c for the thermometer: its u is unknown, not "
+                                  "corrected")
+        return PerAxis((recorded.mean_c,) * 3, (u,) * 3, (0, 0, 0)), source, ""
+    if conditions is not None:
+        return conditions, {"kind": "plan", "source": "the plan's [conditions] (stated before "
+                            "the run; the run recorded none)"}, ""
+    return None, {}, ""
 
 
 def with_thermal(m, solve_k, expansion: ScaleExpansion, options):

@@ -465,6 +465,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
             screen = Screen(console, bar if live else None)
             _ask_through(screen, machine, tracker)
             plain = PlainProgress(screen)
+            thermo = temperature_log(machine, tracker, simulated, yes, screen, journal)
+            opened: list[str] = []
 
             def place(station: str, position) -> None:
                 if not yes:
@@ -473,6 +475,10 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                     screen.confirm(f"place the tracker at station {station}{where}")
                 if simulated and position is not None:
                     tracker.query("SIM:STATION " + " ".join(f"{v:.6f}" for v in position))
+                # the machine temperature at the start and at every station change (finding 2)
+                thermo.record(("resume" if resume else "start") if not opened
+                              else f"station {station}")
+                opened.append(station)
 
             def mount(name: str, t) -> None:  # after the prompt (attended: confirmed)
                 if simulated:
@@ -500,6 +506,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                 segments=segments, check=check, sleep=clock.sleep, clock=clock.now)
             state = engine.run(remaining(plan, ids, completed, engine.progress),
                                stations_total=n_stations, stops_total=stops_total)
+            if state is State.FINISHED:
+                record_end(thermo, screen)
         if state is State.FINISHED:
             status = "finished"
         else:
@@ -554,6 +562,50 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
             "skipped": len(completed_keys(records) - completed_keys(records,
                                                                     include_skipped=False)),
             "left": _left(plan, ids, records), "recovered": _recovered(records)}
+
+
+def temperature_log(machine, tracker, simulated: bool, yes: bool, screen: Screen, journal):
+    """The run's machine temperature record (procedures/temperature.py) from the first source
+    there is: the machine file's sensor register, the simulator, the technician (attended);
+    the source is journaled (an ``machine_temperature_source`` event), and an unattended run
+    with none says so."""
+    from procedures.temperature import (
+        TemperatureLog,
+        prompt_source,
+        simulator_answers,
+        simulator_source,
+    )
+
+    sensor = getattr(machine, "temperature", None)
+    query = getattr(tracker, "query", None) if simulated else None
+    if sensor is not None:
+        read, source = (lambda when: machine.read_temperature()), (
+            f"sensor: Modbus {sensor.table} register {sensor.register} ({sensor.type})")
+    elif simulated and simulator_answers(query):
+        read, source = simulator_source(query), "simulator (SIM:TEMP?)"
+    elif not yes:
+        read, source = prompt_source(screen.ask, screen.echo), "typed by the technician"
+    else:
+        read, source = None, "none"
+    message = (f"machine temperature recorded from: {source}" if read is not None else
+               "machine temperature not recorded: no sensor register in the machine file "
+               "([controller.temperature]), no simulator, and nobody to ask (--yes)")
+    journal.append({"type": "event", "kind": "machine_temperature_source", "source": source,
+                    "message": message})
+    if read is None:
+        screen.echo(f"note: {message}")
+    return TemperatureLog(read, source, journal, lambda text: screen.echo(f"note: {text}"))
+
+
+def record_end(thermo, screen: Screen) -> None:
+    """The machine temperature at the end of a finished run; a ``q`` there does not undo the
+    run (the readings are all in): the value is then not recorded."""
+    try:
+        thermo.record("end")
+    except Exception as exc:
+        if not getattr(exc, "operator_abort", False):
+            raise
+        screen.echo("note: the machine temperature at the end is not recorded")
 
 
 def tracker_identity(tracker) -> dict[str, str]:

@@ -38,6 +38,7 @@ import numpy as np
 from drivers.base import MachineState
 from drivers.sim.compensation import Compensation
 from drivers.sim.compensation import apply as apply_compensation
+from drivers.sim.thermal import ScaleTemperature
 
 AXES = ("X", "Y", "Z")
 TRANSLATIONS = ("EX", "EY", "EZ")  # δ_k = (EXk, EYk, EZk), mm
@@ -447,6 +448,10 @@ class MachineSim:
         A loaded controller compensation (:func:`drivers.sim.compensation.load_compensation`);
         also settable later as the attribute :attr:`compensation`. The axes then go to
         nominal + correction(nominal) while the scales keep reporting the nominal position.
+    temperature : ScaleTemperature, optional
+        The scales' temperature and expansion (drivers/sim/thermal.py; default 20.0 °C,
+        warming by at most 0.1 K while moving, α = 0: the scales do not expand). With α ≠ 0 the
+        axes reach (1 + k) q for a reading q, k = α (T − 20 °C) at the present temperature.
     """
 
     def __init__(
@@ -461,6 +466,7 @@ class MachineSim:
         seed: int = 0,
         homed: bool = True,
         compensation: Compensation | None = None,
+        temperature: ScaleTemperature | None = None,
     ) -> None:
         travel = dict(DEFAULT_TRAVEL if travel is None else travel)
         lo, hi = [], []
@@ -500,6 +506,13 @@ class MachineSim:
         # compensation hook (drivers/sim/compensation.py): None = uncompensated
         self.compensation = compensation
         self._comp_direction = np.ones(3)  # sign of each axis's last motion (LinuxCNC tables)
+        self.temperature = ScaleTemperature() if temperature is None else temperature
+        # the sensor's noise: one stream per reader (SIM:TEMP?, the Modbus registers), apart
+        # from the fault draws, so that reading it changes no fault sequence and the run's
+        # SIM:TEMP? readings do not depend on how often a poll happened to read the registers
+        sensor = np.random.SeedSequence([seed, 230]).spawn(2)
+        self._sensor_rng = {"tracker": np.random.default_rng(sensor[0]),
+                            "modbus": np.random.default_rng(sensor[1])}
 
     # ------------------------------------------------------------------ queries
 
@@ -538,7 +551,20 @@ class MachineSim:
         with self.lock:
             pos, t = self._pos.copy(), self.tool_offset.copy()
             comp, direction = self.compensation, self._comp_direction.copy()
-        return self.model.actual(apply_compensation(comp, pos, direction), t)[0]
+            k = self.temperature.k(self.moving_s)
+        axes = apply_compensation(comp, pos, direction)
+        return self.model.actual(axes, t)[0] + k * np.atleast_2d(axes)[0]
+
+    def scale_temperature_c(self) -> float:
+        """The scales' true temperature now, °C (drivers/sim/thermal.py eq. 1)."""
+        with self.lock:
+            return self.temperature.true_c(self.moving_s)
+
+    def read_temperature(self, reader: str = "tracker") -> float:
+        """One reading of the scales' temperature sensor, °C (``reader``: "tracker" for
+        ``SIM:TEMP?``, "modbus" for the registers; each has its own noise stream)."""
+        with self.lock:
+            return self.temperature.read(self.moving_s, self._sensor_rng[reader])
 
     # ------------------------------------------------------------------ compensation hook
 
@@ -554,8 +580,10 @@ class MachineSim:
         """
         with self.lock:
             t, comp = self.tool_offset.copy(), self.compensation
+            k = self.temperature.k(self.moving_s)
         d = None if direction is None else np.asarray(direction, dtype=float)
-        return self.model.actual(apply_compensation(comp, commanded, d), t)
+        axes = apply_compensation(comp, commanded, d)
+        return self.model.actual(axes, t) + k * np.atleast_2d(axes)
 
     # ------------------------------------------------------------------ commands
 

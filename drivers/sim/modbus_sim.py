@@ -50,6 +50,12 @@ from drivers.modbus_machine import (
 from drivers.sim.clock import SimClock
 from drivers.sim.machine_model import CMD_MOVE, COMMANDS, MachineSim
 
+TEMPERATURE = SIZE
+"""Registers 36–39 (after the map of docs/machine-modbus.md): the scales' temperature sensor,
+float64 °C in the map's word order, read only, served as holding and as input registers (one
+shared block): what a machine file's ``[controller.temperature]`` names to read it
+(drivers/sim/thermal.py)."""
+
 _WRITE_FUNCTIONS = (6, 16, 23)
 
 
@@ -96,7 +102,7 @@ class ModbusMachineServer:
             raise ValueError(f"tick must be in (0, 0.1] s (heartbeat every 100 ms), not {tick}")
         if word_order not in ("big", "little"):
             raise ValueError(f"word_order must be 'big' or 'little', not {word_order!r}")
-        if not 0 <= base <= 65535 - SIZE:
+        if not 0 <= base <= 65535 - SIZE - 4:
             raise ValueError(f"base {base} leaves no room for the {SIZE} registers")
         self.sim = sim
         self.host, self.port = host, int(port)
@@ -204,6 +210,12 @@ class ModbusMachineServer:
                         datatype=DataType.REGISTERS,
                         readonly=True,
                     ),
+                    SimData(  # the scales' temperature sensor (holding and input registers)
+                        self.base + TEMPERATURE,
+                        count=4,
+                        datatype=DataType.REGISTERS,
+                        readonly=True,
+                    ),
                 ],
                 action=self._action,
             )
@@ -282,6 +294,11 @@ class ModbusMachineServer:
         self._refresh()
         offset = self.base - start_address
         registers[offset : offset + SIZE] = self._regs
+        first = address - self.base
+        if first < TEMPERATURE + 4 and first + count > TEMPERATURE:  # read only when asked:
+            # the sensor's noise is drawn per reading of it, not per status poll
+            registers[offset + TEMPERATURE : offset + TEMPERATURE + 4] = encode_f64(
+                [self.sim.read_temperature("modbus")], self.word_order)
         return None
 
     def _write(self, first: int, values: list[int]) -> ExcCodes | None:

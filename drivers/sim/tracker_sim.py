@@ -24,6 +24,8 @@ Truth the simulator follows
   45 %RH ± 1 %RH (stationary standard deviations).
 - The tracker starts not homed (``ERR 20`` for MEAS until HOME); ``SIM:STATION`` also un-homes it
   (the tracker was moved). A beam break (``ERR 10``, ``beam_ok`` 0) lasts until HOME.
+- ``SIM:TEMP?`` answers ``TEMP t u``: the simulated machine's scale temperature sensor (°C) and
+  its stated standard uncertainty (K), drivers/sim/thermal.py.
 - Faults, off by default: ``beam_break`` (probability per MEAS) and ``garbled`` (probability per
   reply: one character of the text is changed, so its checksum fails). Replies to ``SIM:``
   commands are never garbled.
@@ -119,6 +121,9 @@ class TrackerModel:
         Mounts a reflector on the machine (``SIM:OFFSET``).
     clock : SimClock, optional
         The simulated world's clock (``SIM:CLOCK?``; default: real time).
+    machine_temperature : callable, optional
+        One reading of the machine's scale temperature sensor and its stated standard
+        uncertainty, (°C, K) (``SIM:TEMP?``; without: ERR 30, no machine to read).
     """
 
     def __init__(
@@ -137,8 +142,10 @@ class TrackerModel:
         identity: tuple[str, str, str, str] = ("volmap", "SimTracker", "SIM-0001", "1.0"),
         set_tool_offset: Callable[[np.ndarray], None] | None = None,
         clock: SimClock | None = None,
+        machine_temperature: Callable[[], tuple[float, float]] | None = None,
     ) -> None:
         self.reflector_position = reflector_position
+        self.machine_temperature = machine_temperature
         self.clock = SimClock() if clock is None else clock
         self.set_tool_offset = set_tool_offset
         self.station = np.asarray(station, dtype=float).reshape(3)
@@ -252,6 +259,7 @@ class TrackerModel:
             "SIM:FAULT": self._sim_fault,
             "SIM:OFFSET": self._sim_offset,
             "SIM:CLOCK?": self._sim_clock,
+            "SIM:TEMP?": self._sim_temp,
         }.get(command)
         if handler is None:
             return f"ERR {ERR_BAD_COMMAND} unknown command {command}"
@@ -338,6 +346,15 @@ class TrackerModel:
         its simulated seconds per host second, so that a run waits settle times on it."""
         _no_args(args)
         return f"CLOCK {_num(self.clock.now())} {_num(self.clock.scale)}"
+
+    def _sim_temp(self, args: list[str]) -> str:
+        """SIM:TEMP?: ``TEMP t u``, one reading of the simulated machine's scale temperature
+        sensor (°C) and the standard uncertainty it states (K): drivers/sim/thermal.py."""
+        _no_args(args)
+        if self.machine_temperature is None:
+            return f"ERR {ERR_BAD_COMMAND} this simulator has no machine temperature to read"
+        t, u = self.machine_temperature()
+        return f"TEMP {_num(t)} {_num(u)}"
 
     def _sim_station_query(self, args: list[str]) -> str:
         _no_args(args)

@@ -33,6 +33,7 @@ import numpy as np
 from drivers.sim.clock import SimClock, check_scale
 from drivers.sim.machine_model import DEFAULT_TRAVEL, ErrorModel, FaultRates, MachineSim
 from drivers.sim.modbus_sim import ModbusMachineServer
+from drivers.sim.thermal import ScaleTemperature
 from drivers.sim.tracker_sim import FAULTS as _TRACKER_FAULT_NAMES
 from drivers.sim.tracker_sim import TrackerModel, TrackerServer
 
@@ -169,6 +170,11 @@ class World:
         ``sigma_offset``.
     absolute : bool
         The tracker measures absolute distances (ADM) instead of relative to HOME.
+    temperature : ScaleTemperature, optional
+        The machine's scale temperature, its sensor and the scales' expansion
+        (drivers/sim/thermal.py; default 20.0 °C warming by at most 0.1 K while moving, the
+        sensor ±0.01 K, α = 0: the scales do not expand). ``SIM:TEMP?`` and the Modbus
+        registers 36–39 read its sensor.
 
     Examples
     --------
@@ -197,6 +203,7 @@ class World:
         sigma_sample: float | None = None,
         absolute: bool = False,
         time_scale: float = 1.0,
+        temperature: ScaleTemperature | None = None,
     ) -> None:
         for name, port in (("machine_port", machine_port), ("tracker_port", tracker_port)):
             if (
@@ -229,6 +236,7 @@ class World:
             tool_offset=offset,
             max_feed=max_feed,
             seed=machine_seed,
+            temperature=temperature,
         )
         self.tracker = TrackerModel(
             self.machine.reflector,
@@ -240,6 +248,7 @@ class World:
             seed=tracker_seed,
             set_tool_offset=self._set_tool_offset,
             clock=self.clock,
+            machine_temperature=self._machine_temperature,
         )
         self.modbus_server = ModbusMachineServer(
             self.machine, host=host, port=int(machine_port), tick=tick, clock=self.clock
@@ -253,6 +262,10 @@ class World:
     def _set_tool_offset(self, offset: np.ndarray) -> None:
         """SIM:OFFSET: the reflector now sits at ``offset`` from the tool reference, mm."""
         self.machine.tool_offset = np.asarray(offset, dtype=float).reshape(3)
+
+    def _machine_temperature(self) -> tuple[float, float]:
+        """SIM:TEMP?: one sensor reading of the scales' temperature (°C) and its stated u (K)."""
+        return self.machine.read_temperature("tracker"), self.machine.temperature.sensor_u_k
 
     # ------------------------------------------------------------------ truth
 

@@ -1,0 +1,175 @@
+"""The machine's (scales') temperature during a run: read, checked and journaled.
+
+``volmap run`` records the temperature of the machine's scales at the start, at every station
+change and at the end (review 2, finding 2), from the first source there is:
+
+1. the machine's own sensor, a Modbus register the machine file names
+   (``[controller.temperature]``, :meth:`drivers.modbus_machine.ModbusMachine.read_temperature`);
+2. the simulator (``SIM:TEMP?``: the simulated world's scale temperature sensor);
+3. the technician, asked at the terminal in an attended run (a thermometer on the scales);
+
+an unattended run with none records nothing and says so. Every value is a journal event
+(docs/session-format.md)::
+
+    {"type": "event", "kind": "machine_temperature", "when": "start" | "station S2" |
+     "resume" | "end", "temperature_c": 20.03, "u_c": 0.02 | null, "source": "...",
+     "time": <unix s>, "message": "..."}
+
+``u_c`` is the standard uncertainty of the one reading as its source states it (the sensor's
+``u_c``, the simulator's); a typed value has none of its own (the plan's ``[conditions]
+thermometer_u_c`` states the thermometer's). The session's metadata holds start, end, mean and
+span (app/journal.py :func:`~app.journal.machine_temperature_summary`), and ``volmap map``
+takes the mean as the scales' temperature with the span as a rectangular drift term
+(app/cli/map_budget.py).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+from drivers.base import DriverError
+from drivers.manual_tracker import OperatorAbort
+
+PLAUSIBLE_C = (0.0, 50.0)
+"""A machine temperature outside this, °C, is refused (a unit slip: K, °F; a typo): a shop
+floor or a measuring room is never outside it while a machine is calibrated."""
+
+EVENT = "machine_temperature"
+"""The journal event's ``kind``."""
+
+
+def at(when: str) -> str:
+    """``the start``, ``station S2``, ``the end``: ``when`` in a sentence."""
+    return when if when.startswith("station") else f"the {when}"
+
+
+def parse_temperature(text: str) -> tuple[float | None, str]:
+    """A typed machine temperature: (°C, "") when good, else (None, why) for the re-ask.
+
+    Accepts a decimal number with ``.`` or ``,`` and an optional ``°C``/``C`` unit.
+    """
+    raw = text.strip()
+    body = raw.removesuffix("°C").removesuffix("C").removesuffix("c").strip().replace(",", ".")
+    try:
+        value = float(body)
+    except ValueError:
+        return None, f"{raw!r} is not a temperature: type it in °C, e.g. 20.3"
+    lo, hi = PLAUSIBLE_C
+    if not math.isfinite(value) or not lo <= value <= hi:
+        return None, (f"{raw} °C is not a plausible machine temperature ({lo:g} … {hi:g} °C; "
+                      "a reading in K or °F?)")
+    return value, ""
+
+
+def prompt_source(ask: Callable[[str], str], echo: Callable[[str], None]
+                  ) -> Callable[[str], tuple[float, float | None] | None]:
+    """The technician as the source: ``read(when)`` asks until a plausible number is typed
+    (None for ``n``: not measured; :class:`~drivers.manual_tracker.OperatorAbort` for ``q``,
+    which the engine takes as the technician's abort)."""
+
+    def read(when: str) -> tuple[float, float | None] | None:
+        while True:
+            answer = ask(f"machine (scale) temperature at {at(when)}, °C "
+                         "(n = not measured, q = abort):").strip()
+            if answer.lower() == "q":
+                raise OperatorAbort("the technician aborted at the temperature prompt")
+            if answer.lower() == "n":
+                return None
+            if not answer:
+                echo("type the scales' temperature in °C (n = not measured, q = abort)")
+                continue
+            value, why = parse_temperature(answer)
+            if value is not None:
+                return value, None
+            echo(why)
+
+    return read
+
+
+def simulator_source(query: Callable[[str], str]
+                     ) -> Callable[[str], tuple[float, float | None] | None]:
+    """The simulated world's sensor: ``SIM:TEMP?`` -> ``TEMP t u`` (docs/tracker-protocol.md)."""
+
+    def read(when: str) -> tuple[float, float | None]:
+        head, t, u = query("SIM:TEMP?").split()
+        if head != "TEMP":
+            raise ValueError(f"SIM:TEMP? answered {head}")
+        return float(t), float(u)
+
+    return read
+
+
+def simulator_answers(query: Callable[[str], str] | None) -> bool:
+    """True if the tracker is a simulator whose world has a machine temperature."""
+    if query is None:
+        return False
+    try:
+        simulator_source(query)("start")
+    except (DriverError, ValueError):
+        return False
+    return True
+
+
+class TemperatureLog:
+    """Read the machine temperature from one source and journal each value.
+
+    Parameters
+    ----------
+    read : callable or None
+        ``read(when)`` -> (°C, u K or None), or None when not measured; None: no source.
+    source : str
+        What the source is, for the journal and the report ("sensor: Modbus input register
+        36", "simulator (SIM:TEMP?)", "typed by the technician").
+    journal : object with ``append(dict)``
+    warn : callable
+        Shows a one-line note (a failed or implausible reading is noted, never fatal: the run
+        goes on, the value is missing).
+    clock : callable
+        Unix seconds for the event's ``time``.
+    """
+
+    def __init__(self, read: Callable[[str], tuple[float, float | None] | None] | None,
+                 source: str, journal, warn: Callable[[str], None],
+                 clock: Callable[[], float] = time.time) -> None:
+        self.read, self.source, self.journal = read, source, journal
+        self.warn, self.clock = warn, clock
+        self.values: list[float] = []
+
+    def record(self, when: str) -> float | None:
+        """Read and journal the temperature ``when`` ("start", "station S2", "end"); the value
+        journaled (°C) or None."""
+        if self.read is None:
+            return None
+        try:
+            got = self.read(when)
+        except (DriverError, ValueError, OSError) as exc:
+            if getattr(exc, "operator_abort", False):
+                raise  # q (or the input ended): the technician's abort, not a failed reading
+            self.warn(f"machine temperature at {at(when)} not read ({self.source}): {exc}")
+            return None
+        if got is None:
+            self.journal.append({"type": "event", "kind": EVENT, "when": when,
+                                 "temperature_c": None, "u_c": None, "source": self.source,
+                                 "time": self.clock(), "message": f"machine temperature at "
+                                 f"{at(when)}: not measured"})
+            return None
+        value, u = got
+        lo, hi = PLAUSIBLE_C
+        if not (math.isfinite(value) and lo <= value <= hi):
+            self.warn(f"machine temperature at {at(when)} ({self.source}) reads {value!r} °C, "
+                      f"outside {lo:g} … {hi:g} °C: not recorded")
+            return None
+        self.journal.append({"type": "event", "kind": EVENT, "when": when,
+                             "temperature_c": float(value),
+                             "u_c": None if u is None else float(u), "source": self.source,
+                             "time": self.clock(),
+                             "message": f"machine temperature at {at(when)}: {value:.3f} °C "
+                             f"({self.source})"})
+        self.values.append(float(value))
+        return float(value)
+
+
+__all__ = ["EVENT", "PLAUSIBLE_C", "TemperatureLog", "parse_temperature",
+           "prompt_source", "simulator_answers", "simulator_source"]
