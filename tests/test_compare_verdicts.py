@@ -19,6 +19,11 @@ pytestmark = pytest.mark.xdist_group("compare_verdicts")
 PITCH = {"X": 100.0, "Y": 100.0, "Z": 50.0}
 DRAWS = 200
 
+COMPLETE = {"uncertainty_contents": {"included": [{"name": "machine temperature"},
+                                                  {"name": "tracker scale"}]}}
+"""A map summary whose U holds both length-scale terms (review 2, finding 1): the decision
+rule alone is tested here (tests/test_verdict_complete.py holds the completeness rule)."""
+
 
 @pytest.fixture(scope="module")
 def truth() -> ErrorModel:
@@ -142,13 +147,13 @@ def test_verdict_uses_u_and_the_modelled_grid(draws) -> None:
     assert verdict(m, {}, {"EC0Y_urad": sq - 2.01 * u_sq}, PITCH)["verdict"] == "fail"
     # the volumetric tolerance is judged over the modelled grid, not at the measured points:
     # a summary that claims a small error at the measured points does not make it pass
-    summary = {"volumetric_mm": {"measured_max": 1e-6, "measured_rms": 1e-6}}
+    summary = {"volumetric_mm": {"measured_max": 1e-6, "measured_rms": 1e-6}} | COMPLETE
     v = verdict(m, summary, {"volumetric_max_um": vol["max_um"] - 3 * vol["u_max_um"]}, PITCH)
     assert v["verdict"] == "fail" and v["checks"][0]["value"] == pytest.approx(vol["max_um"])
     v = verdict(m, summary, {"volumetric_max_um": vol["max_um"] + vol["u_max_um"]}, PITCH)
     assert v["verdict"] == "undecided"
     # one proven failure decides; an undecided check keeps a pass from being claimed
-    v = verdict(m, {}, {"EC0Y_urad": sq + 3 * u_sq, "volumetric_max_um": 1e-3}, PITCH)
+    v = verdict(m, COMPLETE, {"EC0Y_urad": sq + 3 * u_sq, "volumetric_max_um": 1e-3}, PITCH)
     assert v["verdict"] == "fail"
 
 
@@ -232,10 +237,10 @@ def test_the_verdict_follows_the_region_not_the_extrapolated_travel(draws) -> No
     from reports.data import unit_of
 
     key = f"{name}_{'urad' if unit_of(name)[0] == 'µrad' else 'um'}"
-    v = verdict(m, {}, {key: tol}, PITCH, DEMO_REGION)
+    v = verdict(m, COMPLETE, {key: tol}, PITCH, DEMO_REGION)
     assert v["verdict"] == "pass", v["checks"]
     assert "measured part" in v["checks"][0]["what"] and "not judged" in v["checks"][0]["what"]
-    assert verdict(m, {}, {key: tol}, PITCH)["verdict"] == "fail"  # over the travel
+    assert verdict(m, COMPLETE, {key: tol}, PITCH)["verdict"] == "fail"  # over the travel
 
 
 def test_the_worse_call_on_maps_of_one_machine_has_the_stated_rate(vols) -> None:

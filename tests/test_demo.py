@@ -156,13 +156,15 @@ def test_demo_found_vs_true_chi2_is_at_the_a_priori_sigma(demo_run) -> None:
     result = adjust(net, SolveOptions(sigma_offset=plan.measure.sigma_offset_mm,
                                       sigma_ppm=plan.measure.sigma_ppm))
     stations = [s.position for s in plan.stations]
-    a_priori = _compare(result, ErrorModel.default(), plan, stations)
     summary = json.loads((demo.out / "demo.json").read_text(encoding="utf-8"))
+    # the truth includes the world's scale expansion at its mean temperature (finding 2)
+    k = summary["found"]["machine_temperature"]["true_expansion_ppm"] * 1e-6
+    a_priori = _compare(result, ErrorModel.default(), plan, stations, k)
     assert a_priori["found_vs_true_chi2"] == pytest.approx(
         summary["found"]["found_vs_true_chi2"], rel=1e-9)
     # as if the global test had rejected with σ0² = 1.3: W / 1.3, the χ² the same
     scaled = _compare(dataclasses.replace(result, covariance_scale=1.3), ErrorModel.default(),
-                      plan, stations)
+                      plan, stations, k)
     assert scaled["found_vs_true_chi2"] == pytest.approx(a_priori["found_vs_true_chi2"],
                                                          rel=1e-12)
 

@@ -301,3 +301,39 @@ def test_typed_readings_need_the_plans_thermometer_u() -> None:
     assert "thermometer_u_c" in _scale_temperature(recorded, None, None)[2]
     temp = _scale_temperature(recorded, None, 0.1)[0]
     assert temp.u[0] == pytest.approx(math.hypot(0.1, 0.2 / math.sqrt(12)), rel=1e-12)
+
+
+def test_conditions_may_state_only_the_thermometer(tmp_path) -> None:
+    """[conditions] thermometer_u_c alone (the run records the temperature) loads; an empty
+    table names the key it needs."""
+    from app.errors import InputError
+    from procedures.plan import load_plan
+
+    plan = load_plan(setup(tmp_path, plan=PLAN + "[conditions]\nthermometer_u_c = 0.05\n"))
+    assert plan.thermometer_u_c == 0.05 and plan.conditions is None
+    with pytest.raises(InputError, match=r"conditions.machine_temperature_c: missing .*unless "
+                       r"thermometer_u_c"):
+        load_plan(setup(tmp_path, plan=PLAN + "[conditions]\n"))
+    with pytest.raises(InputError, match="thermometer_u_c"):
+        load_plan(setup(tmp_path, plan=PLAN + "[conditions]\nthermometer_u_c = 0\n"))
+
+
+def test_a_named_sensor_register_is_the_runs_source(tmp_path) -> None:
+    """A machine file naming the register: the run reads it over Modbus (not SIM:TEMP?), and
+    journals the sensor's stated u_c with every value."""
+    from app.cli.run import execute
+
+    machine = MACHINE + ('\n[controller.temperature]\nregister = 36\ntable = "holding"\n'
+                         'type = "float64"\nu_c = 0.07\n')
+    plan = setup(tmp_path, machine)
+    session = tmp_path / "s.h5"
+    thermal = ScaleTemperature(start_c=24.0)
+    with World(time_scale=DEMO_TIME_SCALE, seed=2, temperature=thermal) as world:
+        a = world.addresses
+        execute(plan, a.machine_url, a.tracker_url, session, resume=False, yes=True,
+                operator="t", force=False, console=Console(stderr=True, quiet=True))
+    events = temperature_events(session)
+    assert [e["when"] for e in events] == ["start", "station S2", "end"]
+    assert {e["source"] for e in events} == {"sensor: Modbus holding register 36 (float64)"}
+    assert {e["u_c"] for e in events} == {0.07}
+    assert all(abs(e["temperature_c"] - 24.0) < 0.1 + Z * 0.01 for e in events)

@@ -547,8 +547,9 @@ def test_report_names_the_machine_state_it_judges(demo1, demo2, evil_sessions,
         header = re.search(r"<header>.*?</header>", page.read_text(encoding="utf-8"), re.S)
         said[name] = html.unescape(re.sub(r"<[^>]+>", " ", header.group(0)))
     assert "Verdict on the machine as measured, with the controller's compensation off " \
-        "(recorded at the run): the machine before compensation; the machine at its " \
-        "temperature during the run (not recorded), not corrected to 20 °C," in said["off"]
+        "(recorded at the run): the machine before compensation; the machine at 20 °C (ISO " \
+        "1): corrected from scales at 20.00 °C ± 0.021 K with expansion 11.5 ppm/K" \
+        in said["off"], said["off"]  # the demo records the simulator's temperature (finding 2)
     assert "compensation active (recorded at the run): a re-check of the compensated " \
         "machine" in said["on"] and "before compensation" not in said["on"]
     assert "with whatever compensation the controller had active (not recorded: volmap run " \

@@ -128,7 +128,8 @@ def test_report_states_traceability_temperature_and_scope(traced) -> None:
     # the run recorded the simulator's machine temperature (finding 2); the machine file has
     # no [thermal] coefficient, so the map is not corrected and says why
     assert re.search(r"Machine scale temperature recorded during the run \(simulator "
-                     r"\(SIM:TEMP\?\)\): \d+ readings, (19|20)\.\d{3} °C at the start", section), section
+                     r"\(SIM:TEMP\?\)\): \d+ readings, (19|20)\.\d{3} °C at the start",
+                     section), section
     assert ("The map is not corrected to 20 °C: the run recorded the machine temperature but "
             "the machine file gives no [thermal] expansion_ppm_per_k.") in section
     scope = section[section.index("What the uncertainty contains"):]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import textwrap
 import time
 from pathlib import Path
 
@@ -130,6 +131,8 @@ def run_demo(out_dir: Path, *, seed: int, force: bool, console) -> dict:
 
 def _demo(out_dir: Path, seed: int, console, t0: float) -> dict:
     from app.cli.run import execute
+    from app.journal import read_journal
+    from app.machine_state import temperature_metadata
     from drivers.sim.thermal import ScaleTemperature
     from drivers.sim.world import World
     from drivers.sim.world_process import ForkedWorld
@@ -169,6 +172,11 @@ def _demo(out_dir: Path, seed: int, console, t0: float) -> dict:
     result = found.pop("_result")
     found |= _compare(result, truth_model, plan, stations_truth,
                       thermal.k_mean(run["moving_s"]))
+    # the simulator's truth of the machine temperature beside what the run recorded
+    found["machine_temperature"] = {
+        "true_mean_c": thermal.mean_c(run["moving_s"]),
+        "true_expansion_ppm": thermal.k_mean(run["moving_s"]) * 1e6,
+        **{k: v for k, v in temperature_metadata(read_journal(Path(run["journal"]))).items()}}
     files_map = _map_and_export(session, result, plan, out_dir, truth_model)
     found |= files_map.pop("found")
     from reports.html import session_report, write_html
@@ -354,6 +362,12 @@ def _print(console, s: dict) -> None:
     say(f"    chi2 {f['found_vs_true_chi2']:.1f} / {f['found_vs_true_dof']} "
         f"(full weight), p = {f['found_vs_true_p']:.2g}: {verdict}")
     say(f"    (false-alarm rate {FOUND_ALPHA:.1%})")
+    t = f.get("machine_temperature") or {}
+    if "machine_temperature_mean_c" in t:
+        say(f"  machine temperature recorded (SIM:TEMP?, {t['machine_temperature_readings']} "
+            f"readings): mean {t['machine_temperature_mean_c']:.3f} °C,")
+        say(f"    span {t['machine_temperature_span_k']:.3f} K (the simulator's truth: mean "
+            f"{t['true_mean_c']:.3f} °C, k {t['true_expansion_ppm']:+.3f} ppm)")
     from procedures.predict import MAP_DEGREE
 
     say(f"  error map: Legendre degree {f['map_degree']} (the simulator's errors are cubic;")
@@ -383,7 +397,6 @@ def _print(console, s: dict) -> None:
         say(f"  [bold {colour}]verdict: {v['verdict'].upper()}[/bold {colour}] (machine "
             "before compensation, ISO 14253-1)")
         say(f"    {COVERAGE}")
-        import textwrap
 
         for line in textwrap.wrap(f"({verdict_error_rate(len(v['checks']))})", width=74):
             say(f"    {line}")  # an 80-column terminal
@@ -392,10 +405,14 @@ def _print(console, s: dict) -> None:
             say(f"    {head}")
             say(f"    ({why}")
         if v.get("incomplete"):  # review 2, finding 1: no proof from an incomplete U
-            say(f"    no proof from this U: {gaps_text(v['incomplete'])}")
+            for line in textwrap.wrap(f"no proof from this U: {gaps_text(v['incomplete'])}",
+                                      width=74):
+                say(f"    {line}")
         for c in v["checks"]:
             say(f"    {c['name']}: {c['value']:.2f} ± {c['U']:.2f} {c['unit']} (U) against "
-                f"{c['tolerance']:g} {c['unit']}: {c['result']}")
+                f"{c['tolerance']:g} {c['unit']}:")
+            for line in textwrap.wrap(c["result"], width=72):
+                say(f"      {line}")
         z = v.get("datum")
         if z:  # which reference the figure belongs to, and the figure no reference moves
             ref = ", ".join(f"{a} {r:g}" for a, r in z["reference_mm"].items())
