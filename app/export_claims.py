@@ -27,6 +27,7 @@ prints the map's U beside it (:func:`map_u_line`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 from app.errormap.model import COMPONENTS, SQUARENESS
@@ -96,18 +97,27 @@ def check_determined(data: Mapping, fmt: str, options: Mapping[str, object], sou
 def map_u_line(model, data: Mapping, tool_offset=(0.0, 0.0, 0.0)) -> str:
     """The map's own expanded uncertainty where it was measured, for beside "left by the
     tables": the largest U = 2u of the modelled error vector at the tool offset over the
-    measured region (:func:`app.errormap.volumetric.largest_u`), µm."""
-    from app.errormap.volumetric import largest_u
+    measured region (:func:`app.errormap.volumetric.largest_u`), and the volumetric max there
+    with its U (:func:`app.errormap.volumetric.volumetric_with_u`: the verdict's, summary.json's,
+    compare's and history's figure at tool offset 0), µm. A rejected model fit adds its lack of
+    fit (max residual / √3) to both (review 2, finding 11)."""
+    from app.errormap.volumetric import largest_u, volumetric_with_u
 
     rng = data.get("measured_range_mm") or None
     region = {a: (float(v[0]), float(v[1])) for a, v in rng.items()} if rng else None
     pitch = (data.get("kinematics") or {}).get("pitch") or None
     u, at = largest_u(model, pitch, region, tool_offset)
+    vol = volumetric_with_u(model, pitch, region, tool_offset)
+    u_um = math.hypot(u * 1e3, vol["u_lof_max_um"] or 0.0)
+    lof = {"included": " (with the model's lack of fit: its fit was rejected)",
+           "unknown": " (without the model's lack of fit: its fit was rejected and the "
+           "model.json does not record the residuals)"}.get(vol["lack_of_fit"], "")
     where = "the measured region" if region else "the travel (the map states no measured range)"
-    return (f"the map itself: U = 2u up to {2 * u * 1e3:.3g} um (k = 2) of the modelled error "
-            f"in {where} (at {', '.join(f'{v:g}' for v in at)} mm): 'left by the tables' is "
-            "what the tables leave of the model, not of the machine, which is left with the "
-            "model's own error (±U) besides")
+    return (f"the map itself: U = 2u up to {2 * u_um:.3g} um (k = 2) of the modelled error "
+            f"in {where} (at {', '.join(f'{v:g}' for v in at)} mm){lof}: 'left by the tables' "
+            "is what the tables leave of the model, not of the machine, which is left with the "
+            f"model's own error (±U) besides; its volumetric max there {vol['max_um']:.2f} ± "
+            f"{2 * vol['u_max_um']:.2f} um (U)")
 
 
 __all__ = ["OVERRIDE_FLAG", "check_determined", "map_u_line", "undetermined", "written"]

@@ -15,6 +15,14 @@ every point once per repeat pass, a new dead-path segment at every home, i.e. on
 and reflector offset), are adjusted with the plan's instrument σ; the adjustment then converges
 at the nominal coordinates, and its a-priori point covariance is the uncertainty a run with that
 layout would have (samples are not counted as independent geometry).
+
+Predicted map uncertainty with the stated Type B terms (review 2, finding 6): the noise-free
+map is re-solved exactly as ``volmap map`` re-solves the measured one — the tracker's scale
+(``[tracker] scale_u_ppm``: distances × (1 + 1 ppm), app/errormap/scale.py), the scales'
+expansion (``[conditions]`` with the machine file's ``[thermal]``: each axis' commanded
+coordinates × (1 + 1 ppm), app/errormap/thermal.py) — and the reflector centring
+(``[[offsets]] centring_u_um``) is added to the points' covariance before the fit, so the
+predicted map's covariance is C_A + Σ C_B as the map's is (:func:`predict_map`).
 """
 
 from __future__ import annotations
@@ -132,6 +140,9 @@ class MapPrediction:
         at the max with n̂ its direction, is at most this wherever the max falls.
     verdict_u_at_mm : list of float or None
         Where that largest u is, mm (commanded, tool offset 0).
+    verdict_u_noise_mm : float or None
+        The same from the instrument noise alone (the stated σ), mm; ``verdict_u_mm`` and the
+        other u hold the stated Type B terms too (:class:`TypeB`).
     """
 
     method: str
@@ -142,12 +153,93 @@ class MapPrediction:
     fixed: int = 0
     verdict_u_mm: float | None = None
     verdict_u_at_mm: list | None = None
+    verdict_u_noise_mm: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"method": self.method, "solvable": self.solvable, "message": self.message,
                 "volumetric_u_max_mm": self.volumetric_u_max_mm,
                 "verdict_u_mm": self.verdict_u_mm, "verdict_u_at_mm": self.verdict_u_at_mm,
+                "verdict_u_noise_mm": self.verdict_u_noise_mm,
                 "squareness_u_rad": self.squareness_u_rad, "fixed": self.fixed}
+
+
+@dataclass(frozen=True)
+class TypeB:
+    """The Type B inputs of the map that the plan and its machine file state, as ``volmap map``
+    takes them (app/cli/map_budget.py ``Budget``; docs/errormap.md).
+
+    Attributes
+    ----------
+    scale_u_ppm : float or None
+        ``[tracker] scale_u_ppm`` (None: not stated).
+    expansion : ScaleExpansion or None
+        ``[conditions]`` with the machine file's ``[thermal]`` (None: no temperature stated).
+    centring_mm : ndarray of shape (n,) or None
+        Every layout point's reflector centring 1σ, mm (None: none stated).
+    """
+
+    scale_u_ppm: float | None = None
+    expansion: Any = None
+    centring_mm: np.ndarray | None = None
+
+    @property
+    def any(self) -> bool:
+        return bool(self.scale_u_ppm) or self.expansion is not None or \
+            self.centring_mm is not None
+
+    def included(self) -> list[str]:
+        """The stated terms in words."""
+        out = []
+        if self.scale_u_ppm:
+            out.append(f"tracker scale {self.scale_u_ppm:g} ppm")
+        e = self.expansion
+        if e is not None:
+            t = _per_axis(e.temperature_c, e.temperature_u_c)
+            a = _per_axis(e.alpha_ppm_per_k, e.alpha_u_ppm_per_k)
+            out.append(f"machine temperature {t} °C with expansion {a} ppm/K")
+        if self.centring_mm is not None:
+            out.append(f"reflector centring up to {self.centring_mm.max() * 1e3:g} µm")
+        return out
+
+    def excluded(self, machine) -> list[str]:
+        """What the prediction (and the map) leaves out because the files do not state it."""
+        out = []
+        if self.expansion is None:
+            out.append("the machine temperature (the plan states no [conditions] "
+                       "machine_temperature_c" + ("" if machine.expansion is not None else
+                                                  ", the machine file no [thermal]") + ")")
+        if self.scale_u_ppm is None:
+            out.append("the tracker scale (the plan states no [tracker] scale_u_ppm)")
+        return out
+
+    def as_dict(self, machine) -> dict[str, Any]:
+        return {"included": self.included(), "excluded": self.excluded(machine)}
+
+
+def _per_axis(value, u) -> str:
+    """``23 ± 0.2`` or ``X 23 ± 0.2, Y …`` (one number when the axes agree)."""
+    if len(set(value)) == 1 and len(set(u)) == 1:
+        return f"{value[0]:g} ± {u[0]:g}"
+    return ", ".join(f"{a} {v:g} ± {w:g}" for a, v, w in zip("XYZ", value, u, strict=True))
+
+
+def stated_type_b(plan: Plan, offsets: np.ndarray) -> TypeB:
+    """The plan's Type B inputs (:class:`TypeB`) for the points with reflector offsets
+    ``offsets`` (n, 3) mm."""
+    from app.errormap.thermal import ScaleExpansion
+
+    expansion = None
+    t, a = plan.conditions, plan.machine.expansion
+    if t is not None and a is not None:
+        expansion = ScaleExpansion(t.value, t.u, t.inputs, a.value, a.u, a.inputs)
+    stated = {tuple(np.round(o.t, 3)): o.centring_u_um for o in plan.offsets
+              if o.centring_u_um}
+    centring = None
+    if stated:
+        u = np.array([stated.get(tuple(np.round(o, 3)), 0.0)
+                      for o in np.asarray(offsets, float)]) * 1e-3
+        centring = u if np.any(u > 0) else None
+    return TypeB(plan.tracker.scale_u_ppm, expansion, centring)
 
 
 @dataclass
@@ -190,7 +282,8 @@ class PlanCheck:
                             "message": s.message},
             "predicted": None if self.prediction is None else self.prediction.to_dict(),
             "predicted_map": {"degree": MAP_DEGREE,
-                              "methods": [m.to_dict() for m in self.map_prediction]}
+                              "methods": [m.to_dict() for m in self.map_prediction],
+                              "type_b": stated_type_b(p, np.zeros((0, 3))).as_dict(p.machine)}
             if self.map_prediction else None,
             "warnings": list(self.warnings), "problems": list(self.problems),
         }
@@ -354,14 +447,14 @@ def predict_uncertainty(plan: Plan, lay: Layout | None = None) -> Prediction:
 def predict_map(plan: Plan, degree: int = MAP_DEGREE,
                 lay: Layout | None = None) -> list[MapPrediction]:
     """The error map's uncertainty both ways, two-step (``volmap map``) and direct
-    (``volmap map --direct``), from the noise-free network of :func:`predict_uncertainty`.
+    (``volmap map --direct``), from the noise-free network of :func:`predict_uncertainty`,
+    with the Type B terms the plan states (:func:`stated_type_b`) propagated as ``volmap map``
+    propagates them (module docstring; the direct map has no point stage for the centring, as
+    in ``volmap map --direct``).
 
     Where the two-step map is solvable both give the same u (to ~1e-5, tests); the direct map
     also solves plans the two-step map cannot (3 stations, for instance).
     """
-    from app.errormap.direct import identify_direct
-    from app.errormap.identify import identify
-    from app.errormap.information import point_information
     from app.errormap.model import AXES, SQUARENESS, Kinematics
 
     if not plan.stations_with_positions:
@@ -375,26 +468,64 @@ def predict_map(plan: Plan, degree: int = MAP_DEGREE,
     kin = Kinematics(tuple(machine.tool_chain), tuple(machine.work_chain),
                      {a: tuple(machine.travel[a]) for a in AXES},
                      tuple(machine.reference[a] for a in AXES))
+    type_b = stated_type_b(plan, offset)
 
-    def described(method: str, m) -> MapPrediction:
+    def described(method: str, noise, m) -> MapPrediction:
         u = float(np.linalg.norm(m.error_u(commanded, offset), axis=1).max())
         worst, at = verdict_u(m, commanded, dict(machine.pitch))
+        alone = verdict_u(noise, commanded, dict(machine.pitch))[0]
         return MapPrediction(method, True, "", u, {q: m.scalar(q)[1] for q in SQUARENESS},
-                             len(m.fixed), worst, at)
+                             len(m.fixed), worst, at, alone)
 
     out = []
     for method in ("two-step", "direct"):
         try:
-            if method == "two-step":
-                res = adjust(net, options)
-                m = identify(kin, commanded, offset, res.correction, res.cov_points, degree,
-                             point_information(res))
-            else:
-                m = identify_direct(kin, net, commanded, offset, degree, options).map
-            out.append(described(method, m))
+            noise, m = _map_with_type_b(method, kin, net, commanded, offset, degree, options,
+                                        type_b)
+            out.append(described(method, noise, m))
         except (NetworkError, np.linalg.LinAlgError) as exc:
             out.append(MapPrediction(method, False, str(exc)))
     return out
+
+
+def _map_with_type_b(method: str, kin, net: Network, commanded: np.ndarray,
+                     offset: np.ndarray, degree: int, options: SolveOptions, type_b: TypeB):
+    """(the map from the noise alone, the map with ``type_b`` in its covariance) of the
+    noise-free network, identified ``method``'s way (docs/errormap.md: the Type B terms of
+    ``volmap map``, re-solved the same way)."""
+    from app.errormap.direct import identify_direct
+    from app.errormap.identify import identify_adjusted
+    from app.errormap.scale import scale_sensitivity, with_scale_uncertainty
+    from app.errormap.thermal import expansion_shift, with_expansion_u
+
+    results: dict[int, Any] = {}
+
+    def solve(n: Network, k: np.ndarray | None, centring=type_b.centring_mm):
+        """The map of network ``n`` with the expansion shift of k, as ``volmap map`` makes
+        it."""
+        shift = None if k is None else expansion_shift(commanded, k, kin.reference)
+        if method == "direct":
+            cmd = commanded if shift is None else commanded + shift
+            moved = n if shift is None else replace(n, nominal=n.nominal + shift)
+            return identify_direct(kin, moved, cmd, offset, degree, options).map
+        if id(n) not in results:  # one adjustment per network (the shift moves no reading)
+            results[id(n)] = (n, adjust(n, options))
+        return identify_adjusted(kin, results[id(n)][1], commanded, offset, degree, shift,
+                                 centring)
+
+    noise = solve(net, None, None)
+    if not type_b.any:
+        return noise, noise
+    k0 = None if type_b.expansion is None else type_b.expansion.k()
+    m = solve(net, k0) if (k0 is not None or type_b.centring_mm is not None) and \
+        method == "two-step" else noise
+    if type_b.expansion is not None:
+        m = with_expansion_u(m, lambda k: solve(net, k), type_b.expansion)[0]
+    if type_b.scale_u_ppm:
+        g = scale_sensitivity(lambda n: solve(n, k0), net)
+        if g is not None:
+            m = with_scale_uncertainty(m, g, type_b.scale_u_ppm * 1e-6)
+    return noise, m
 
 
 def verdict_u(m, commanded: np.ndarray, pitch: dict) -> tuple[float, list[float]]:
@@ -524,7 +655,8 @@ def check_plan(plan: Plan) -> PlanCheck:
                 f"degree {MAP_DEGREE})")
     used = next((m for m in check.map_prediction if m.solvable), None)
     if used is not None:
-        warnings, problems = decidable(plan, used)
+        warnings, problems = decidable(plan, used,
+                                       stated_type_b(plan, np.zeros((0, 3))).included())
         check.warnings += warnings
         check.problems += problems
     return check
@@ -544,8 +676,12 @@ def _squareness_tolerance(name: str, tol: dict) -> tuple[float | None, str]:
     return number(group), "squareness_urad" if number(group) is not None else ""
 
 
-def decidable(plan: Plan, m: MapPrediction) -> tuple[list[str], list[str]]:
+def decidable(plan: Plan, m: MapPrediction, type_b: list[str] | tuple = ()
+              ) -> tuple[list[str], list[str]]:
     """Warnings and problems of the predicted map's u against the machine's tolerances.
+
+    The u is the whole predicted u: the noise and the Type B terms the plan states (named in
+    ``type_b``, words of :meth:`TypeB.included`), as the map will carry them (finding 6).
 
     The verdict decides by ISO 14253-1 with U = 2u (:func:`reports.decision.iso14253`):
     conformance is proven when value + U ≤ tolerance. The value (a volumetric max, a
@@ -557,6 +693,12 @@ def decidable(plan: Plan, m: MapPrediction) -> tuple[list[str], list[str]]:
     Quantities (the verdict's): the volumetric u at tool offset 0 in the measured region, in its
     worst direction (:attr:`MapPrediction.verdict_u_mm`), against ``volumetric_max_um``; each
     squareness u against its tolerance (``squareness_urad`` or ``<NAME>_urad``).
+
+    Error rates: these are rules on the predicted u, not statistical tests of data. The map's
+    u is never below the prediction (beyond its ~1 % linearization): its covariance is only
+    ever scaled up (σ0², Birge) or added to (a rejected fit's lack of fit), so a *problem*
+    ("cannot prove conformance") is not a false alarm; a plan passed as usable may still give
+    a larger u when the data scatter more than the stated σ or the model does not fit.
     """
     tol = plan.machine.tolerances
     warnings: list[str] = []
@@ -567,7 +709,9 @@ def decidable(plan: Plan, m: MapPrediction) -> tuple[list[str], list[str]]:
     limit = uncertainty_limit_mm(plan)
     if m.verdict_u_mm is not None and (limit is not None or isinstance(vol, float)):
         at = ", ".join(f"{v:g}" for v in m.verdict_u_at_mm or [])
-        checks.append(("volumetric u (tool offset 0, measured region, at " + at + " mm)",
+        stated = f"; with the stated Type B terms: {', '.join(type_b)}" if type_b else ""
+        checks.append(("volumetric u (tool offset 0, measured region, at " + at + " mm"
+                       + stated + ")",
                        m.verdict_u_mm * 1e3, "µm", vol if isinstance(vol, float) else None,
                        "volumetric_max_um", limit[0] * 1e3 if limit else None,
                        limit[1] if limit else ""))

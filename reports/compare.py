@@ -206,6 +206,28 @@ def same_temperature_caveat(a: dict, b: dict) -> str:
     return " only if both runs were at the same scale temperature (not recorded)"
 
 
+def fit_caveat(vol: dict) -> str:
+    """The verdict's caveat where a map's model fit was rejected (review 2, finding 11).
+
+    Its volumetric u then holds the lack of fit (:func:`volumetric_with_u`): an unmodelled
+    error field of an unchanged machine is either the same in both maps (it cancels in B − A)
+    or differs by at most what the residuals bound, so with it in u_comb the worse / improved
+    z-tests stay at or below their stated α/4 per side (conservative). The parameters' χ² tests
+    carry no such term: they assume the model describes both maps. Not known (an older
+    model.json without its residuals): the rates are not guaranteed."""
+    said = []
+    for key, name in (("lack_of_fit_a", "A"), ("lack_of_fit_b", "B")):
+        state = vol.get(key)
+        if state == "included":
+            said.append(f"{name}'s model fit was rejected: its volumetric u includes the "
+                        "model's lack of fit (the worse / improved tests are conservative), "
+                        "the chi2 tests assume the model describes both maps")
+        elif state == "unknown":
+            said.append(f"{name}'s model fit was rejected and its lack of fit is not recorded "
+                        "(an older model.json): the stated rates are not guaranteed")
+    return "".join(f"; {s}" for s in said)
+
+
 def check_machine_file(machine, a: MapSource) -> None:
     """Refuse a ``--machine`` file that names another machine than the maps."""
     if machine.name != a.machine:
@@ -457,7 +479,8 @@ def _volumetric(a: MapSource, b: MapSource) -> dict:
            "change_of_rms": vb["rms_um"] - va["rms_um"],
            "whole_grid_max_a": float(ga.max()), "whole_grid_max_b": float(gb.max()),
            "change_max": float(np.linalg.norm(eb - ea, axis=1)[inner].max() * 1e3),
-           "change_of_max": vb["max_um"] - va["max_um"]}
+           "change_of_max": vb["max_um"] - va["max_um"],
+           "lack_of_fit_a": va["lack_of_fit"], "lack_of_fit_b": vb["lack_of_fit"]}
     for key in ("measured_max", "measured_rms"):
         va = (a.summary.get("volumetric_mm") or {}).get(key)
         vb = (b.summary.get("volumetric_mm") or {}).get(key)
@@ -504,7 +527,8 @@ def headline(result: dict) -> str:
              f"(z = {d['rms_z']:.1f}); worse / improved beyond ±{d['critical_z']:.2f}")
     a, b = result["a"], result["b"]
     text += (f"; false-alarm rate {result['alpha'] * 100:g} % (changed, chi2 tests), "
-             f"{d['rates']['worse'] * 100:g} % (worse)" + same_temperature_caveat(a, b))
+             f"{d['rates']['worse'] * 100:g} % (worse)" + same_temperature_caveat(a, b)
+             + fit_caveat(vol))
     text += f"; {state_words(a, b)}"
     if result["beyond_tolerance"]:
         text += "; changed beyond tolerance: " + ", ".join(result["beyond_tolerance"])
@@ -642,6 +666,8 @@ def history(paths) -> dict:
                "volumetric_max_um": gmax, "volumetric_rms_um": grms,
                "volumetric_u_max_um": region_vol["u_max_um"],
                "volumetric_u_rms_um": region_vol["u_rms_um"],
+               # u holds a rejected fit's lack of fit: "included" (finding 11)
+               "volumetric_lack_of_fit": region_vol["lack_of_fit"],
                "measured_max_um": mmax, "measured_rms_um": mrms,
                "squareness_urad": {n: m.scalar(n)[0] * 1e6 for n in SQUARENESS},
                "squareness_u_urad": {n: m.scalar(n)[1] * 1e6 for n in SQUARENESS},

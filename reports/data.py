@@ -414,22 +414,21 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
     where = ("the measured region (edges included), tool offset 0" if region else
              "the whole travel (the map states no measured region), tool offset 0"
              ) + f", relative to the reference {ref} mm"
-    # a rejected model fit: its lack of fit is a bias the Birge factor does not cover, added
-    # as a Type B term (ErrorMap.lack_of_fit_u); not known (an older model.json): no decision
-    lof = model.lack_of_fit_u() if hasattr(model, "lack_of_fit_u") else (0.0, 0.0)
-    for key, value, u_a, u_b, what in (
-            ("volumetric_max_um", vol["max_um"], vol["u_max_um"], lof and float(lof[0] * 1e3),
+    # u of a rejected model fit holds its lack of fit (a bias the Birge factor does not
+    # cover, volumetric_with_u); not known (an older model.json): no decision
+    known = vol["lack_of_fit"] != "unknown"
+    for key, value, u, u_b, what in (
+            ("volumetric_max_um", vol["max_um"], vol["u_max_um"], vol["u_lof_max_um"],
              f"max volumetric error in {where}"),
-            ("volumetric_rms_um", vol["rms_um"], vol["u_rms_um"], lof and float(lof[1] * 1e3),
+            ("volumetric_rms_um", vol["rms_um"], vol["u_rms_um"], vol["u_lof_rms_um"],
              f"RMS volumetric error in {where}")):
         tol = _number(tolerances.get(key))
         if tol is not None:
             used.add(key)
-            u = float(np.hypot(u_a, u_b or 0.0))
             checks.append(_complete({"name": "volumetric " + key.split("_")[1], "what": what,
                                      "value": value, "u": u, "u_lack_of_fit": u_b,
                                      "U": 2 * u, "tolerance": tol, "unit": "µm", "key": key,
-                                     "decision": iso14253(value, u, tol) if lof is not None
+                                     "decision": iso14253(value, u, tol) if known
                                      else "undecided"}, gaps))
     for name in (*SQUARENESS, *COMPONENTS):
         tol, key = tolerance_for(name, tolerances)

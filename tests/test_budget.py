@@ -388,8 +388,8 @@ def test_the_thermal_share_is_stated_at_the_verdicts_max_too(mapped) -> None:
     model, data = read_model(mapped["folder"] / "map" / "model.json")
     check = verdict(model, mapped["summary"], {"volumetric_max_um": 1000.0},
                     (data.get("kinematics") or {}).get("pitch"), measured_region(model, data))
-    assert check["checks"][0]["u"] == pytest.approx(np.hypot(
-        at["u_mm"] * 1e3, check["checks"][0]["u_lack_of_fit"] or 0.0), rel=1e-6)
+    # the map's u there is the verdict's, lack of fit included (finding 11)
+    assert check["checks"][0]["u"] == pytest.approx(at["u_mm"] * 1e3, rel=1e-6)
     said = (f"at the verdict's volumetric max ({', '.join(f'{v:g}' for v in at['at_mm'])} mm, in "
             f"the error's direction) {at['u_thermal_mm'] * 1e3:.2f} µm of the map's u there, "
             f"{at['u_mm'] * 1e3:.2f} µm")

@@ -510,7 +510,7 @@ def test_a_plan_whose_map_cannot_decide_is_a_problem(folder: Path, capsys) -> No
     code, stdout, stderr = run(capsys, "plan", "check", str(folder / "plan.toml"))
     assert code == 0 and "plan is usable" in stdout and "warning" not in stdout, stdout
     assert "the verdict's u (two-step map): volumetric (tool offset 0, measured region, " \
-        "worst direction) 0.578 µm (U = 2u 1.157 µm)" in stdout
+        "worst direction) u (noise only) 0.578 µm (U = 2u 1.157 µm)" in stdout
 
 
 @pytest.mark.parametrize("side", ["inside", "outside"])
@@ -601,3 +601,118 @@ def two_kinematics(plan):
     return Kinematics(tuple(mach.tool_chain), tuple(mach.work_chain),
                       {a: tuple(mach.travel[a]) for a in AXES},
                       tuple(mach.reference[a] for a in AXES))
+
+
+# ---------------------------------------------------------------- the stated Type B terms
+
+THERMAL = "\n[thermal]\nexpansion_ppm_per_k = 11.5\nexpansion_u_ppm_per_k = 1.0\n"
+
+
+def _type_b_plan(folder: Path, demo: Path, temperature: float | None = 23.0,
+                 scale_u_ppm: float | None = 0.2, centring_um: float | None = None) -> Path:
+    """The demo's plan and machine file with the scales' expansion (11.5 ± 1.0 ppm/K), the
+    machine's temperature (± 0.2 K) and the tracker's scale u, as review 2 finding 6 had them,
+    and a centring u of the reflector T1 (None: not stated)."""
+    (folder / "machine.toml").write_text((demo / "machine.toml").read_text() + THERMAL)
+    text = (demo / "plan.toml").read_text()
+    assert "[conditions]" not in text and "[tracker]" not in text
+    if centring_um is not None:
+        text = edit(text, 't = [0.0, 0.0, -100.0]\n',
+                    f't = [0.0, 0.0, -100.0]\ncentring_u_um = {centring_um!r}\n')
+    if temperature is not None:
+        text += (f"\n[conditions]\nmachine_temperature_c = {temperature!r}\n"
+                 "machine_temperature_u_c = 0.2\n")
+    if scale_u_ppm is not None:
+        text += f"\n[tracker]\nscale_u_ppm = {scale_u_ppm!r}\n"
+    (folder / "plan.toml").write_text(text)
+    return folder / "plan.toml"
+
+
+@pytest.mark.parametrize("terms", [{"temperature": 23.0, "scale_u_ppm": 0.2},
+                                   {"temperature": None, "scale_u_ppm": 2.0,
+                                    "centring_um": 2.0}], ids=["thermal", "scale+centring"])
+def test_the_predicted_type_b_u_is_what_the_map_of_the_run_carries(demo_run, tmp_path,
+                                                                   terms) -> None:
+    """Review 2, finding 6 (and issue 16: the prediction held to what the map of the same plan
+    reports): the demo's run (540 readings of the simulators) with the plan stating 23.0 ±
+    0.2 °C, the machine file 11.5 ± 1.0 ppm/K and the tracker 0.2 ppm (the thermal term
+    dominates), or the tracker 2 ppm and T1's centring 2 µm, solved and mapped by ``volmap
+    map`` (its own re-solving of every Type B term). The prediction's verdict u (the largest u
+    in the worst direction over the measured region) against the same figure of that map:
+    within 2 % (linearized at nominal vs at the run's solution: measured 7.400 vs 7.400 µm and
+    3.56 vs 3.56 µm); the noise alone is 0.578 µm, so leaving out a term or a factor of it
+    fails it (planted: the thermal term left out, the scale's ppm × 3, the centring not added).
+    The verdict's own u (at the max, in its direction) is at most the prediction and most of it
+    (6.47 of 7.40 µm)."""
+    from app.errormap.io import read_model
+    from app.errormap.volumetric import largest_u
+    from app.journal import Journal, read_journal
+    from app.session import build_session
+    from tests.test_run import volmap
+
+    demo = demo_run(1).out
+    plan = load_plan(_type_b_plan(tmp_path, demo, **terms))
+    two = check_plan(plan).map_prediction[0]
+    assert two.method == "two-step" and two.solvable
+    session = tmp_path / "session.h5"  # the run's readings with these files as the run's own
+    build_session(read_journal(Journal.journal_path(demo / "session.h5")), session,
+                  (tmp_path / "machine.toml").read_text(), (tmp_path / "plan.toml").read_text())
+    assert volmap("solve", session) == 0
+    assert volmap("map", session, "--degree", "4", "--out", tmp_path / "map") == 0
+    summary = json.loads((tmp_path / "map" / "summary.json").read_text())
+    assert summary["adjustment"]["covariance_scale"] == 1.0 and summary["fit"][
+        "residuals_explained"]  # no scaling by the data: u is the propagated one
+    assert summary["scale_type_b"]["propagated"] and (terms["temperature"] is None or summary[
+        "thermal"]["propagated"]) and ("centring_um" not in terms or summary["centring"][
+            "propagated"])
+    m, data = read_model(tmp_path / "map" / "model.json")
+    region = {a: tuple(v) for a, v in data["measured_range_mm"].items()}
+    found, _ = largest_u(m, data["kinematics"]["pitch"], region)
+    print(f"\npredicted {two.verdict_u_mm * 1e3:.3f} µm (noise {two.verdict_u_noise_mm * 1e3:.3f}"
+          f"), the map's {found * 1e3:.3f} µm, its verdict's "
+          f"{summary['volumetric_mm']['grid_u_max_measured_region'] * 1e3:.3f} µm")
+    assert two.verdict_u_mm == pytest.approx(found, rel=0.02)
+    assert two.verdict_u_mm > 5 * two.verdict_u_noise_mm
+    assert two.verdict_u_noise_mm * 1e3 == pytest.approx(0.578, abs=5e-4)
+    verdict_u = summary["volumetric_mm"]["grid_u_max_measured_region"]
+    assert 0.5 * two.verdict_u_mm < verdict_u <= two.verdict_u_mm * 1.02
+
+
+def test_plan_check_says_noise_only_with_type_b_and_what_it_excludes(demo_run, tmp_path,
+                                                                     capsys) -> None:
+    """Finding 6: the printed u says "noise only" and, with the stated terms, the total the
+    map will carry; the uncertainty warning and the problem rule take the total (23 °C:
+    U 14.8 of 15 µm, a warning; 25 °C: (T − 20) u(α) = 5 ppm, U beyond the tolerance, exit
+    1); without [conditions] the output says the prediction excludes the temperature."""
+    demo = demo_run(1).out
+    code, stdout, _ = run(capsys, "plan", "check", str(_type_b_plan(tmp_path, demo)), "--json")
+    report = json.loads(stdout)
+    u, _ = verdict_u(report)
+    two = report["predicted_map"]["methods"][0]
+    noise = two["verdict_u_noise_mm"] * 1e3
+    assert code == 0 and 15.0 / 8 < u < 7.5 and noise == pytest.approx(0.578, abs=5e-4)
+    assert report["predicted_map"]["type_b"] == {
+        "included": ["tracker scale 0.2 ppm",
+                     "machine temperature 23 ± 0.2 °C with expansion 11.5 ± 1 ppm/K"],
+        "excluded": []}
+    warned = [w for w in report["warnings"] if w.startswith("predicted volumetric u")]
+    assert len(warned) == 1 and "with the stated Type B terms: tracker scale 0.2 ppm" in \
+        warned[0] and f"= {u:.2f} µm exceeds 1.88 µm" in warned[0]
+    code, stdout, _ = run(capsys, "plan", "check", str(tmp_path / "plan.toml"))
+    assert code == 0 and (f"u (noise only) {noise:.3f} µm; with the stated Type B terms "
+                          "(tracker scale 0.2 ppm, machine temperature 23 ± 0.2 °C with "
+                          f"expansion 11.5 ± 1 ppm/K) {u:.3f} µm (U = 2u {2 * u:.3f} µm)"
+                          in stdout), stdout
+    assert "excludes" not in stdout
+    code, stdout, stderr = run(capsys, "plan", "check",
+                               str(_type_b_plan(tmp_path, demo, temperature=25.0)), "--json")
+    report = json.loads(stdout)
+    u, _ = verdict_u(report)
+    assert code == 1 and 2 * u > 15.0 and "plan is not usable: predicted volumetric u" in stderr
+    assert "with the stated Type B terms" in report["problems"][0]
+    code, stdout, _ = run(capsys, "plan", "check",
+                          str(_type_b_plan(tmp_path, demo, temperature=None, scale_u_ppm=None)))
+    assert code == 0 and "u (noise only) 0.578 µm (U = 2u 1.157 µm)" in stdout
+    assert ("the predicted u excludes the machine temperature (the plan states no "
+            "[conditions] machine_temperature_c); the tracker scale (the plan states no "
+            "[tracker] scale_u_ppm)") in stdout

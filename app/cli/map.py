@@ -369,8 +369,13 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
             # verdict, the exports, compare and history have it (app/errormap/volumetric.py)
             "grid_max_measured_region": region_vol["max_um"] * 1e-3,
             "grid_rms_measured_region": region_vol["rms_um"] * 1e-3,
+            # their whole u: with the lack of fit of a rejected model fit (finding 11)
             "grid_u_max_measured_region": region_vol["u_max_um"] * 1e-3,
             "grid_u_rms_measured_region": region_vol["u_rms_um"] * 1e-3,
+            # of which the lack of fit (0: the fit passed; absent: not known)
+            **({"grid_u_lack_of_fit_max": region_vol["u_lof_max_um"] * 1e-3,
+                "grid_u_lack_of_fit_rms": region_vol["u_lof_rms_um"] * 1e-3}
+               if region_vol["lack_of_fit"] != "unknown" else {}),
             "grid_max_at_mm": region_vol["at_mm"],
             "grid_extrapolated_nodes": int(node_outside.sum()),
             "grid_tool_offset_mm": t_vol.tolist(),
@@ -423,7 +428,7 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
         alone = dataclasses.replace(m, cov=thermal_g @ budget.expansion.cov_k() @ thermal_g.T)
         thermal["verdict_max"] = {
             "u_thermal_mm": volumetric_with_u(alone, dict(machine.pitch), claims.measured_range,
-                                              t_vol)["u_max_um"] * 1e-3,
+                                              t_vol, lack_of_fit=False)["u_max_um"] * 1e-3,
             "u_mm": region_vol["u_max_um"] * 1e-3, "at_mm": region_vol["at_mm"]}
     summary.update(terms)
     summary["uncertainty_contents"] = uncertainty_contents(
@@ -458,24 +463,19 @@ def _identify_two_step(kin, result, commanded, offsets, degree: int, where: str,
     each point's reflector, is added to the points' covariance (docs/errormap.md)."""
     import numpy as np
 
-    from app.errormap.identify import identify
-    from app.errormap.information import point_information, with_point_variance
+    from app.errormap.identify import identify_adjusted
 
-    correction = result.correction
-    if not (np.all(np.isfinite(correction)) and np.all(np.isfinite(result.cov_points))):
+    if not (np.all(np.isfinite(result.correction)) and np.all(np.isfinite(result.cov_points))):
         raise InputError("the adjustment gave non-finite point deviations (check the "
                          "instrument sigmas and the readings)", path=where)
-    if shift is not None:
-        correction = correction - shift
-    cov, info = result.cov_points, point_information(result)
-    if centring is not None:
-        cov = cov + (centring**2)[:, None, None] * np.eye(3)
-        info = with_point_variance(info, centring**2)
     try:
-        m = identify(kin, commanded, offsets, correction, cov, degree, info)
+        m = identify_adjusted(kin, result, commanded, offsets, degree, shift, centring)
     except np.linalg.LinAlgError as exc:
         raise InputError(f"the error map cannot be identified: {exc}", path=where) from None
-    return m, correction, float(np.sqrt(np.einsum("nii->ni", cov)).max())
+    var = np.einsum("nii->ni", result.cov_points)
+    if centring is not None:
+        var = var + (centring**2)[:, None]
+    return m, m.measured_error, float(np.sqrt(var).max())
 
 
 def _identify_direct(kin, net, commanded, offsets, degree: int, options, where: str,

@@ -194,18 +194,12 @@ def _scale_temperature(recorded, conditions, thermometer_u: float | None):
 def with_thermal(m, solve_k, expansion: ScaleExpansion, options):
     """(map with the scales' expansion Type B covariance added, G = ∂θ/∂k (P, 3)), or (m,
     None) when a re-solved map differs in its parameters. ``solve_k(k, plain)``: the map with
-    the expansion shift of k (3,) and the options ``plain`` (--reject off)."""
-    from app.errormap.scale import sensitivity, with_type_b
+    the expansion shift of k (3,) and the options ``plain`` (--reject off)
+    (:func:`app.errormap.thermal.with_expansion_u`)."""
+    from app.errormap.thermal import with_expansion_u
 
     plain = dataclasses.replace(options, reject=False)
-    k = expansion.k()
-    base = solve_k(k, plain)
-    columns = [sensitivity(lambda x, a=a: solve_k(k + x * np.eye(3)[a], plain), base=base)
-               for a in range(3)]
-    if any(g is None for g in columns):
-        return m, None
-    G = np.column_stack(columns)
-    return with_type_b(m, G, expansion.cov_k()), G
+    return with_expansion_u(m, lambda k: solve_k(k, plain), expansion)
 
 
 SQRT3 = math.sqrt(3.0)

@@ -179,11 +179,18 @@ def _print_report(report) -> None:
         click.echo(f"  predicted map uncertainty (degree {d['predicted_map']['degree']}, largest "
                    f"1-sigma volumetric error at the points): {'; '.join(parts)}")
         used = next((m for m in d["predicted_map"]["methods"] if m["solvable"]), None)
+        type_b = d["predicted_map"]["type_b"]
         if used is not None:
             sq = ", ".join(f"{k} {v * 1e6:.3g}" for k, v in used["squareness_u_rad"].items())
+            u, noise = used["verdict_u_mm"] * 1e3, used["verdict_u_noise_mm"] * 1e3
+            total = (f"; with the stated Type B terms ({', '.join(type_b['included'])}) "
+                     f"{u:.3f} µm" if type_b["included"] else "")
             click.echo(f"  the verdict's u ({used['method']} map): volumetric (tool offset 0, "
-                       f"measured region, worst direction) {used['verdict_u_mm'] * 1e3:.3f} µm "
-                       f"(U = 2u {used['verdict_u_mm'] * 2e3:.3f} µm); squareness {sq} µrad")
+                       f"measured region, worst direction) u (noise only) {noise:.3f} µm"
+                       f"{total} (U = 2u {2 * u:.3f} µm); squareness {sq} µrad")
+        if type_b["excluded"]:
+            click.echo("  the predicted u excludes " + "; ".join(type_b["excluded"])
+                       + ": the map will carry them only when the files state them")
     for w in d["warnings"]:
         click.echo(f"warning: {w}")
     for problem in d["problems"]:

@@ -328,6 +328,31 @@ def identify(kin: Kinematics, commanded: np.ndarray, offset: np.ndarray, correct
                     measured_error=correction, cov_scale=float(scale))
 
 
+def identify_adjusted(kin: Kinematics, result, commanded: np.ndarray, offset: np.ndarray,
+                      degree: int = 4, shift: np.ndarray | None = None,
+                      centring: np.ndarray | None = None) -> ErrorMap:
+    """The two-step map of a network adjustment ``result`` (``volmap map``, and the map
+    ``volmap plan check`` predicts): its point corrections less ``shift`` (n, 3) mm (the
+    scales' expansion, app/errormap/thermal.py eq. 2), fitted with the points' full weight
+    (:func:`app.errormap.information.point_information`); ``centring`` (n,) mm, a 1σ position
+    error of each point's reflector, is added to the points' covariance and weight
+    (docs/errormap.md, "Reflector centring").
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When the map cannot be identified.
+    """
+    from .information import point_information, with_point_variance
+
+    correction = result.correction if shift is None else result.correction - shift
+    cov, info = result.cov_points, point_information(result)
+    if centring is not None:
+        cov = cov + (np.asarray(centring, float) ** 2)[:, None, None] * np.eye(3)
+        info = with_point_variance(info, np.asarray(centring, float) ** 2)
+    return identify(kin, commanded, offset, correction, cov, degree, info)
+
+
 def _fit_correlated(A: np.ndarray, d: np.ndarray, W: PointInformation, frame: list[bool]
                     ) -> tuple[np.ndarray, np.ndarray, float]:
     """Generalized least squares with the points' full weight W (singular on the datum).

@@ -38,6 +38,7 @@ Pure: arrays in, arrays out.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,4 +117,23 @@ def expansion_shift(commanded: np.ndarray, k: np.ndarray,
     return (commanded - np.asarray(reference, float)) * np.asarray(k, float)
 
 
-__all__ = ["REFERENCE_TEMPERATURE_C", "ScaleExpansion", "expansion_shift"]
+def with_expansion_u(m, solve_k: Callable[[np.ndarray], object], expansion: ScaleExpansion):
+    """(map ``m`` with the expansion correction's Type B covariance C_B = G cov(k) Gᵀ added,
+    G = ∂θ/∂k (P, 3)), or (m, None) when a re-solved map differs in its parameters.
+
+    ``solve_k(k)``: the map corrected by the expansion shift of k (3,) (eq. 2); G by re-solving
+    at k + 1 ppm per axis (:func:`app.errormap.scale.sensitivity`). ``volmap map`` and the
+    prediction of ``volmap plan check`` both use it."""
+    from app.errormap.scale import sensitivity, with_type_b
+
+    k = expansion.k()
+    base = solve_k(k)
+    columns = [sensitivity(lambda x, a=a: solve_k(k + x * np.eye(3)[a]), base=base)
+               for a in range(3)]
+    if any(g is None for g in columns):
+        return m, None
+    G = np.column_stack(columns)
+    return with_type_b(m, G, expansion.cov_k()), G
+
+
+__all__ = ["REFERENCE_TEMPERATURE_C", "ScaleExpansion", "expansion_shift", "with_expansion_u"]

@@ -141,11 +141,24 @@ def _gauss_legendre(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def volumetric_with_u(model, pitch: dict | None = None, region: dict | None = None,
-                      t=(0.0, 0.0, 0.0)) -> dict:
+                      t=(0.0, 0.0, 0.0), lack_of_fit: bool = True) -> dict:
     """Max and RMS of the modelled |error| at tool offset ``t`` (mm, default 0; before
     compensation, frame terms removed) over the measured region (``region``, axis -> (lo, hi)
     mm; None: the whole travel), and their 1σ, µm. The one function for this quantity: the
-    report's verdict, the demo, the export headers, compare and history all read it.
+    report's verdict, the demo, summary.json, the export console, compare and history all read
+    it, so they all state one u for one figure (review 2, finding 11).
+
+    ``u_max_um`` and ``u_rms_um`` are the whole u: the part propagated from the map's
+    covariance (``u_max_cov_um``, ``u_rms_cov_um``) and, when the model fit's χ² test rejected,
+    the model's lack of fit (``u_lof_max_um``, ``u_lof_rms_um``: max and RMS residual / √3,
+    :meth:`app.errormap.identify.ErrorMap.lack_of_fit_u`) in quadrature:
+
+        u² = g C gᵀ + u_lof²
+
+    ``lack_of_fit`` is ``"explained"`` (the fit passed: no term), ``"included"``, or
+    ``"unknown"`` (rejected, but the map does not record its residuals: u is the covariance
+    part only and no decision may be made on it — the verdict says undecided). With
+    ``lack_of_fit=False`` the covariance part alone (a share of u, e.g. one Type B term's).
 
     Where: every error component is a polynomial (or cubic spline) of degree ≤ d in its own
     axis and its lever arms are linear in the others, so along every axis line |error| is the
@@ -178,8 +191,25 @@ def volumetric_with_u(model, pitch: dict | None = None, region: dict | None = No
         key = (fingerprint(model), items(pitch), items(region), t3, REFINE_STARTS,
                REFINE_LEVELS)
     except (AttributeError, TypeError, ValueError):  # not a map's numbers: nothing kept
-        return _volumetric_with_u(model, pitch, region, t)
-    return _FIGURES.get(key, lambda: _volumetric_with_u(model, pitch, region, t))
+        found = _volumetric_with_u(model, pitch, region, t)
+    else:
+        found = _FIGURES.get(key, lambda: _volumetric_with_u(model, pitch, region, t))
+    return with_lack_of_fit(found, model) if lack_of_fit else dict(found)
+
+
+def with_lack_of_fit(found: dict, model) -> dict:
+    """``found`` (the covariance part of :func:`volumetric_with_u`, µm) with the model's lack
+    of fit added in quadrature to ``u_max_um`` and ``u_rms_um`` (the keys of
+    :func:`volumetric_with_u`'s docstring; a new dict)."""
+    lof = model.lack_of_fit_u() if hasattr(model, "lack_of_fit_u") else (0.0, 0.0)
+    out = {**found, "u_max_cov_um": found["u_max_um"], "u_rms_cov_um": found["u_rms_um"]}
+    if lof is None:
+        return {**out, "u_lof_max_um": None, "u_lof_rms_um": None, "lack_of_fit": "unknown"}
+    lof_max, lof_rms = (float(v) * 1e3 for v in lof)
+    return {**out, "u_max_um": float(np.hypot(found["u_max_um"], lof_max)),
+            "u_rms_um": float(np.hypot(found["u_rms_um"], lof_rms)),
+            "u_lof_max_um": lof_max, "u_lof_rms_um": lof_rms,
+            "lack_of_fit": "included" if lof_max or lof_rms else "explained"}
 
 
 _FIGURES = Memo()
@@ -236,4 +266,4 @@ def largest_u(model, pitch: dict | None = None, region: dict | None = None,
 
 
 __all__ = ["grid_nodes", "largest_u", "max_and_rms", "region_axes", "region_axes_of",
-           "volumetric_with_u"]
+           "volumetric_with_u", "with_lack_of_fit"]
