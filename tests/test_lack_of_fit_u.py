@@ -1,0 +1,187 @@
+"""One u for the volumetric figure of a map whose model fit is rejected (review 2, finding 11).
+
+Two sessions of a machine tool whose X axis carries a 300 mm wave (3 µm) beside its
+polynomial errors, built from journal records of simulated readings (new noise and dead paths
+each), mapped at degree 2: the wave is an error field the model cannot represent, so the map's
+χ² test rejects and the volumetric u holds the lack-of-fit term (max residual / √3,
+app/errormap/identify.py ``lack_of_fit_u``) besides the Birge-scaled covariance. The verdict
+(HTML report), the demo's verdict lines, summary.json, ``volmap compare``, ``volmap history``
+and the ``volmap export`` console must all state that one u of the one figure
+(app/errormap/volumetric.py ``volumetric_with_u``); before, summary.json, compare, history and
+export stated the covariance part only (0.60 against 1.72 µm in the finding).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.simulation import _build
+from drivers.sim.machine_model import ErrorModel
+from tests.helpers_machines import VMC
+
+TOLERANCES = "\n[tolerances]\nvolumetric_max_um = 60.0\nvolumetric_rms_um = 40.0\n"
+MACHINE_TOML = VMC + TOLERANCES
+REF = (0.0, 0.0, 0.0)
+TRUTH = ErrorModel(("Z",), ("Y", "X"), {"EXX": (25e-6, -2e-9), "EYY": (-20e-6,),
+                                        "EZZ": (15e-6,), "EBX": (-6e-9,)}, {"EC0Y": 30e-6}, REF)
+WAVE_MM, WAVELENGTH_MM = 2e-3, 300.0
+OFFSETS = [(0.0, 0.0, -100.0), (100.0, 0.0, -100.0), (0.0, 100.0, -100.0)]
+STATIONS = np.array([[-300.0, -250.0, -600.0], [1100.0, -200.0, -350.0],
+                     [1050.0, 800.0, -700.0], [-250.0, 750.0, -200.0]])
+SIGMA = {"sigma_offset": 1e-4, "sigma_ppm": 0.15}
+
+
+def _geometry() -> tuple[np.ndarray, np.ndarray]:
+    """9 × 3 × 2 commanded positions (9 along X, so the wave shows between them) at every
+    reflector offset: (commanded, offset), mm."""
+    axes = [np.linspace(50.0, 750.0, 9), np.linspace(50.0, 450.0, 3),
+            np.linspace(-450.0, -50.0, 2)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    p = np.concatenate([grid] * len(OFFSETS))
+    t = np.concatenate([np.tile(o, (len(grid), 1)) for o in OFFSETS])
+    return p, t
+
+
+def _plan(p: np.ndarray) -> str:
+    grid = ", ".join(f"[{x:g}, {y:g}, {z:g}]" for x, y, z in p[: len(p) // len(OFFSETS)])
+    offsets = "".join(f'\n[[offsets]]\nname = "T{j + 1}"\nt = [{o[0]}, {o[1]}, {o[2]}]\n'
+                      for j, o in enumerate(OFFSETS))
+    return (f'machine = "machine.toml"\n\n[grid]\npattern = "list"\npoints = [{grid}]\n'
+            f"{offsets}\n[measure]\nsigma_offset_mm = 0.0001\nsigma_ppm = 0.15\n")
+
+
+def _session(folder: Path, seed: int, started: float) -> Path:
+    """A session of the waved machine (journal records of simulated readings), solved and
+    mapped at degree 2."""
+    from app.session import build_session
+    from tests.test_run import volmap
+
+    rng = np.random.default_rng(seed)
+    p, t = _geometry()
+    g = len(p) // len(OFFSETS)
+    actual = np.concatenate([TRUTH.actual(p[j * g:(j + 1) * g], o)
+                             for j, o in enumerate(OFFSETS)])
+    actual[:, 0] += WAVE_MM * np.sin(2 * np.pi * p[:, 0] / WAVELENGTH_MM)
+    ids = [f"P{i:03d}@T{i // g + 1}" for i in range(len(p))]
+    sim = _build("lack-of-fit", {**SIGMA, "relative": True, "noise": 1.0}, ids,
+                 np.zeros(len(p), int), p, p + t, actual, STATIONS,
+                 rng.uniform(150.0, 450.0, len(STATIONS)), rng)
+    records = [{"type": "start", "distance": "relative", "machine": "VMC 850", "time": started}]
+    for j, (i, s) in enumerate(zip(sim.obs_point, sim.obs_segment, strict=True)):
+        station = sim.station_ids[sim.segment_station[s]]
+        records.append({"type": "reading", "key": f"{station}:{ids[i]}", "station": station,
+                        "segment": sim.segment_ids[s], "point": ids[i],
+                        **dict(zip("xyz", p[i].tolist(), strict=True)),
+                        **dict(zip(("tx", "ty", "tz"), t[i].tolist(), strict=True)),
+                        "distance": float(sim.distance[j])})
+    session = folder / f"s{seed}.h5"
+    build_session(records, session, MACHINE_TOML, _plan(p))
+    assert volmap("solve", session) == 0
+    assert volmap("map", session, "--degree", "2", "--out", folder / f"s{seed}.map") == 0
+    return session
+
+
+@pytest.fixture(scope="module")
+def rejected(tmp_path_factory) -> dict:
+    folder = tmp_path_factory.mktemp("lack_of_fit")
+    (folder / "machine.toml").write_text(MACHINE_TOML, encoding="utf-8")
+    a = _session(folder, 1, 1796112000.0)  # 2026-12-01T08:00:00Z (epoch s)
+    b = _session(folder, 2, 1796716800.0)  # a week later
+    return {"folder": folder, "a": a, "b": b}
+
+
+def _figure(session: Path) -> dict:
+    """The one function's figure of the session's stored map (model.json's own numbers)."""
+    from app.errormap.volumetric import volumetric_with_u
+    from reports.data import load_map, measured_region
+
+    s = load_map(session)
+    return volumetric_with_u(s.model, (s.data.get("kinematics") or {}).get("pitch"),
+                             measured_region(s.model, s.data))
+
+
+def test_every_output_states_the_one_u_of_a_rejected_fit(rejected, capsys) -> None:
+    """The verdict (report), the demo's verdict lines, summary.json, compare, history and the
+    export console give the volumetric max of the measured region with u = sqrt(u_cov² +
+    (max residual / √3)²), recomputed here from summary.json's own fit record; u_cov alone is
+    15 % smaller or more (2.07 against 2.50 µm), so an output that drops the term fails
+    (planted: compare and history with the covariance part only, as before the fix — each
+    fails)."""
+    from app.cli import main
+    from app.cli.demo import _verdict
+    from tests.test_run import volmap
+    from tests.test_traceability import visible
+
+    folder, a, b = rejected["folder"], rejected["a"], rejected["b"]
+    fig_a, fig_b = _figure(a), _figure(b)
+    summary = json.loads((folder / "s2.map" / "summary.json").read_text())
+    fit, vol = summary["fit"], summary["volumetric_mm"]
+    assert not fit["residuals_explained"] and fit["covariance_scale"] > 1.0, fit
+    lof = fit["residual_max_mm"] / np.sqrt(3.0) * 1e3
+    assert fig_b["lack_of_fit"] == "included" and fig_b["u_lof_max_um"] == pytest.approx(lof)
+    u = float(np.hypot(fig_b["u_max_cov_um"], lof))
+    print(f"\nB: max {fig_b['max_um']:.2f} µm, u {u:.3f} µm of which covariance "
+          f"{fig_b['u_max_cov_um']:.3f}, lack of fit {lof:.3f}")
+    assert fig_b["u_max_um"] == pytest.approx(u, rel=1e-12)
+    assert u > 1.15 * fig_b["u_max_cov_um"]  # the term shows at the printed 2 decimals
+    # summary.json
+    assert vol["grid_u_max_measured_region"] * 1e3 == pytest.approx(u, rel=1e-9)
+    assert vol["grid_u_lack_of_fit_max"] * 1e3 == pytest.approx(lof, rel=1e-9)
+    # the report's verdict and the demo's verdict lines
+    assert volmap("report", b, "-o", folder / "b.html") == 0
+    text = visible((folder / "b.html").read_text(encoding="utf-8"))
+    row = f"{fig_b['max_um']:.2f} {u:.2f} {2 * u:.2f} 60.00 µm volumetric_max_um"
+    assert row in text, text[text.index("volumetric max"):][:400]
+    demo = {c["name"]: c for c in _verdict(b)["checks"]}
+    assert demo["volumetric max"]["U"] == pytest.approx(2 * u, rel=1e-9)
+    # compare (A earlier, B later) and history
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["compare", str(a), str(b), "--json"])
+    result = json.loads(capsys.readouterr().out)
+    cv = result["volumetric"]
+    assert cv["u_grid_max_b"] == pytest.approx(u, rel=1e-9)
+    assert cv["u_grid_max_a"] == pytest.approx(fig_a["u_max_um"], rel=1e-9)
+    assert fig_a["u_max_um"] > 1.15 * fig_a["u_max_cov_um"]
+    assert cv["u_comb_of_max"] == pytest.approx(np.hypot(fig_a["u_max_um"], u), rel=1e-9)
+    assert cv["lack_of_fit_b"] == "included"
+    with pytest.raises(SystemExit):
+        main(["compare", str(a), str(b)])
+    assert "B's model fit was rejected: its volumetric u includes the model's lack of fit" in \
+        capsys.readouterr().out
+    assert volmap("history", a, b, "-o", folder / "h.html", "--json") == 0
+    rows = json.loads(capsys.readouterr().out)["maps"]
+    assert [r["volumetric_u_max_um"] for r in rows] == pytest.approx(
+        [fig_a["u_max_um"], u], rel=1e-9)
+    # the export console: the volumetric max there with its U, and the largest U holds the term
+    assert volmap("export", b, "--format", "grid", "-o", folder / "grid",
+                  "--allow-undetermined") == 0  # the tool axis Z: one offset height
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "the map itself" in ln)
+    assert f"its volumetric max there {fig_b['max_um']:.2f} ± {2 * u:.2f} um (U)" in line, line
+    assert "with the model's lack of fit: its fit was rejected" in line
+    largest = float(line.split("U = 2u up to ")[1].split(" um")[0])
+    assert largest >= 2 * lof
+
+
+def test_the_thermal_share_and_the_passed_fit_leave_u_alone(rejected) -> None:
+    """``lack_of_fit=False`` gives the covariance part (a Type B share is stated without the
+    term), and a map whose fit passes has no term: u is the covariance's."""
+    from app.errormap.volumetric import volumetric_with_u
+    from reports.data import load_map, measured_region
+
+    s = load_map(rejected["b"])
+    pitch, region = s.data["kinematics"]["pitch"], measured_region(s.model, s.data)
+    alone = volumetric_with_u(s.model, pitch, region, lack_of_fit=False)
+    whole = volumetric_with_u(s.model, pitch, region)
+    assert alone["u_max_um"] == pytest.approx(whole["u_max_cov_um"])
+    assert alone["u_max_um"] < whole["u_max_um"] and "lack_of_fit" not in alone
+    import dataclasses
+
+    passed = dataclasses.replace(s.model, chi2=float(s.model.dof))  # p ≈ 0.5
+    explained = volumetric_with_u(passed, pitch, region)
+    assert explained["lack_of_fit"] == "explained" and explained["u_lof_max_um"] == 0.0
+    assert explained["u_max_um"] == explained["u_max_cov_um"]
