@@ -3,10 +3,14 @@
 volmap's u is propagated from the instrument noise the user states (σ = a + b·R, offset + ppm
 of the range) through the adjustment and the model fit: a Type B evaluation (GUM 4.3) of the
 random part, from the stated σ, not from the scatter of these data; the data enter through the
-χ² tests only (and through the Birge factor when the model fit is rejected). Systematic
-effects shared by every reading of the session are not in it; a calibration certificate must
-say so (ISO/IEC 17025 7.8.4, GUM 8). One definition, used by ``volmap map``
-(``summary.json``) and the HTML report.
+χ² tests — and, when a test rejects, through the scale factor it applies: σ0² of the network
+adjustment or the model fit's Birge ratio squared, both from these data's scatter (Type A,
+GUM 4.2). A rejected model fit also adds its lack of fit, a systematic term, to the volumetric
+figures. The wording says which of these were applied (review 2, findings 12 and 30), never
+"from the stated σ only" when the data scaled u. Systematic effects shared by every reading of
+the session are not in it unless the plan states them (the Type B rows); a calibration
+certificate must say so (ISO/IEC 17025 7.8.4, GUM 8). One definition, used by ``volmap map``
+(``summary.json`` and its CSV comments), ``volmap predict`` and the HTML report.
 """
 
 from __future__ import annotations
@@ -112,6 +116,11 @@ def uncertainty_contents(sigma_offset_mm: float | None, sigma_ppm: float | None,
     network = network_scaling(adjustment)
     if network:
         noise += f"; in u scaled by σ0 = {network['sigma0']:.3f} (next row)"
+    scale = fit.get("covariance_scale") if fit else None
+    birge = (math.sqrt(scale) if isinstance(scale, int | float) and math.isfinite(scale)
+             and scale > 1.0 else None)
+    if birge:
+        noise += f"; in u scaled by the model fit's Birge ratio {birge:.3f} (row Birge scaling)"
     included = [{"name": "instrument noise", "what": noise}]
     if network:
         included.append({"name": "network σ0 scaling", "what": network_statement(adjustment)
@@ -120,9 +129,6 @@ def uncertainty_contents(sigma_offset_mm: float | None, sigma_ppm: float | None,
                      "paths) propagated to the points"})
     from app.errormap.identify import FIT_TEST_ALPHA
 
-    scale = fit.get("covariance_scale") if fit else None
-    birge = (math.sqrt(scale) if isinstance(scale, int | float) and math.isfinite(scale)
-             and scale > 1.0 else None)
     lack_of_fit = False
     if fit:
         what = (f"the error model's least-squares fit, χ² {_chi2(fit.get('chi2'))} / "
@@ -140,8 +146,10 @@ def uncertainty_contents(sigma_offset_mm: float | None, sigma_ppm: float | None,
             r_max, r_rms = fit.get("residual_max_mm"), fit.get("residual_rms_mm")
             known = lack_of_fit = all(isinstance(v, int | float) for v in (r_max, r_rms))
             included.append({"name": "model lack of fit", "what": (
-                "Type B (GUM 4.3.7) in the volumetric checks only: the error field the model "
-                "cannot represent, rectangular within ± the residuals at the measured points "
+                "Type B (GUM 4.3.7) in the volumetric max and RMS (the verdict's checks, "
+                "summary.json's grid_u_*, compare, history, export) only, not in the "
+                "per-position u of the CSV files: the error field the model cannot represent, "
+                "rectangular within ± the residuals at the measured points "
                 f"(max {r_max * 1e3:.2f} µm, RMS {r_rms * 1e3:.2f} µm, / √3)" if known else
                 "not known (the model.json does not record the residuals): the volumetric "
                 "checks are undecided")})
@@ -170,12 +178,42 @@ def uncertainty_contents(sigma_offset_mm: float | None, sigma_ppm: float | None,
                  "residuals, Type A)" if birge else "")
               + " and checked against the data by the χ² tests")
     if lack_of_fit:
-        type_b.append("the model's lack of fit (systematic, in the volumetric checks)")
+        type_b.append("the model's lack of fit (systematic, in the volumetric max and RMS)")
     kind = (f"{random}; also as Type B (GUM 4.3) " + _and(type_b) if type_b else
             f"{random}: the random part only")
     return {"type": kind,
             "coverage": "u is a standard uncertainty (1σ, k = 1)",
             "included": included, "not_included": excluded, "compared": compared}
+
+
+def csv_note(fit: dict | None, adjustment: dict | None = None) -> str:
+    """What the data did to the per-position u of a CSV file (components.csv, volumetric.csv,
+    ``volmap predict``), in ASCII ("" when nothing: u is then the stated σ's propagation and
+    the stated Type B terms, :data:`app.cli.map.U_CONTENTS`).
+
+    Parameters
+    ----------
+    fit : dict or None
+        The model fit as summary.json has it (``covariance_scale``, ``residuals_explained``,
+        ``residual_max_mm``).
+    adjustment : dict or None
+        The network adjustment (:func:`network_scaling`).
+    """
+    said = []
+    network = network_scaling(adjustment)
+    if network:
+        said.append(f"scaled by the network's sigma0 = {network['sigma0']:.3f} (its global chi2 "
+                    "test rejected the stated sigma: from these data's scatter, Type A)")
+    scale = (fit or {}).get("covariance_scale")
+    if isinstance(scale, int | float) and math.isfinite(scale) and scale > 1.0:
+        said.append(f"scaled by the model fit's Birge ratio {math.sqrt(scale):.3f} (its chi2 "
+                    "test rejected: from these data's residuals, Type A)")
+    if (fit or {}).get("residuals_explained") is False:
+        r = (fit or {}).get("residual_max_mm")
+        size = f" (max residual {r * 1e3:.2f} um / sqrt 3)" if isinstance(r, int | float) else ""
+        said.append(f"the model's lack of fit{size} is not in these u: it is in the volumetric "
+                    "max and RMS of summary.json")
+    return ("u here: " + "; ".join(said)) if said else ""
 
 
 def _and(names: list[str]) -> str:
@@ -314,5 +352,5 @@ def _chi2(value) -> str:
     return f"{v:.1f}" if math.isfinite(v) else "—"
 
 
-__all__ = ["NOT_INCLUDED", "STILL_NOT_INCLUDED", "network_scaling", "network_statement",
-           "uncertainty_contents"]
+__all__ = ["NOT_INCLUDED", "STILL_NOT_INCLUDED", "csv_note", "network_scaling",
+           "network_statement", "uncertainty_contents"]

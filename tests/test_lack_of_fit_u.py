@@ -185,3 +185,39 @@ def test_the_thermal_share_and_the_passed_fit_leave_u_alone(rejected) -> None:
     explained = volumetric_with_u(passed, pitch, region)
     assert explained["lack_of_fit"] == "explained" and explained["u_lof_max_um"] == 0.0
     assert explained["u_max_um"] == explained["u_max_cov_um"]
+
+
+def test_what_u_contains_says_the_data_scaled_it_and_the_lack_of_fit(rejected) -> None:
+    """Review 2, finding 12: for the rejected fit, the scope of u never says "from the stated σ:
+    the random part only": the type names the Birge scaling (Type A, from these data) and the
+    lack of fit (systematic), the instrument-noise row says u was scaled, the lack-of-fit row
+    says where the term is; the CSV files' comments say their per-position u was scaled and do
+    not hold the term. A fit and a network that pass give no such note."""
+    from app.uncertainty_scope import csv_note
+
+    folder = rejected["folder"]
+    summary = json.loads((folder / "s2.map" / "summary.json").read_text())
+    birge = f"{np.sqrt(summary['fit']['covariance_scale']):.3f}"
+    scope = summary["uncertainty_contents"]
+    rows = {r["name"]: r["what"] for r in scope["included"]}
+    assert "the random part only" not in scope["type"]
+    assert f"scaled by the model fit's Birge ratio {birge} (from these data's residuals, " \
+        "Type A)" in scope["type"] and "the model's lack of fit (systematic, in the " \
+        "volumetric max and RMS)" in scope["type"], scope["type"]
+    assert f"in u scaled by the model fit's Birge ratio {birge}" in rows["instrument noise"]
+    assert "in the volumetric max and RMS (the verdict's checks, summary.json's grid_u_*, " \
+        "compare, history, export) only" in rows["model lack of fit"]
+    r_max = summary["fit"]["residual_max_mm"] * 1e3
+    for name in ("components.csv", "volumetric.csv"):
+        with open(folder / "s2.map" / name, encoding="utf-8") as f:
+            notes = [line for line in f if line.startswith("#")]
+        said = [n for n in notes if "u here:" in n]
+        assert len(said) == 1, notes
+        assert f"scaled by the model fit's Birge ratio {birge}" in said[0]
+        assert f"the model's lack of fit (max residual {r_max:.2f} um / sqrt 3) is not in " \
+            "these u" in said[0]
+    assert csv_note({"covariance_scale": 1.0, "residuals_explained": True},
+                    {"sigma0": 0.97, "covariance_scale": 1.0, "dof": 192}) == ""
+    assert csv_note({"covariance_scale": 1.0, "residuals_explained": True},
+                    {"sigma0": 2.5, "covariance_scale": 6.25, "dof": 192}).startswith(
+        "u here: scaled by the network's sigma0 = 2.500")

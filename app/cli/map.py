@@ -124,6 +124,22 @@ U_CONTENTS = ("u contains what the map's summary.json uncertainty_contents lists
               "(zero there)")
 """What every CSV's u contains (review 2, finding 36: the files stated its coverage only)."""
 
+
+def with_u_note(comments: tuple[str, ...], m, adjustment: dict | None = None
+                ) -> tuple[str, ...]:
+    """``comments`` with, after :data:`U_CONTENTS`, what the data did to the u of map ``m``
+    (scaled by σ0 or the Birge ratio, the lack of fit not in it:
+    :func:`app.uncertainty_scope.csv_note`; review 2, finding 12)."""
+    from app.uncertainty_scope import csv_note
+
+    note = csv_note({"covariance_scale": m.cov_scale,
+                     "residuals_explained": m.residuals_explained,
+                     "residual_max_mm": m.residual_max_mm}, adjustment)
+    if not note:
+        return comments
+    at = comments.index(U_CONTENTS) + 1
+    return (*comments[:at], note, *comments[at:])
+
 COMPONENT_COMMENTS = (
     "units: position mm; value and u in the row's unit: mm for EXX, EYX, EZX, ... "
     "(positioning, straightness), rad for EAX, EBX, ECX, ... (rotations) and the squareness "
@@ -271,6 +287,8 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
 
     out_dir = out_dir or Path(input).parent / f"{Path(input).stem}.map"
     out_dir.mkdir(parents=True, exist_ok=True)
+    adjusted = {"sigma0": result.test.sigma0, "covariance_scale": result.covariance_scale,
+                "dof": result.test.dof}
     rows = _component_rows(m, claims, travel, machine.pitch)
     with open(out_dir / "components.csv", "w", encoding="utf-8", newline="") as f:
         write_csv(f, [("axis", rows["axis"], "%s"), ("position", np.array(rows["position"]),
@@ -281,7 +299,7 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
                       ("extrapolated", np.array(rows["extrapolated"]), "%d"),
                       ("unit", rows["unit"], "%s"),
                       ("identifiable", np.array(rows["identifiable"]), "%d")],
-                  COMPONENT_COMMENTS)
+                  with_u_note(COMPONENT_COMMENTS, m, adjusted))
     nodes = grid(kin, machine.pitch)
     vol, vol_u = m.error(nodes, t_vol), m.error_u(nodes, t_vol)
     node_outside = ~inside(claims.measured_range, nodes)
@@ -292,13 +310,14 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
                       ("extrapolated", node_outside.astype(int), "%d"),
                       *[(c, vol_u[:, i], PREDICT_FORMAT) for i, c in enumerate(("ux", "uy",
                                                                                  "uz"))]],
-                  (f"tool offset: {t_vol[0]:g}, {t_vol[1]:g}, {t_vol[2]:g} mm",
-                   "units: x, y, z, dx, dy, dz, magnitude, ux, uy, uz in mm",
-                   "error: dx, dy, dz = actual - nominal, mm (the correction is its negative); "
-                   "magnitude = |(dx, dy, dz)|",
-                   "u: standard uncertainty (1 sigma, k = 1) of dx, dy, dz from the map's "
-                   "covariance", U_CONTENTS,
-                   "extrapolated: 1 = outside the measured range of an axis"))
+                  with_u_note((f"tool offset: {t_vol[0]:g}, {t_vol[1]:g}, {t_vol[2]:g} mm",
+                               "units: x, y, z, dx, dy, dz, magnitude, ux, uy, uz in mm",
+                               "error: dx, dy, dz = actual - nominal, mm (the correction is "
+                               "its negative); magnitude = |(dx, dy, dz)|",
+                               "u: standard uncertainty (1 sigma, k = 1) of dx, dy, dz from "
+                               "the map's covariance", U_CONTENTS,
+                               "extrapolated: 1 = outside the measured range of an axis"),
+                              m, adjusted))
     model = to_json(m, machine.name, dict(machine.pitch), claims)
     from app.machine_state import MachineState, compensation_of, recorded_temperature, thermal_of
 
@@ -388,8 +407,7 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
                    "model_u_max_mm": claims.model_u_max_mm,
                    "rigid_max_mm": claims.rigid_max_mm},
         "warnings": warnings,
-        "adjustment": {"sigma0": result.test.sigma0, "chi2_passed": result.test.passed,
-                       "covariance_scale": result.covariance_scale, "dof": result.test.dof,
+        "adjustment": {**adjusted, "chi2_passed": result.test.passed,
                        **({"reject": _rejection(result)} if reject and direct_options is None
                           else {})},
         "iso230_2": iso230_2(commanded[seen], frame_free,
@@ -846,9 +864,10 @@ def predict_command(model_path: Path, at: Path, out: Path | None, extrapolate: b
             *[(c, dp[:, i], PREDICT_FORMAT) for i, c in enumerate(("dx", "dy", "dz"))],
             *[(c, u[:, i], PREDICT_FORMAT) for i, c in enumerate(("ux", "uy", "uz"))],
             ("extrapolated", beyond.astype(int), "%d")]
+    comments = with_u_note(PREDICT_COMMENTS, m)
     if out is None:
         buf = io.StringIO()
-        write_csv(buf, cols, PREDICT_COMMENTS)
+        write_csv(buf, cols, comments)
         click.echo(buf.getvalue(), nl=False)
     else:
         import os
@@ -856,7 +875,7 @@ def predict_command(model_path: Path, at: Path, out: Path | None, extrapolate: b
         from app.output import stage_file
 
         try:  # a temporary file renamed into place: a failed write leaves no partial --out
-            os.replace(stage_file(out.parent, lambda f: write_csv(f, cols, PREDICT_COMMENTS)), out)
+            os.replace(stage_file(out.parent, lambda f: write_csv(f, cols, comments)), out)
         except OSError as exc:
             raise InputError(f"cannot write the file ({exc.strerror or exc})",
                              path=str(out)) from None
