@@ -210,6 +210,8 @@ class TypeB:
                                                   ", the machine file no [thermal]") + ")")
         if self.scale_u_ppm is None:
             out.append("the tracker scale (the plan states no [tracker] scale_u_ppm)")
+        if self.centring_mm is None:
+            out.append("the reflector centring (no [[offsets]] centring_u_um)")
         return out
 
     def as_dict(self, machine) -> dict[str, Any]:
@@ -221,6 +223,11 @@ def _per_axis(value, u) -> str:
     if len(set(value)) == 1 and len(set(u)) == 1:
         return f"{value[0]:g} ± {u[0]:g}"
     return ", ".join(f"{a} {v:g} ± {w:g}" for a, v, w in zip("XYZ", value, u, strict=True))
+
+
+def _offsets(plan: Plan) -> np.ndarray:
+    """The plan's reflector offsets t, (k, 3) mm."""
+    return np.array([o.t for o in plan.offsets], dtype=float).reshape(-1, 3)
 
 
 def stated_type_b(plan: Plan, offsets: np.ndarray) -> TypeB:
@@ -283,7 +290,7 @@ class PlanCheck:
             "predicted": None if self.prediction is None else self.prediction.to_dict(),
             "predicted_map": {"degree": MAP_DEGREE,
                               "methods": [m.to_dict() for m in self.map_prediction],
-                              "type_b": stated_type_b(p, np.zeros((0, 3))).as_dict(p.machine)}
+                              "type_b": stated_type_b(p, _offsets(p)).as_dict(p.machine)}
             if self.map_prediction else None,
             "warnings": list(self.warnings), "problems": list(self.problems),
         }
@@ -655,8 +662,7 @@ def check_plan(plan: Plan) -> PlanCheck:
                 f"degree {MAP_DEGREE})")
     used = next((m for m in check.map_prediction if m.solvable), None)
     if used is not None:
-        warnings, problems = decidable(plan, used,
-                                       stated_type_b(plan, np.zeros((0, 3))).included())
+        warnings, problems = decidable(plan, used, stated_type_b(plan, _offsets(plan)).included())
         check.warnings += warnings
         check.problems += problems
     return check

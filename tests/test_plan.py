@@ -652,8 +652,11 @@ def test_the_predicted_type_b_u_is_what_the_map_of_the_run_carries(demo_run, tmp
 
     demo = demo_run(1).out
     plan = load_plan(_type_b_plan(tmp_path, demo, **terms))
-    two = check_plan(plan).map_prediction[0]
+    check = check_plan(plan)
+    two = check.map_prediction[0]
     assert two.method == "two-step" and two.solvable
+    stated = check.to_dict()["predicted_map"]["type_b"]["included"]
+    assert ("reflector centring up to 2 µm" in stated) == ("centring_um" in terms), stated
     session = tmp_path / "session.h5"  # the run's readings with these files as the run's own
     build_session(read_journal(Journal.journal_path(demo / "session.h5")), session,
                   (tmp_path / "machine.toml").read_text(), (tmp_path / "plan.toml").read_text())
@@ -694,7 +697,7 @@ def test_plan_check_says_noise_only_with_type_b_and_what_it_excludes(demo_run, t
     assert report["predicted_map"]["type_b"] == {
         "included": ["tracker scale 0.2 ppm",
                      "machine temperature 23 ± 0.2 °C with expansion 11.5 ± 1 ppm/K"],
-        "excluded": []}
+        "excluded": ["the reflector centring (no [[offsets]] centring_u_um)"]}
     warned = [w for w in report["warnings"] if w.startswith("predicted volumetric u")]
     assert len(warned) == 1 and "with the stated Type B terms: tracker scale 0.2 ppm" in \
         warned[0] and f"= {u:.2f} µm exceeds 1.88 µm" in warned[0]
@@ -703,7 +706,8 @@ def test_plan_check_says_noise_only_with_type_b_and_what_it_excludes(demo_run, t
                           "(tracker scale 0.2 ppm, machine temperature 23 ± 0.2 °C with "
                           f"expansion 11.5 ± 1 ppm/K) {u:.3f} µm (U = 2u {2 * u:.3f} µm)"
                           in stdout), stdout
-    assert "excludes" not in stdout
+    assert "the predicted u excludes the reflector centring (no [[offsets]] centring_u_um)" \
+        in stdout and "excludes the machine temperature" not in stdout
     code, stdout, stderr = run(capsys, "plan", "check",
                                str(_type_b_plan(tmp_path, demo, temperature=25.0)), "--json")
     report = json.loads(stdout)
@@ -715,4 +719,4 @@ def test_plan_check_says_noise_only_with_type_b_and_what_it_excludes(demo_run, t
     assert code == 0 and "u (noise only) 0.578 µm (U = 2u 1.157 µm)" in stdout
     assert ("the predicted u excludes the machine temperature (the plan states no "
             "[conditions] machine_temperature_c); the tracker scale (the plan states no "
-            "[tracker] scale_u_ppm)") in stdout
+            "[tracker] scale_u_ppm); the reflector centring") in stdout
