@@ -131,6 +131,7 @@ def test_every_output_states_the_one_u_of_a_rejected_fit(rejected, capsys) -> No
     # summary.json
     assert vol["grid_u_max_measured_region"] * 1e3 == pytest.approx(u, rel=1e-9)
     assert vol["grid_u_lack_of_fit_max"] * 1e3 == pytest.approx(lof, rel=1e-9)
+    assert summary["datum"]["datum_free_u_max_mm"] * 1e3 > lof  # the term is in it too
     # the report's verdict and the demo's verdict lines
     assert volmap("report", b, "-o", folder / "b.html") == 0
     text = visible((folder / "b.html").read_text(encoding="utf-8"))

@@ -59,7 +59,13 @@ from app.adjustment.model import rigid_motion_basis
 
 from .memo import Memo, fingerprint, items
 from .model import AXES, FRAME, SQUARENESS, design
-from .volumetric import _gauss_legendre, _machine_design, max_and_rms, region_axes
+from .volumetric import (
+    _gauss_legendre,
+    _machine_design,
+    max_and_rms,
+    region_axes,
+    with_lack_of_fit,
+)
 
 ROTATION_SCALE_MM = 1000.0
 """Lever (mm) of the rotation columns of the rigid basis: rad per 1000 mm, so that the six
@@ -320,7 +326,9 @@ def datum_summary(model, pitch: dict | None, region: dict | None, t=(0.0, 0.0, 0
     box = region or model.kinematics.travel
     inside = all(box[a][0] - 1e-6 <= r <= box[a][1] + 1e-6 for a, r in zip(AXES, ref,
                                                                            strict=True))
-    free = datum_free_with_u(model, pitch, region, t)
+    # a rejected fit's lack of fit bounds the datum-free figures too (its residuals are free
+    # of the frame's rigid motion): one u with the reference-based figures (finding 11)
+    free = with_lack_of_fit(datum_free_with_u(model, pitch, region, t), model)
     try:
         spread = reference_spread(model, pitch, region, t)
         moved = {"min": spread["min_um"] * 1e-3, "max": spread["max_um"] * 1e-3,
