@@ -36,6 +36,7 @@ from app.adjustment import DATUM_DEFECT, Network, NetworkError, SolveOptions, ad
 from app.adjustment.checks import FLAT_LAYOUT_RATIO, check_counts
 from procedures.calibration import Layout, layout
 from procedures.plan import Plan
+from procedures.predict_type_b import map_with_type_b, stated_type_b
 
 COPLANAR_RATIO = FLAT_LAYOUT_RATIO
 """Warn when the stations' smallest centred singular value is below this times the largest (the
@@ -142,7 +143,8 @@ class MapPrediction:
         Where that largest u is, mm (commanded, tool offset 0).
     verdict_u_noise_mm : float or None
         The same from the instrument noise alone (the stated σ), mm; ``verdict_u_mm`` and the
-        other u hold the stated Type B terms too (:class:`TypeB`).
+        other u hold the stated Type B terms too
+        (:class:`procedures.predict_type_b.TypeB`).
     """
 
     method: str
@@ -161,92 +163,6 @@ class MapPrediction:
                 "verdict_u_mm": self.verdict_u_mm, "verdict_u_at_mm": self.verdict_u_at_mm,
                 "verdict_u_noise_mm": self.verdict_u_noise_mm,
                 "squareness_u_rad": self.squareness_u_rad, "fixed": self.fixed}
-
-
-@dataclass(frozen=True)
-class TypeB:
-    """The Type B inputs of the map that the plan and its machine file state, as ``volmap map``
-    takes them (app/cli/map_budget.py ``Budget``; docs/errormap.md).
-
-    Attributes
-    ----------
-    scale_u_ppm : float or None
-        ``[tracker] scale_u_ppm`` (None: not stated).
-    expansion : ScaleExpansion or None
-        ``[conditions]`` with the machine file's ``[thermal]`` (None: no temperature stated).
-    centring_mm : ndarray of shape (n,) or None
-        Every layout point's reflector centring 1σ, mm (None: none stated).
-    """
-
-    scale_u_ppm: float | None = None
-    expansion: Any = None
-    centring_mm: np.ndarray | None = None
-
-    @property
-    def any(self) -> bool:
-        return bool(self.scale_u_ppm) or self.expansion is not None or \
-            self.centring_mm is not None
-
-    def included(self) -> list[str]:
-        """The stated terms in words."""
-        out = []
-        if self.scale_u_ppm:
-            out.append(f"tracker scale {self.scale_u_ppm:g} ppm")
-        e = self.expansion
-        if e is not None:
-            t = _per_axis(e.temperature_c, e.temperature_u_c)
-            a = _per_axis(e.alpha_ppm_per_k, e.alpha_u_ppm_per_k)
-            out.append(f"machine temperature {t} °C with expansion {a} ppm/K")
-        if self.centring_mm is not None:
-            out.append(f"reflector centring up to {self.centring_mm.max() * 1e3:g} µm")
-        return out
-
-    def excluded(self, machine) -> list[str]:
-        """What the prediction (and the map) leaves out because the files do not state it."""
-        out = []
-        if self.expansion is None:
-            out.append("the machine temperature (the plan states no [conditions] "
-                       "machine_temperature_c" + ("" if machine.expansion is not None else
-                                                  ", the machine file no [thermal]") + ")")
-        if self.scale_u_ppm is None:
-            out.append("the tracker scale (the plan states no [tracker] scale_u_ppm)")
-        if self.centring_mm is None:
-            out.append("the reflector centring (no [[offsets]] centring_u_um)")
-        return out
-
-    def as_dict(self, machine) -> dict[str, Any]:
-        return {"included": self.included(), "excluded": self.excluded(machine)}
-
-
-def _per_axis(value, u) -> str:
-    """``23 ± 0.2`` or ``X 23 ± 0.2, Y …`` (one number when the axes agree)."""
-    if len(set(value)) == 1 and len(set(u)) == 1:
-        return f"{value[0]:g} ± {u[0]:g}"
-    return ", ".join(f"{a} {v:g} ± {w:g}" for a, v, w in zip("XYZ", value, u, strict=True))
-
-
-def _offsets(plan: Plan) -> np.ndarray:
-    """The plan's reflector offsets t, (k, 3) mm."""
-    return np.array([o.t for o in plan.offsets], dtype=float).reshape(-1, 3)
-
-
-def stated_type_b(plan: Plan, offsets: np.ndarray) -> TypeB:
-    """The plan's Type B inputs (:class:`TypeB`) for the points with reflector offsets
-    ``offsets`` (n, 3) mm."""
-    from app.errormap.thermal import ScaleExpansion
-
-    expansion = None
-    t, a = plan.conditions, plan.machine.expansion
-    if t is not None and a is not None:
-        expansion = ScaleExpansion(t.value, t.u, t.inputs, a.value, a.u, a.inputs)
-    stated = {tuple(np.round(o.t, 3)): o.centring_u_um for o in plan.offsets
-              if o.centring_u_um}
-    centring = None
-    if stated:
-        u = np.array([stated.get(tuple(np.round(o, 3)), 0.0)
-                      for o in np.asarray(offsets, float)]) * 1e-3
-        centring = u if np.any(u > 0) else None
-    return TypeB(plan.tracker.scale_u_ppm, expansion, centring)
 
 
 @dataclass
@@ -290,7 +206,7 @@ class PlanCheck:
             "predicted": None if self.prediction is None else self.prediction.to_dict(),
             "predicted_map": {"degree": MAP_DEGREE,
                               "methods": [m.to_dict() for m in self.map_prediction],
-                              "type_b": stated_type_b(p, _offsets(p)).as_dict(p.machine)}
+                              "type_b": stated_type_b(p).as_dict(p.machine)}
             if self.map_prediction else None,
             "warnings": list(self.warnings), "problems": list(self.problems),
         }
@@ -487,52 +403,12 @@ def predict_map(plan: Plan, degree: int = MAP_DEGREE,
     out = []
     for method in ("two-step", "direct"):
         try:
-            noise, m = _map_with_type_b(method, kin, net, commanded, offset, degree, options,
+            noise, m = map_with_type_b(method, kin, net, commanded, offset, degree, options,
                                         type_b)
             out.append(described(method, noise, m))
         except (NetworkError, np.linalg.LinAlgError) as exc:
             out.append(MapPrediction(method, False, str(exc)))
     return out
-
-
-def _map_with_type_b(method: str, kin, net: Network, commanded: np.ndarray,
-                     offset: np.ndarray, degree: int, options: SolveOptions, type_b: TypeB):
-    """(the map from the noise alone, the map with ``type_b`` in its covariance) of the
-    noise-free network, identified ``method``'s way (docs/errormap.md: the Type B terms of
-    ``volmap map``, re-solved the same way)."""
-    from app.errormap.direct import identify_direct
-    from app.errormap.identify import identify_adjusted
-    from app.errormap.scale import scale_sensitivity, with_scale_uncertainty
-    from app.errormap.thermal import expansion_shift, with_expansion_u
-
-    results: dict[int, Any] = {}
-
-    def solve(n: Network, k: np.ndarray | None, centring=type_b.centring_mm):
-        """The map of network ``n`` with the expansion shift of k, as ``volmap map`` makes
-        it."""
-        shift = None if k is None else expansion_shift(commanded, k, kin.reference)
-        if method == "direct":
-            cmd = commanded if shift is None else commanded + shift
-            moved = n if shift is None else replace(n, nominal=n.nominal + shift)
-            return identify_direct(kin, moved, cmd, offset, degree, options).map
-        if id(n) not in results:  # one adjustment per network (the shift moves no reading)
-            results[id(n)] = (n, adjust(n, options))
-        return identify_adjusted(kin, results[id(n)][1], commanded, offset, degree, shift,
-                                 centring)
-
-    noise = solve(net, None, None)
-    if not type_b.any:
-        return noise, noise
-    k0 = None if type_b.expansion is None else type_b.expansion.k()
-    m = solve(net, k0) if (k0 is not None or type_b.centring_mm is not None) and \
-        method == "two-step" else noise
-    if type_b.expansion is not None:
-        m = with_expansion_u(m, lambda k: solve(net, k), type_b.expansion)[0]
-    if type_b.scale_u_ppm:
-        g = scale_sensitivity(lambda n: solve(n, k0), net)
-        if g is not None:
-            m = with_scale_uncertainty(m, g, type_b.scale_u_ppm * 1e-6)
-    return noise, m
 
 
 def verdict_u(m, commanded: np.ndarray, pitch: dict) -> tuple[float, list[float]]:
@@ -662,7 +538,7 @@ def check_plan(plan: Plan) -> PlanCheck:
                 f"degree {MAP_DEGREE})")
     used = next((m for m in check.map_prediction if m.solvable), None)
     if used is not None:
-        warnings, problems = decidable(plan, used, stated_type_b(plan, _offsets(plan)).included())
+        warnings, problems = decidable(plan, used, stated_type_b(plan).included())
         check.warnings += warnings
         check.problems += problems
     return check
