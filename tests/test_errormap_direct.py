@@ -446,3 +446,70 @@ def test_plan_check_predicts_the_map_both_ways(tmp_path, capsys) -> None:
     two, direct = r["predicted_map"]["methods"]
     assert not two["solvable"] and direct["solvable"] and direct["volumetric_u_max_mm"] > 0
     assert any("volmap map --direct can" in w for w in r["warnings"])
+
+
+def two_planes_two_offsets():
+    """The lean layout of review 2, finding 16: a grid on 2 planes (z = -100 and -900 mm), the
+    reflector at 2 offsets (0, 0, -100) and (100, 0, -100), 4 stations."""
+    axes = [np.linspace(150.0, 1350.0, 3), np.linspace(120.0, 1080.0, 3), [-900.0, -100.0]]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    offsets = OFFSETS4[:2]
+    p = np.concatenate([grid] * len(offsets))
+    t = np.concatenate([np.tile(o, (len(grid), 1)) for o in offsets])
+    return p, t
+
+
+def test_direct_map_on_two_planes_two_offsets_as_the_two_step_map() -> None:
+    """On 2 planes the even Legendre orders of Z are the same at both: a translation of every
+    reflector, which a move of the free stations takes entirely (projected column ~1e-15 of its
+    norm). The direct map was refused as singular (review 2, finding 16); now it fixes the same
+    parameters as the two-step map, with the two-step map's words for those the stations take,
+    and gives the same estimate (0.01 u) and u (1e-3) on noisy distances, as the 5-station
+    case above (the same estimator to first order)."""
+    truth = ErrorModel.default()
+    p, t = two_planes_two_offsets()
+    net = simulate(truth, p, t, FOUR, np.random.default_rng(16))
+    res = adjust(net, OPTIONS)
+    two = identify(_kin(truth), p, t, res.correction, res.cov_points, 4, point_information(res))
+    m = identify_direct(_kin(truth), net, p, t, 4, OPTIONS).map
+    assert set(m.fixed) == set(two.fixed)
+    for label in ("EXZ[P2]", "EYZ[P2]", "EZZ[P2]"):  # a translation, named as two-step does
+        assert m.fixed[label] == two.fixed[label], label
+        assert f"measurement frame's T{label[1]}0" in m.fixed[label]
+    index = [j for j, q in enumerate(two.params) if q.name not in FRAME]
+    assert [two.params[j].label for j in index] == [q.label for q in m.params]
+    u_two = np.sqrt(np.diag(two.cov))[index]
+    assert np.max(np.abs(m.coef - two.coef[index]) / u_two) < 0.01
+    assert np.max(np.abs(np.sqrt(np.diag(m.cov)) / u_two - 1.0)) < 1e-3
+
+
+def test_plan_check_direct_map_of_a_two_offset_plan(tmp_path, capsys) -> None:
+    """The plan of review 2, finding 16 (perimeter grid on 2 planes, offsets T1, T2, 4
+    stations): ``volmap plan check`` predicted "direct not solvable"; both ways now give the
+    same u (1e-4) with the same number of parameters fixed."""
+    import shutil
+    from pathlib import Path
+
+    from app.cli import main
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    shutil.copy(examples / "machine-cmm.toml", tmp_path / "machine.toml")
+    stations = "".join(f'[[stations]]\nid = "S{i + 1}"\nposition = [{x}, {y}, {z}]\n'
+                       for i, (x, y, z) in enumerate([(-150, -180, -1300), (1650, -30, -800),
+                                                      (1650, 1380, -1100), (-150, 1230, -500)]))
+    plan = tmp_path / "plan.toml"
+    plan.write_text(
+        'machine = "machine.toml"\n[grid]\npattern = "perimeter"\n'
+        "planes = { count = 2, from = -100.0, to = -900.0 }\n"
+        "x = [150.0, 1350.0]\ny = [120.0, 1080.0]\npoints = 8\n"
+        '[[offsets]]\nname = "T1"\nt = [0.0, 0.0, -100.0]\n'
+        '[[offsets]]\nname = "T2"\nt = [100.0, 0.0, -100.0]\n' + stations
+        + '[measure]\nsigma_offset_mm = 0.0001\nsigma_ppm = 0.15\ndistance = "relative"\n')
+    with pytest.raises(SystemExit) as info:
+        main(["plan", "check", str(plan), "--json"])
+    r = json.loads(capsys.readouterr().out)
+    assert info.value.code == 0, r
+    two, direct = r["predicted_map"]["methods"]
+    assert two["solvable"] and direct["solvable"], direct
+    assert two["fixed"] == direct["fixed"]
+    assert direct["volumetric_u_max_mm"] == pytest.approx(two["volumetric_u_max_mm"], rel=1e-4)

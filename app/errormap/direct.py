@@ -48,8 +48,8 @@ from app.adjustment.solve import (
 from app.adjustment.start import self_calibrate
 from app.adjustment.statistics import adjustment_statistics
 
-from .identify import ErrorMap, resolve_rank
-from .model import Kinematics, design, parameters
+from .identify import RANK_RTOL, ErrorMap, inseparable, resolve_rank
+from .model import FRAME, SQUARENESS, Kinematics, design, parameters
 
 DIVERGED_MM = 1e3
 """A Gauss-Newton correction larger than this means the iteration has left the linear region."""
@@ -171,9 +171,12 @@ def _identify_direct(kin: Kinematics, net: Network, commanded: np.ndarray, offse
     # (the trailing block R_mm of the QR of [J_s | J_m] has R_mmᵀ R_mm = J_mᵀ (I − Π_s) J_m:
     # the projected columns, without forming them)
     lin = linearize(net, state, sigma)
-    Js = station_jacobian(net, lin, layout)
-    R = np.linalg.qr(np.hstack([Js, model_jacobian(net, lin, A_all)]), mode="r")
-    active, fixed = resolve_rank(kin, params, R[layout.q:, layout.q:])
+    Js, Jm = station_jacobian(net, lin, layout), model_jacobian(net, lin, A_all)
+    R = np.linalg.qr(np.hstack([Js, Jm]), mode="r")
+    projected = R[layout.q:, layout.q:]
+    taken = absorbed(kin, params, commanded, offset, np.linalg.norm(Jm, axis=0),
+                     np.linalg.norm(projected, axis=0))
+    active, fixed = resolve_rank(kin, params, projected, taken)
     kept = [params[j] for j in active]
     A = A_all[:, :, active]
     P, q = len(active), layout.q
@@ -230,6 +233,47 @@ def _identify_direct(kin: Kinematics, net: Network, commanded: np.ndarray, offse
                         cov_stations=cov[P:, P:].copy(), cov_full=cov, test=test,
                         covariance_scale=cov_scale, iterations=iteration, point_cov=point_cov,
                         warnings=warnings)
+
+
+def absorbed(kin: Kinematics, params: list, commanded: np.ndarray, offset: np.ndarray,
+             norms: np.ndarray, projected: np.ndarray) -> dict[int, str]:
+    """Model parameters the station unknowns take entirely, index -> why they are fixed.
+
+    A parameter whose effect on the reflectors is a rigid motion of them all (on 2 planes the
+    even Legendre orders of Z are the same at both: a translation) changes every distance as a
+    move of the stations does; its column of the distance Jacobian with the stations projected
+    out is zero but for rounding (``projected`` ≤ RANK_RTOL × ``norms``, the column norms with
+    and without the projection; measured ~1e-15). The two-step map keeps the frame terms and
+    fixes such a parameter as "not separable from the measurement frame's TX0"; here the frame
+    terms are the stations' (module docstring, "Datum"), so the same words name the frame terms
+    its effect on the reflectors equals (least squares on the frame's design, eq. of
+    :func:`.model.design`).
+
+    Parameters
+    ----------
+    norms, projected : ndarray, shape (P,)
+        Column norms of the whitened model Jacobian, before and after projecting out the
+        station unknowns (dimensionless).
+    """
+    taken = np.flatnonzero((norms > 0) & (projected <= RANK_RTOL * norms))
+    if not len(taken):
+        return {}
+    frame = [q for q in parameters(2, frame=True, kin=kin) if q.name in FRAME]
+    F = design(kin, frame, commanded, offset).reshape(-1, len(frame))
+    F = F / np.linalg.norm(F, axis=0)
+    A = design(kin, [params[j] for j in taken], commanded, offset).reshape(-1, len(taken))
+    out = {}
+    for i, j in enumerate(taken):
+        column = A[:, i] / np.linalg.norm(A[:, i])
+        x, *_ = np.linalg.lstsq(F, column, rcond=None)
+        own = params[j].name
+        if np.linalg.norm(F @ x - column) > 1e-6:  # not a rigid motion: dead paths take it
+            out[int(j)] = ("not separable from the stations' positions and dead paths on these "
+                           "observations: fixed to 0")
+            continue
+        names = {frame[k].name for k in np.flatnonzero(np.abs(x) > 1e-6)}
+        out[int(j)] = inseparable(own, names, own[3] if own in SQUARENESS else own[2])
+    return out
 
 
 def _solve(J: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -293,4 +337,4 @@ def trilaterate(net: Network, state: State, sigma: np.ndarray, iterations: int =
     return points, cov
 
 
-__all__ = ["DATUM", "DirectResult", "identify_direct", "trilaterate"]
+__all__ = ["DATUM", "DirectResult", "absorbed", "identify_direct", "trilaterate"]

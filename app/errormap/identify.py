@@ -16,6 +16,7 @@ simulated points) their 3×3 covariances are used.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -229,20 +230,27 @@ def _priority(kin: Kinematics) -> list[str]:
     return [f"{r}{axis}" for axis in order for r in reversed(ROTATION)]
 
 
-def resolve_rank(kin: Kinematics, params: list[Parameter], Aw: np.ndarray
-                 ) -> tuple[list[int], dict[str, str]]:
+def resolve_rank(kin: Kinematics, params: list[Parameter], Aw: np.ndarray,
+                 absorbed: Mapping[int, str] | None = None) -> tuple[list[int], dict[str, str]]:
     """The rank analysis: which parameters the whitened design ``Aw`` (rows × P) cannot
     separate, fixed to zero by the convention of :func:`_priority`.
+
+    ``absorbed``: parameters the caller found to have no effect of their own, index -> why
+    (fixed first). :mod:`.direct` passes the columns the station unknowns take entirely: their
+    projection is zero but for rounding, which the column normalization below would blow up
+    into a full-rank column of noise (review 2, finding 16).
 
     Returns the indices of the parameters kept and {label: why} of those fixed. Used by
     :func:`identify` (the point design) and by :mod:`.direct` (the distance Jacobian with the
     station unknowns projected out).
     """
+    absorbed = absorbed or {}
     norms = np.linalg.norm(Aw, axis=0)
-    active = list(np.flatnonzero(norms > 0))
+    active = [int(j) for j in np.flatnonzero(norms > 0) if j not in absorbed]
     fixed: dict[str, str] = {params[j].label: "no effect on the measured points (e.g. a "
                              "rotation with no lever arm to the reflector)"
                              for j in np.flatnonzero(norms == 0)}
+    fixed |= {params[j].label: why for j, why in absorbed.items()}
     # rank of any subset of columns of the scaled design = rank of the same columns of R
     # (scaled = Q R, Q orthonormal): every test below works on the small P × P factor
     scaled = np.linalg.qr(Aw / np.where(norms > 0, norms, 1.0), mode="r")
