@@ -340,8 +340,12 @@ def run_stations(plan, given: list[str], recovered: list[dict] | None = None) ->
 def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, *,
             resume: bool, yes: bool, operator: str | None, force: bool, console,
             stations: list[str] | None = None, move_timeout: float | None = None,
-            compensation: str | None = None) -> dict:
+            compensation: str | None = None, drop_damaged: bool = False) -> dict:
     """Run (or resume) the calibration of ``plan_path`` into ``session``; returns a summary.
+
+    ``drop_damaged`` (with ``resume``): damaged journal lines are dropped, their bytes kept
+    (:meth:`app.journal.Journal.open`), and the stops they belonged to measured again
+    (:func:`measure_damaged`).
 
     ``compensation``: "on" / "off", whether the controller's own compensation was active
     (``--compensation``; kept in the session's metadata, the report names the machine state it
@@ -368,7 +372,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         if path.is_dir():
             raise RunError(f"{what} {path}: is a folder, not a file")
     ids = run_stations(plan, list(stations or []),
-                       read_journal(journal_path) if resume and journal_path.exists()
+                       read_journal(journal_path, damaged_ok=drop_damaged)
+                       if resume and journal_path.exists()
                        and not plan.stations and not stations else None)
     # bad URLs are refused before the journal is made (the drivers do not connect yet)
     machine = connect_machine(machine_url, plan)
@@ -387,7 +392,11 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         raise RunError(f"cannot connect: {exc}") from None
     identity = tracker_identity(tracker)
     if resume:
-        journal = Journal.open(journal_path)
+        try:
+            journal = Journal.open(journal_path, drop_damaged=drop_damaged)
+        except BaseException:
+            _close(machine, tracker)
+            raise
         records = journal.recovered
         try:
             check_same_plan(plan, ids, records, journal_path)
@@ -410,9 +419,13 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         completed = completed_keys(records)
         again = measure_again(plan, ids, records, completed)
         completed -= set(again)
+        lost = measure_damaged(plan, ids, records, completed, journal.dropped)
+        completed -= set(lost)
         journal.append({"type": "event", "kind": "resume", "attended": not yes,
                         "message": f"resumed with {len(completed)} stops done"
-                        + (" (a torn last line was dropped)" if journal.torn else "")})
+                        + (" (a torn last line was dropped)" if journal.torn else "")
+                        + (f" ({_plural(len(journal.dropped), 'damaged line')} dropped)"
+                           if journal.dropped else "")})
         for key, segment in again.items():
             journal.append({"type": "event", "kind": "remeasure", "key": key, "message":
                             f"stop {key} is the only reading of dead-path segment {segment}, "
@@ -422,6 +435,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
             console.print(f"measuring again {_plural(len(again), 'stop')} alone in its "
                           "dead-path segment (a reading alone there carries nothing): "
                           + ", ".join(again), markup=False, highlight=False)
+        journal_damaged(journal, lost, console)
     else:
         if force:
             session.unlink(missing_ok=True)
@@ -693,6 +707,71 @@ def measure_again(plan, ids, records: list[dict], completed: set[str]) -> dict[s
             if key in alone and left.get(str(latest[key].get("station")), 0) > 0}
 
 
+def measure_damaged(plan, ids, records: list[dict], completed: set[str],
+                    dropped: list[dict]) -> dict[str, str]:
+    """Stops a resume that dropped damaged journal lines measures again: key -> why.
+
+    A stop whose reading was in a damaged line has none left and is measured like any stop
+    left. Measured again besides, though a reading of them is in the journal: the stops a
+    dropped line belonged to (:func:`app.journal.damaged_keys`: it may have been a second
+    reading, a ``redo``'s), and a stop ``redo`` asked to measure again whose new reading is
+    missing. With relative distances a station left with a single stop would measure it alone
+    in a new dead-path segment, where it carries nothing: the next stop of that station in the
+    plan (else the previous) is measured again with it."""
+    from procedures.calibration import calibration
+
+    if not dropped:
+        return {}
+    planned = [m.key for m in calibration(plan, ids) if m.command == "measure"]
+    why: dict[str, str] = {}
+    for event in dropped:
+        for key in event.get("keys", ()):
+            why.setdefault(key, f"its record in damaged journal line {event['line']}"
+                           if event.get("keys_from") == "legible" else
+                           f"next to damaged journal line {event['line']}, whose stop is not "
+                           "legible")
+    read: set[str] = set()
+    for r in reversed(records):  # a redo event with no reading of its key after it
+        key = r.get("key")
+        if r.get("type") == "reading":
+            read.add(key)
+        elif r.get("kind") == "redo" and isinstance(key, str) and key not in read:
+            why.setdefault(key, "redone, but the new reading is in a damaged journal line")
+    out = {k: why[k] for k in planned if k in why and k in read and k in completed}
+    if plan.measure.distance != "relative":
+        return out
+    station = {k: k.split("/", 1)[0] for k in planned}
+    left: dict[str, list[str]] = {}
+    for k in planned:
+        if k not in completed or k in out:
+            left.setdefault(station[k], []).append(k)
+    for sid, keys in left.items():
+        if len(keys) != 1:
+            continue
+        mine = [k for k in planned if station[k] == sid]
+        i = mine.index(keys[0])
+        partner = next((k for k in mine[i + 1:] + mine[:i][::-1] if k in read and k in
+                        completed), None)
+        if partner is not None:
+            out[partner] = (f"measured with {keys[0]}, the only stop left at station {sid}, so "
+                            "that its new dead-path segment holds 2 readings")
+    return {k: out[k] for k in planned if k in out}
+
+
+def journal_damaged(journal, lost: dict[str, str], console) -> None:
+    """Journal and show what a resume that dropped damaged lines does about them."""
+    for event in journal.dropped:
+        console.print(f"dropped damaged journal line {event['line']} ({event['bytes']} bytes, "
+                      f"sha256 {event['sha256'][:16]}…): its bytes stay in the journal, a copy "
+                      f"in {event['copy']}", markup=False, highlight=False)
+    for key, why in lost.items():
+        journal.append({"type": "event", "kind": "remeasure", "key": key,
+                        "message": f"stop {key} measured again: {why}"})
+    if lost:
+        console.print(f"measuring again {_plural(len(lost), 'stop')} of the damaged lines: "
+                      + ", ".join(lost), markup=False, highlight=False)
+
+
 def resume_text(plan, ids, completed: set[str]) -> str:
     """Where a resumed run picks up: stops done, the first stop left and its station."""
     from procedures.calibration import calibration
@@ -953,6 +1032,9 @@ def _close(*devices) -> None:
 @click.option("--session", "session", required=True, type=click.Path(path_type=Path),
               help="Session file (HDF5); its journal is SESSION.journal.")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run of SESSION.")
+@click.option("--drop-damaged", is_flag=True,
+              help="With --resume: drop the journal's damaged lines (their bytes are kept: a "
+              "copy beside the journal, an event naming them) and measure their stops again.")
 @click.option("--yes", is_flag=True,
               help="Unattended: no prompts; against volmap sim the tracker is placed by the "
               "simulator.")
@@ -973,7 +1055,8 @@ def _close(*devices) -> None:
 def run_command(plan_path: Path, machine_url: str, tracker_url: str, session: Path,
                 resume: bool, yes: bool, operator: str | None, force: bool,
                 dry_run: bool, stations_text: str | None, move_timeout: float | None,
-                as_json: bool = False, compensation: str | None = None) -> None:
+                as_json: bool = False, compensation: str | None = None,
+                drop_damaged: bool = False) -> None:
     """Run the guided calibration of PLAN, journaling every reading into SESSION.
 
     Exit status: 0 every planned stop measured (or skipped by the technician); 1 aborted
@@ -1003,13 +1086,16 @@ def run_command(plan_path: Path, machine_url: str, tracker_url: str, session: Pa
         return
     if resume and force:
         raise RunError("--resume and --force exclude each other")
+    if drop_damaged and not resume:
+        raise RunError("--drop-damaged: only with --resume (it drops damaged lines of the "
+                       "journal of a run to continue)")
     from app.lock import session_lock
 
     with session_lock(session), terminate_as_interrupt():  # one writer per session
         summary = execute(plan_path, machine_url, tracker_url, session, resume=resume,
                           yes=yes, operator=operator, force=force, console=console,
                           stations=stations, move_timeout=move_timeout,
-                          compensation=compensation)
+                          compensation=compensation, drop_damaged=drop_damaged)
     click.echo(f"volmap run: {finished_text(summary)}")
     if summary["reason"]:
         click.echo(f"volmap run: {summary['status']}: {summary['reason']}", err=True)

@@ -1,0 +1,150 @@
+"""``volmap run --resume --drop-damaged`` on real journals of simulated runs (review 2, finding
+23): a journal damaged in the middle is refused with the way out named; the resume that drops
+the damaged lines keeps every byte, measures the stops they belonged to again, and its session
+solves to the simulator's truth.
+
+Truth: the World's error model (tests/test_run.py); the journal is a real run's, cut at a line
+boundary inside station S3 (what a SIGKILL there leaves), then damaged by bit flips.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from app.journal import Journal, read_journal
+from app.session import read_session
+from procedures.plan import load_plan
+from tests.test_run import (
+    SMALL,
+    found_is_truth_within_the_full_covariance,
+    planned_keys,
+    run_args,
+    solve,
+    volmap,
+    write_plan,
+)
+from tests.test_run import make_world as make_world  # the fixture
+
+__all__ = ["make_world"]
+
+
+def line_of(lines: list[bytes], test) -> int:
+    """Index of the first line whose record passes ``test`` (records read from the line)."""
+    for i, line in enumerate(lines):
+        if test(json.loads(line)["record"]):
+            return i
+    raise AssertionError("no such line")
+
+
+def flip(lines: list[bytes], i: int, at: bytes | int, bit: int = 0) -> None:
+    """Flip one bit of line ``i``, at the first occurrence of ``at`` or at byte ``at``."""
+    pos = at if isinstance(at, int) else lines[i].index(at)
+    line = bytearray(lines[i])
+    line[pos] ^= 1 << bit
+    lines[i] = bytes(line)
+
+
+def test_a_damaged_journal_resumes_with_drop_damaged_to_the_truth(tmp_path: Path, capsys,
+                                                                  make_world) -> None:
+    plan = write_plan(tmp_path)  # 5 stations × 24 stops
+    session = tmp_path / "session.h5"
+    world = make_world(seed=4)
+    assert volmap(*run_args(world, plan, session)) == 0
+    journal = Journal.journal_path(session)
+    lines = journal.read_bytes().splitlines(keepends=True)
+
+    def reading(station: str, n: int):
+        return lambda r: r["type"] == "reading" and r["key"] == f"{station}/P1-{n + 1:02d}:1"
+
+    cut = line_of(lines, reading("S3", 9))  # killed inside S3: its stops from P1-10 on left
+    lines = lines[:cut]
+    session.unlink()
+    s1 = line_of(lines, reading("S1", 5))
+    s2_home = line_of(lines, lambda r: r.get("kind") == "home" and r["station"] == "S2")
+    s2 = line_of(lines, reading("S2", 3))
+    s3_begin = line_of(lines, lambda r: r["type"] == "station_begin" and r["station"] == "S3")
+    s3 = line_of(lines, reading("S3", 2))
+    lost_keys = {n: json.loads(lines[n])["record"]["key"] for n in (s1, s2, s2 + 1, s3)}
+    flip(lines, s1, b'"distance":', 1)  # a digit of S1's reading: its key still legible
+    flip(lines, s2_home, 10, 2)  # the checksum of S2's first home
+    flip(lines, s2, len(lines[s2]) - 1, 2)  # S2's newline: two readings in one damaged line
+    flip(lines, s3_begin, b'"position"', 0)  # the station change to S3
+    flip(lines, s3, b'"key":"S3/', 3)  # the key of a reading in S3: no longer legible as S3's
+    damaged = b"".join(lines)
+    journal.write_bytes(damaged)
+
+    capsys.readouterr()
+    assert volmap(*run_args(world, plan, session, "--resume")) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"line {s1 + 1}:" in err and "--drop-damaged" in err, err
+    assert journal.read_bytes() == damaged and not session.exists()
+
+    assert volmap(*run_args(world, plan, session, "--resume", "--drop-damaged")) == 0
+    out = " ".join(capsys.readouterr().err.split())
+    final = journal.read_bytes()
+    assert final.startswith(damaged)  # not a byte of the damaged journal changed
+    records = read_journal(journal)  # readable: every damaged line acknowledged
+    dropped = [r for r in records if r.get("kind") == "damaged"]
+    # numbered in the damaged file: after S2's merged lines one less
+    assert [d["line"] for d in dropped] == [s1 + 1, s2_home + 1, s2 + 1, s3_begin, s3]
+    in_file = damaged.split(b"\n")
+    for d in dropped:
+        data = in_file[d["line"] - 1]
+        assert d["sha256"] == hashlib.sha256(data).hexdigest() and d["bytes"] == len(data)
+        assert (tmp_path / d["copy"]).read_bytes() == data
+        assert f"dropped damaged journal line {d['line']}" in out
+    assert [len(d["lost_seq"]) for d in dropped] == [1, 1, 2, 1, 1]
+
+    stored = read_session(session)
+    obs = stored.observations
+    keys = planned_keys(plan)
+    assert sorted(obs["key"]) == sorted(keys)  # every stop once in the session
+    assert [d["keys_from"] for d in dropped] == ["legible", "keyless", "legible", "keyless",
+                                                 "neighbours"]
+    again = {e["key"]: e["message"] for e in records if e.get("kind") == "remeasure"}
+    p = lost_keys[s3].split("-")[0]  # S3's illegible stop: both its neighbours again
+    assert set(again) == {"S1/P1-07:1", f"{p}-02:1", f"{p}-04:1"}, again
+    assert "the only stop left at station S1" in again["S1/P1-07:1"]
+    new = [r for r in records if r.get("type") == "reading" and r["seq"] > dropped[0]["seq"]]
+    for key in lost_keys.values():  # each lost reading measured in the resumed run
+        assert any(r["key"] == key for r in new), key
+    sizes = obs.groupby(["station", "segment"]).size()
+    assert sizes.min() >= 2, sizes[sizes < 2]  # S1's one lost stop is measured with a partner
+    # the resumed segments are new ones: S2's lost home did not give its name out again
+    segments = Counter(obs["segment"])
+    assert {"S1.2", "S2.2", "S3.2"} <= set(segments), segments
+    by_segment = obs.groupby("segment")["station"].nunique()
+    assert by_segment.max() == 1
+
+    found = solve(session, capsys)
+    by_id = {p.id: p for p in load_plan(plan).points()}
+    commanded = np.array([by_id[p].commanded for p in found["point"]])
+    t = np.array([by_id[p].t for p in found["point"]])
+    truth = np.array([world.model.error(c, tt)[0] for c, tt in zip(commanded, t, strict=True)])
+    found_is_truth_within_the_full_covariance(load_plan(plan), session, found, truth)
+
+
+def test_a_lost_start_record_is_refused_and_nothing_written(tmp_path: Path, capsys,
+                                                            make_world) -> None:
+    plan = write_plan(tmp_path, **SMALL)
+    session = tmp_path / "session.h5"
+    world = make_world(seed=5)
+    assert volmap(*run_args(world, plan, session)) == 0
+    journal = Journal.journal_path(session)
+    lines = journal.read_bytes().splitlines(keepends=True)
+    session.unlink()
+    for line, why in ((1, "start record"), (0, "header line is damaged")):
+        damaged = list(lines)
+        flip(damaged, line, b'"seq"', 1)
+        journal.write_bytes(b"".join(damaged))
+        capsys.readouterr()
+        assert volmap(*run_args(world, plan, session, "--resume", "--drop-damaged")) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"line {line + 1}:" in err and why in err, err
+        assert journal.read_bytes() == b"".join(damaged) and not session.exists()
+        assert not list(tmp_path.glob("*.damaged"))
