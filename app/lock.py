@@ -7,10 +7,14 @@ line naming the holder (its pid and command, which the holder writes into the lo
 never waits and never touches the session, ``--force`` included.
 
 The lock is on a sidecar, not on the session: the session is replaced by a rename on every
-write, and a lock on the old inode would not exclude a writer of the new one. The sidecar is
-never removed (removing it would let a writer lock a new inode while another holds the old
-one); it is an empty-ish text file beside the session. The OS releases the lock when the holder
-exits, killed or not, so a stale lock file never blocks anyone.
+write, and a lock on the old inode would not exclude a writer of the new one. The holder
+removes the sidecar when it is done, while it still holds the lock, so that no refused run,
+demo or finished command leaves a ``.lock`` file behind (review 2, finding 17). That is safe
+because a writer, once it has the lock, checks that the path still names the file it locked
+(same device and inode); if not (the holder it raced removed it, or a new one was made), it
+locks again whatever the path names now. Two writers therefore never hold locks on two inodes
+of one path. The OS releases the lock when the holder exits, killed or not: a killed holder's
+sidecar stays, but never blocks anyone (the next holder removes it).
 
 Within one process the lock is re-entrant: ``run`` holds it and its own session build takes it
 again. Threads of one process share it (the tests' concurrency uses processes).
@@ -89,21 +93,10 @@ def session_lock(session: str | os.PathLike[str], command: str | None = None) ->
     if not path.parent.is_dir():  # the writer itself reports the missing folder
         yield
         return
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-    except OSError as exc:
-        if not os.access(path.parent, os.W_OK):  # a read-only folder: no writer can write
-            yield
-            return
-        raise SessionLocked(f"{session}: cannot make the lock file {path} "
-                            f"({exc.strerror or exc})") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        who = holder(session) or "another process"
-        raise SessionLocked(f"{session}: in use by {who}; refused (one writer per session: "
-                            "wait for it to finish)") from None
+    fd = _acquire(session, path)
+    if fd is None:  # a read-only folder: no writer can write
+        yield
+        return
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()}: {command or _command()}\n".encode(), 0)
@@ -117,6 +110,51 @@ def session_lock(session: str | os.PathLike[str], command: str | None = None) ->
     finally:
         try:
             os.ftruncate(fd, 0)
+            if _same_file(path, fd):  # never another writer's: only the holder removes it
+                os.unlink(path)
         except OSError:
             pass
-        os.close(fd)
+        os.close(fd)  # releases the lock, after the removal
+
+
+LOCK_ATTEMPTS = 100
+"""Times a writer locks again when the path no longer names the file it locked (each time a
+holder removed it just then); more means something else keeps replacing the file."""
+
+
+def _same_file(path: Path, fd: int) -> bool:
+    """True if ``path`` names the open file ``fd`` (same device and inode)."""
+    try:
+        named, held = os.stat(path), os.fstat(fd)
+    except OSError:
+        return False
+    return (named.st_dev, named.st_ino) == (held.st_dev, held.st_ino)
+
+
+def _acquire(session, path: Path) -> int | None:
+    """The open, locked sidecar (its fd); None in a read-only folder.
+
+    Raises
+    ------
+    SessionLocked
+        Another process holds it, or the sidecar cannot be made.
+    """
+    for _ in range(LOCK_ATTEMPTS):
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            if not os.access(path.parent, os.W_OK):
+                return None
+            raise SessionLocked(f"{session}: cannot make the lock file {path} "
+                                f"({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            who = holder(session) or "another process"
+            raise SessionLocked(f"{session}: in use by {who}; refused (one writer per "
+                                "session: wait for it to finish)") from None
+        if _same_file(path, fd):
+            return fd
+        os.close(fd)  # removed by the holder it raced: lock what the path names now
+    raise SessionLocked(f"{session}: the lock file {path} keeps being replaced; refused")

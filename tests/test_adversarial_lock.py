@@ -90,7 +90,54 @@ def test_the_lock_is_reentrant_in_one_process_and_released_after(tmp_path) -> No
         with session_lock(session, "inner"):
             assert holder(session) == f"pid {os.getpid()}: outer"
     assert holder(session) == ""
-    assert lock_path(session).exists()  # the sidecar stays (removing it would race)
+    assert not lock_path(session).exists()  # the holder removes it (review 2, finding 17)
+
+
+def test_a_writer_that_locked_a_removed_sidecar_locks_again(tmp_path, monkeypatch) -> None:
+    """The race that made the sidecar permanent: writer B opens ``s.h5.lock``, holder A removes
+    it and releases, B's flock then succeeds on the removed inode while writer C makes and locks
+    a new one. B must notice that the path no longer names the file it locked and lock again
+    (the file C would lock), so at most one writer holds a lock on what the path names."""
+    import fcntl
+
+    import app.lock as lock
+
+    session = tmp_path / "s.h5"
+    path = lock_path(session)
+    real = fcntl.flock
+    raced: list[int] = []
+
+    def flock(fd, op):
+        if not raced:  # A's release lands between B's open and B's flock
+            raced.append(os.fstat(fd).st_ino)
+            os.unlink(path)
+        return real(fd, op)
+
+    monkeypatch.setattr(lock.fcntl, "flock", flock)
+    with session_lock(session, "B"):
+        assert raced and path.exists()  # B made the file anew (its inode number may be reused)
+        assert holder(session) == f"pid {os.getpid()}: B"
+        fd = os.open(path, os.O_RDWR)  # C: what the path names now is held by B
+        try:
+            with pytest.raises(BlockingIOError):
+                real(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        finally:
+            os.close(fd)
+    assert not path.exists()
+
+
+def test_refused_runs_leave_no_lock_file(tmp_path, capsys) -> None:
+    """Review 2, finding 17: a run refused for a bad flag or an unreachable device left
+    ``x.h5.lock`` beside a session that never existed."""
+    plan = write_plan(tmp_path)
+    for n, args in enumerate((["--machine", "manual", "--tracker", "manual", "--stations", "S9"],
+                              ["--machine", "modbus://127.0.0.1:1", "--tracker", "manual"],
+                              ["--machine", "manual", "--tracker", "socket://127.0.0.1:1"])):
+        session = tmp_path / f"x{n}.h5"
+        code, err = volmap(capsys, "run", plan, *args, "--session", session)
+        assert code == 2 and err.startswith("volmap: error: "), err
+        assert "lost" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["machine.toml", "plan.toml"]
 
 
 @pytest.fixture
