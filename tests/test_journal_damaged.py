@@ -127,3 +127,27 @@ def test_a_lost_home_does_not_let_its_segment_name_be_reused(tmp_path: Path) -> 
                {"type": "reading", "station": "S1", "segment": "S1.2"},  # its home lost
                {"type": "reading", "station": "S2", "segment": "S2"}]  # likewise
     assert used_segments(records) == {"S1": 2, "S2": 1}
+
+
+def test_a_technicians_skip_in_a_damaged_line_stays_skipped_until_confirmed(tmp_path) -> None:
+    """The engine journals ``choice`` skip, then the ``skip`` event. The skip event lost in a
+    damaged line would send the machine to a stop the technician chose to leave (a clamp in the
+    way): it is journaled again as a skip without ``by``, which an attended resume asks about
+    and ``--yes`` keeps (app/cli/run.py::settle_unconfirmed_skips)."""
+    from app.journal import completed_keys, unconfirmed_skips
+
+    path = tmp_path / "run.h5.journal"
+    with run_journal(path, n_points=3, stations=("S1",)) as j:
+        j.append({"type": "event", "kind": "choice", "message": "skip", "key": "S1/o1/P09/r0"})
+        j.append({"type": "event", "kind": "skip", "key": "S1/o1/P09/r0", "by": "technician",
+                  "message": "stop S1/o1/P09/r0 skipped"})
+        j.append({"type": "event", "kind": "prompt", "message": "next"})
+    n = len(lines_of(path.read_bytes()))
+    data, _ = flipped(path.read_bytes(), [(n - 2, 20, 5)])  # the skip event
+    path.write_bytes(data)
+    Journal.open(path, drop_damaged=True).close()
+    records = read_journal(path)
+    assert unconfirmed_skips(records) == ["S1/o1/P09/r0"]
+    assert "S1/o1/P09/r0" in completed_keys(records)  # not measured unless confirmed
+    kept = [r for r in records if r.get("kind") == "skip"]
+    assert len(kept) == 1 and "damaged line" in kept[0]["message"] and "by" not in kept[0]

@@ -148,3 +148,35 @@ def test_a_lost_start_record_is_refused_and_nothing_written(tmp_path: Path, caps
         assert err.count("\n") == 1 and f"line {line + 1}:" in err and why in err, err
         assert journal.read_bytes() == b"".join(damaged) and not session.exists()
         assert not list(tmp_path.glob("*.damaged"))
+
+
+def test_which_stops_are_measured_again(tmp_path: Path) -> None:
+    """measure_damaged on hand-made records of the SMALL plan (2 stations × 8 stops, relative
+    distances): a stop named by a dropped line, a redo whose new reading was lost, and nothing
+    once a reading was taken after the drop (a resume killed before it got there is made good
+    by the next); one stop left alone at a station gets a partner."""
+    from app.cli.run import measure_damaged
+    from app.journal import completed_keys
+
+    plan = load_plan(write_plan(tmp_path, **SMALL))
+    keys = planned_keys(plan.path)
+    s1 = [k for k in keys if k.startswith("S1/")]
+    records: list[dict] = [{"seq": 0, "type": "journal"}, {"seq": 1, "type": "start"}]
+
+    def add(**r) -> None:
+        records.append({"seq": len(records), **r})
+
+    for k in keys:
+        add(type="reading", key=k, station=k.split("/")[0], segment=k.split("/")[0])
+    add(type="event", kind="redo", key=s1[2])  # its second reading: in the damaged line
+    add(type="event", kind="damaged", line=40, keys=[s1[5]], keys_from="legible")
+    done = completed_keys(records)
+    again = measure_damaged(plan, None, records, done)
+    assert list(again) == [s1[2], s1[5]], again
+    assert "redone" in again[s1[2]] and "line 40" in again[s1[5]]
+    # the resume that measured s1[2] was killed: s1[5] is measured by the next, with a partner
+    add(type="reading", key=s1[2], station="S1", segment="S1.2")
+    again = measure_damaged(plan, None, records, done)
+    assert list(again) == [s1[5], s1[6]] and "the only stop left" in again[s1[6]], again
+    add(type="reading", key=s1[5], station="S1", segment="S1.2")
+    assert measure_damaged(plan, None, records, done) == {}

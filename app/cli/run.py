@@ -345,7 +345,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
 
     ``drop_damaged`` (with ``resume``): damaged journal lines are dropped, their bytes kept
     (:meth:`app.journal.Journal.open`), and the stops they belonged to measured again
-    (:func:`measure_damaged`).
+    (:func:`measure_damaged`; also by any later resume until they are).
 
     ``compensation``: "on" / "off", whether the controller's own compensation was active
     (``--compensation``; kept in the session's metadata, the report names the machine state it
@@ -419,7 +419,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         completed = completed_keys(records)
         again = measure_again(plan, ids, records, completed)
         completed -= set(again)
-        lost = measure_damaged(plan, ids, records, completed, journal.dropped)
+        lost = measure_damaged(plan, ids, records, completed)
         completed -= set(lost)
         journal.append({"type": "event", "kind": "resume", "attended": not yes,
                         "message": f"resumed with {len(completed)} stops done"
@@ -707,35 +707,38 @@ def measure_again(plan, ids, records: list[dict], completed: set[str]) -> dict[s
             if key in alone and left.get(str(latest[key].get("station")), 0) > 0}
 
 
-def measure_damaged(plan, ids, records: list[dict], completed: set[str],
-                    dropped: list[dict]) -> dict[str, str]:
-    """Stops a resume that dropped damaged journal lines measures again: key -> why.
+def measure_damaged(plan, ids, records: list[dict], completed: set[str]) -> dict[str, str]:
+    """Stops a resume measures again because of damaged journal lines dropped: key -> why.
 
     A stop whose reading was in a damaged line has none left and is measured like any stop
-    left. Measured again besides, though a reading of them is in the journal: the stops a
-    dropped line belonged to (:func:`app.journal.damaged_keys`: it may have been a second
-    reading, a ``redo``'s), and a stop ``redo`` asked to measure again whose new reading is
-    missing. With relative distances a station left with a single stop would measure it alone
-    in a new dead-path segment, where it carries nothing: the next stop of that station in the
-    plan (else the previous) is measured again with it."""
+    left. Measured again besides, though a reading of them is in the journal, unless one was
+    taken after the line was dropped (a resume killed before it got there is made good by the
+    next): the stops a ``damaged`` event names (:func:`app.journal.damaged_keys`: the record
+    may have been a second reading, a ``redo``'s), and a stop ``redo`` asked to measure again
+    whose new reading is missing. With relative distances a station left with a single stop
+    would measure it alone in a new dead-path segment, where it carries nothing: the next stop
+    of that station in the plan (else the previous) is measured again with it."""
     from procedures.calibration import calibration
 
+    dropped = [r for r in records if r.get("type") == "event" and r.get("kind") == "damaged"]
     if not dropped:
         return {}
     planned = [m.key for m in calibration(plan, ids) if m.command == "measure"]
+    read: dict[str, int] = {}  # key -> seq of its last reading
+    for r in records:
+        if r.get("type") == "reading" and isinstance(r.get("key"), str):
+            read[r["key"]] = r["seq"]
     why: dict[str, str] = {}
     for event in dropped:
         for key in event.get("keys", ()):
-            why.setdefault(key, f"its record in damaged journal line {event['line']}"
-                           if event.get("keys_from") == "legible" else
-                           f"next to damaged journal line {event['line']}, whose stop is not "
-                           "legible")
-    read: set[str] = set()
-    for r in reversed(records):  # a redo event with no reading of its key after it
+            if read.get(key, -1) < event["seq"]:
+                why.setdefault(key, f"its record in damaged journal line {event['line']}"
+                               if event.get("keys_from") == "legible" else
+                               f"next to damaged journal line {event['line']}, whose stop is "
+                               "not legible")
+    for r in records:
         key = r.get("key")
-        if r.get("type") == "reading":
-            read.add(key)
-        elif r.get("kind") == "redo" and isinstance(key, str) and key not in read:
+        if r.get("kind") == "redo" and isinstance(key, str) and read.get(key, -1) < r["seq"]:
             why.setdefault(key, "redone, but the new reading is in a damaged journal line")
     out = {k: why[k] for k in planned if k in why and k in read and k in completed}
     if plan.measure.distance != "relative":
