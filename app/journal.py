@@ -151,11 +151,9 @@ def _decode(line: bytes) -> dict | None:
     if not line.endswith(b"}") or len(line) < _HEAD + 3:
         return None
     body = line[_HEAD:-1]
-    try:
-        crc = int(line[len(_PREFIX) : len(_PREFIX) + 8], 16)
-    except ValueError:
-        return None
-    if zlib.crc32(body) != crc:
+    # byte for byte as written (8 lower-case hex digits): a changed letter case in the checksum
+    # is a changed byte too, which the damage check must see (the chain of custody)
+    if line[len(_PREFIX) : _HEAD - len(_MIDDLE)] != b"%08x" % zlib.crc32(body):
         return None
     try:
         record = json.loads(body.decode("utf-8"))

@@ -6,7 +6,9 @@ Truth: the records as written (tests/test_session.py::run_journal, a journal sha
 run engine's) and bit flips placed by hypothesis. CRC-32 detects every error of up to 3 bits
 in lines this short (its Hamming distance is 4 up to 91 607 bits), so one flip per line is
 always caught; a flipped newline merges two lines (both lost), a byte flipped into a newline
-splits one (two damaged lines, one record lost)."""
+splits one (two damaged lines, one record lost). A flip of a checksum letter's case ("a" to
+"A") leaves the record intact, but is a changed byte too and refused as such (hypothesis found
+it: the reader had parsed the hex case-insensitively); 400 examples passed once."""
 
 from __future__ import annotations
 

@@ -178,7 +178,7 @@ def test_mid_file_corruption_is_refused(tmp_path: Path) -> None:
     lines = path.read_bytes().splitlines(keepends=True)
     bad = lines[4].replace(b"S1/o1/P01/r0", b"S1/o1/P01/r9")  # a flipped key: CRC mismatch
     path.write_bytes(b"".join([*lines[:4], bad, *lines[5:]]))
-    with pytest.raises(InputError, match="damaged journal line.*--drop-damaged") as info:
+    with pytest.raises(InputError, match=r"damaged journal line.*--drop-damaged") as info:
         read_journal(path)
     assert info.value.line == 5 and info.value.path == str(path)
     with pytest.raises(InputError):
