@@ -155,7 +155,7 @@ def test_which_stops_are_measured_again(tmp_path: Path) -> None:
     distances): a stop named by a dropped line, a redo whose new reading was lost, and nothing
     once a reading was taken after the drop (a resume killed before it got there is made good
     by the next); one stop left alone at a station gets a partner."""
-    from app.cli.run import measure_damaged
+    from app.cli.damaged import measure_damaged
     from app.journal import completed_keys
 
     plan = load_plan(write_plan(tmp_path, **SMALL))
