@@ -340,8 +340,12 @@ def run_stations(plan, given: list[str], recovered: list[dict] | None = None) ->
 def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, *,
             resume: bool, yes: bool, operator: str | None, force: bool, console,
             stations: list[str] | None = None, move_timeout: float | None = None,
-            compensation: str | None = None) -> dict:
+            compensation: str | None = None, drop_damaged: bool = False) -> dict:
     """Run (or resume) the calibration of ``plan_path`` into ``session``; returns a summary.
+
+    ``drop_damaged`` (with ``resume``): damaged journal lines are dropped, their bytes kept
+    (:meth:`app.journal.Journal.open`), and the stops they belonged to measured again
+    (:func:`app.cli.damaged.measure_damaged`; also by any later resume until they are).
 
     ``compensation``: "on" / "off", whether the controller's own compensation was active
     (``--compensation``; kept in the session's metadata, the report names the machine state it
@@ -355,6 +359,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from app import __version__
+    from app.cli.damaged import journal_damaged, measure_damaged
     from app.journal import Journal, completed_keys, read_journal, used_segments
     from app.session import build_session
     from procedures.clock import SimulatorClock, run_clock
@@ -368,7 +373,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         if path.is_dir():
             raise RunError(f"{what} {path}: is a folder, not a file")
     ids = run_stations(plan, list(stations or []),
-                       read_journal(journal_path) if resume and journal_path.exists()
+                       read_journal(journal_path, damaged_ok=drop_damaged)
+                       if resume and journal_path.exists()
                        and not plan.stations and not stations else None)
     # bad URLs are refused before the journal is made (the drivers do not connect yet)
     machine = connect_machine(machine_url, plan)
@@ -387,7 +393,11 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         raise RunError(f"cannot connect: {exc}") from None
     identity = tracker_identity(tracker)
     if resume:
-        journal = Journal.open(journal_path)
+        try:
+            journal = Journal.open(journal_path, drop_damaged=drop_damaged)
+        except BaseException:
+            _close(machine, tracker)
+            raise
         records = journal.recovered
         try:
             check_same_plan(plan, ids, records, journal_path)
@@ -410,9 +420,13 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         completed = completed_keys(records)
         again = measure_again(plan, ids, records, completed)
         completed -= set(again)
+        lost = measure_damaged(plan, ids, records, completed)
+        completed -= set(lost)
         journal.append({"type": "event", "kind": "resume", "attended": not yes,
                         "message": f"resumed with {len(completed)} stops done"
-                        + (" (a torn last line was dropped)" if journal.torn else "")})
+                        + (" (a torn last line was dropped)" if journal.torn else "")
+                        + (f" ({_plural(len(journal.dropped), 'damaged line')} dropped)"
+                           if journal.dropped else "")})
         for key, segment in again.items():
             journal.append({"type": "event", "kind": "remeasure", "key": key, "message":
                             f"stop {key} is the only reading of dead-path segment {segment}, "
@@ -422,6 +436,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
             console.print(f"measuring again {_plural(len(again), 'stop')} alone in its "
                           "dead-path segment (a reading alone there carries nothing): "
                           + ", ".join(again), markup=False, highlight=False)
+        journal_damaged(journal, lost, console)
     else:
         if force:
             session.unlink(missing_ok=True)
@@ -1005,6 +1020,9 @@ def _close(*devices) -> None:
 @click.option("--session", "session", required=True, type=click.Path(path_type=Path),
               help="Session file (HDF5); its journal is SESSION.journal.")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run of SESSION.")
+@click.option("--drop-damaged", is_flag=True,
+              help="With --resume: drop the journal's damaged lines (their bytes are kept: a "
+              "copy beside the journal, an event naming them) and measure their stops again.")
 @click.option("--yes", is_flag=True,
               help="Unattended: no prompts; against volmap sim the tracker is placed by the "
               "simulator.")
@@ -1025,7 +1043,8 @@ def _close(*devices) -> None:
 def run_command(plan_path: Path, machine_url: str, tracker_url: str, session: Path,
                 resume: bool, yes: bool, operator: str | None, force: bool,
                 dry_run: bool, stations_text: str | None, move_timeout: float | None,
-                as_json: bool = False, compensation: str | None = None) -> None:
+                as_json: bool = False, compensation: str | None = None,
+                drop_damaged: bool = False) -> None:
     """Run the guided calibration of PLAN, journaling every reading into SESSION.
 
     Exit status: 0 every planned stop measured (or skipped by the technician); 1 aborted
@@ -1055,13 +1074,16 @@ def run_command(plan_path: Path, machine_url: str, tracker_url: str, session: Pa
         return
     if resume and force:
         raise RunError("--resume and --force exclude each other")
+    if drop_damaged and not resume:
+        raise RunError("--drop-damaged: only with --resume (it drops damaged lines of the "
+                       "journal of a run to continue)")
     from app.lock import session_lock
 
     with session_lock(session), terminate_as_interrupt():  # one writer per session
         summary = execute(plan_path, machine_url, tracker_url, session, resume=resume,
                           yes=yes, operator=operator, force=force, console=console,
                           stations=stations, move_timeout=move_timeout,
-                          compensation=compensation)
+                          compensation=compensation, drop_damaged=drop_damaged)
     click.echo(f"volmap run: {finished_text(summary)}")
     if summary["reason"]:
         click.echo(f"volmap run: {summary['status']}: {summary['reason']}", err=True)
