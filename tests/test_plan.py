@@ -605,16 +605,20 @@ def two_kinematics(plan):
 
 # ---------------------------------------------------------------- the stated Type B terms
 
-THERMAL = "\n[thermal]\nexpansion_ppm_per_k = 11.5\nexpansion_u_ppm_per_k = 1.0\n"
-
 
 def _type_b_plan(folder: Path, demo: Path, temperature: float | None = 23.0,
                  scale_u_ppm: float | None = 0.2, centring_um: float | None = None) -> Path:
     """The demo's plan and machine file with the scales' expansion (11.5 ± 1.0 ppm/K), the
     machine's temperature (± 0.2 K) and the tracker's scale u, as review 2 finding 6 had them,
     and a centring u of the reflector T1 (None: not stated)."""
-    (folder / "machine.toml").write_text((demo / "machine.toml").read_text() + THERMAL)
+    machine = (demo / "machine.toml").read_text()
+    # the demo's machine file states its simulated scales' 11.5 ± 1.0 ppm/K already
+    assert "expansion_ppm_per_k = 11.5\nexpansion_u_ppm_per_k = 1.0\n" in machine
+    (folder / "machine.toml").write_text(machine)
     text = (demo / "plan.toml").read_text()
+    # the demo's plan states the simulated tracker's scale u (0.15 ppm) and no temperature
+    # (its run records the simulator's): take its [tracker] out, the test states its own
+    text = edit(text, "\n[tracker]\nscale_u_ppm = 0.15\n", "\n")
     assert "[conditions]" not in text and "[tracker]" not in text
     if centring_um is not None:
         text = edit(text, 't = [0.0, 0.0, -100.0]\n',
@@ -658,8 +662,12 @@ def test_the_predicted_type_b_u_is_what_the_map_of_the_run_carries(demo_run, tmp
     stated = check.to_dict()["predicted_map"]["type_b"]["included"]
     assert ("reflector centring up to 2 µm" in stated) == ("centring_um" in terms), stated
     session = tmp_path / "session.h5"  # the run's readings with these files as the run's own
-    build_session(read_journal(Journal.journal_path(demo / "session.h5")), session,
-                  (tmp_path / "machine.toml").read_text(), (tmp_path / "plan.toml").read_text())
+    # without the temperatures the demo's run recorded (the simulator's 20 °C, which the map
+    # prefers to a plan's [conditions]): the map takes the plan's stated 23.0 ± 0.2 °C
+    records = [r for r in read_journal(Journal.journal_path(demo / "session.h5"))
+               if r.get("kind") not in ("machine_temperature", "machine_temperature_source")]
+    build_session(records, session, (tmp_path / "machine.toml").read_text(),
+                  (tmp_path / "plan.toml").read_text())
     assert volmap("solve", session) == 0
     assert volmap("map", session, "--degree", "4", "--out", tmp_path / "map") == 0
     summary = json.loads((tmp_path / "map" / "summary.json").read_text())
