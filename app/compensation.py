@@ -115,3 +115,75 @@ def write(fmt: str, inp, out_dir: Path, options: dict | None = None) -> list[Pat
     else:
         from reports.export.grid import write_grid as writer
     return writer(inp, out_dir, **options)
+
+
+def map_text(path: Path) -> str:
+    """The model.json text of the map ``path`` names (a model.json, or the one stored in a
+    session), as :func:`load_map` reads it; what README.txt's SHA-256 is of."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    if raw[:8] != b"\x89HDF\r\n\x1a\n":
+        return raw.decode("utf-8", errors="replace")
+    from app.session import read_session
+
+    stored = read_session(path)
+    text = stored.results["map"].arrays.get("model_json") if "map" in stored.results else None
+    return text if isinstance(text, str) else ""
+
+
+def provenance_of(source: Path, options: list[str], state_lines: list[str], map_u: str = ""):
+    """README.txt's :class:`reports.export.readme.Provenance` of an export of ``source``: the
+    map's SHA-256, the session's metadata (a session; a model.json names none), the date,
+    volmap's version and commit."""
+    import hashlib
+    from datetime import UTC, datetime
+
+    from app.provenance import software_identity
+    from reports.export.readme import SESSION_KEYS, Provenance
+
+    session: dict[str, str] = {}
+    with open(source, "rb") as f:
+        if f.read(8) == b"\x89HDF\r\n\x1a\n":
+            from app.session import read_session
+
+            meta = read_session(source).metadata
+            session = {k: str(meta[k]) for k in SESSION_KEYS if meta.get(k)}
+    text = map_text(source)
+    ident = software_identity()
+    return Provenance(
+        source=str(source),
+        map_sha256=hashlib.sha256(text.encode("utf-8")).hexdigest() if text else "",
+        session=session, options=list(options),
+        written=datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC"),
+        software=f"{ident['software']} (commit {ident['software_commit']})",
+        state=list(state_lines), map_u=map_u)
+
+
+def write_export(fmt: str, inp, out_dir: Path, options: dict | None, provenance,
+                 said: dict | None = None) -> list[Path]:
+    """:func:`write` and the folder's README.txt (reports/export/readme.py): what every export
+    folder holds. ``said``: reports/export/stated.stated of the 1-D tables (computed here when
+    None); grid and ISG get their one-node test (reports/export/sign.volumetric_check)."""
+    from reports.export.readme import README_NAME, readme_text
+    from reports.export.sign import volumetric_check
+    from reports.export.tables import TABLE_FORMATS
+
+    written = write(fmt, inp, out_dir, options)
+    extra: list[str] = []
+    if fmt in TABLE_FORMATS:
+        if said is None:
+            from reports.export.stated import stated
+
+            said = stated(inp, fmt, options)
+    else:
+        said = None
+        extra = [f"volumetric tables: the map's {'error' if fmt == 'isg' else 'correction'} at "
+                 "the nodes of the files over the travel, at the tool offset above; between "
+                 "the nodes the controller interpolates (what is left there is the "
+                 "interpolation error, and the model's own error, its U); beyond the measured "
+                 "range: as the files' headers state.",
+                 *volumetric_check(inp, fmt)]
+    path = Path(out_dir) / README_NAME
+    path.write_text(readme_text(inp, fmt, [p.name for p in written], provenance, said, extra),
+                    encoding="utf-8", newline="\n")
+    return [*written, path]

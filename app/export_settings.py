@@ -186,6 +186,8 @@ SETTINGS: dict[str, dict[str, Callable[[str], object]]] = {
         "max_trim": _float(0.001, 10.0, "mm", _GUARD),
         "home": _axis_or_all(_float(-_KM, _KM, "mm", "within 1 km")),
         "home_trim_limit": _float(0.0, 1.0, "mm", "0: warn of any trim at home"),
+        # [JOINT_n] BACKLASH, which LinuxCNC ignores with a COMP_FILE: the tables carry it
+        "backlash": _axis_or_all(_float(0.0, 1.0, "mm", _GUARD)),
     },
     "grid": {"spacing": _axis_or_all(_float(0.1, 10_000.0, "mm", "a plausible spacing"))},
 }

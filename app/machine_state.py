@@ -356,6 +356,17 @@ def compensation_warning(state: MachineState) -> str:
             "are increments to the tables active then, not tables to load in their place")
 
 
+def compensation_statement(state: MachineState, increment_note: str = "") -> str:
+    """README.txt's statement of the compensation state the map was measured in."""
+    if increment_note:
+        return increment_note
+    if state.compensation == "off":
+        return ("COMPENSATION STATE: the map was measured with the controller's compensation "
+                "off (recorded): these tables are the whole compensation and replace the "
+                "tables loaded before, not add to them")
+    return "COMPENSATION STATE: " + compensation_warning(state).removeprefix("warning: ")
+
+
 def compensation_text(state: str) -> str:
     """A few words for a console line and compare's JSON."""
     return {"on": "compensation on (a re-check)", "off": "compensation off",
@@ -371,6 +382,7 @@ __all__ = [
     "Thermal",
     "compensation_check",
     "compensation_of",
+    "compensation_statement",
     "compensation_text",
     "compensation_warning",
     "recorded_of",

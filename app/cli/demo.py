@@ -60,6 +60,11 @@ timeout = 1.0
 
 [tolerances]
 volumetric_max_um = 15.0
+
+[compensation.linuxcnc]
+# LinuxCNC ignores [JOINT_n] BACKLASH while a COMP_FILE is loaded: the tables carry it
+# (docs/export-linuxcnc.md). The simulated machine has no backlash.
+backlash = 0.0
 """
 
 DEMO_THERMAL = """
@@ -220,7 +225,7 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
     """The error map of the solved network and the compensation tables, into out_dir."""
     from app.cli.map import make_map
     from app.cli.map_budget import Budget
-    from app.compensation import compensation_input, write
+    from app.compensation import compensation_input, provenance_of, write_export
     from app.errormap.io import read_model
     from app.session import session_to_table, write_results
 
@@ -239,19 +244,33 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                   attrs={"summary_json": json.dumps(summary)})
     m, data = read_model(out_dir / "map" / "model.json")
     inp = compensation_input(m, data, dict(plan.machine.pitch))
-    tables = {}
+    from app.export_claims import map_u_line
+    from app.machine_state import compensation_statement, state_of, thermal_note
+    from reports.export.stated import stated
+
+    state = state_of(data)
+    c = plan.machine.compensation
+    tables, said = {}, {}
     for fmt in ("linuxcnc", "sinumerik", "heidenhain", "isg", "grid"):
+        # the options of the demo's machine file (LinuxCNC: its backlash), as volmap export
+        options = dict(c.formats.get(fmt, {})) if c is not None else {}
+        inp.notes["thermal"] = thermal_note(state.thermal, fmt)  # as volmap export states it
+        if fmt in ("linuxcnc", "sinumerik"):
+            said[fmt] = stated(inp, fmt, options)
         target = out_dir / "compensation" / fmt
         target.mkdir(parents=True, exist_ok=True)
-        write(fmt, inp, target)
+        write_export(fmt, inp, target, options,
+                     provenance_of(session, [f"{k} {v} ({plan.machine.path} "
+                                             f"[compensation.{fmt}])" for k, v in
+                                             options.items()],
+                                   [compensation_statement(state)], map_u_line(m, data)),
+                     said.get(fmt))
         tables[fmt] = str(target)
-    from reports.export.sinumerik import coverage, effective_tables
-    from reports.export.tables import fit_tables
 
     # what the default exported tables leave of the modelled error in the measured region
     # (the numbers in their own headers: LinuxCNC trivkins positioning tables, SINUMERIK CEC)
-    lin = fit_tables(inp, "positioning")
-    sin = coverage(inp, effective_tables(inp))
+    lin, sin = said["linuxcnc"]["fit"], said["sinumerik"]["fit"]
+    sign = next(w for w in said["sinumerik"]["warnings"] if "sign assumed" in w.text)
     sq = summary["squareness"]
     found = {"squareness_urad": {k: v * 1e6 for k, v in sq.items()},
              "squareness_u_urad": {k: v * 1e6 for k, v in summary["squareness_u"].items()},
@@ -263,8 +282,11 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                  summary["volumetric_mm"]["after_compensation_rms"],
              "unidentified": list(summary["unidentified"]), "map_degree": DEMO_DEGREE,
              "tables_leave_mm": {"linuxcnc": {"rms": lin.rms_after, "max": lin.max_after},
-                                 "sinumerik": {"rms": sin["rms_after"],
-                                               "max": sin["max_after"]}}}
+                                 "sinumerik": {"rms": sin.rms_after, "max": sin.max_after,
+                                               "sign": sign.short,
+                                               "opposite_rms": said["sinumerik"]["opposite"][0],
+                                               "opposite_max": said["sinumerik"]["opposite"][1]
+                                               }}}
     return {"found": found, "map": str(out_dir / "map"),
             **{f"compensation_{k}": v for k, v in tables.items()}}
 
@@ -389,6 +411,11 @@ def _print(console, s: dict) -> None:
         for name, key in (("LinuxCNC (trivkins)", "linuxcnc"), ("SINUMERIK", "sinumerik")):
             say(f"    {name}: RMS {left[key]['rms'] * 1e3:.2f} µm, max "
                 f"{left[key]['max'] * 1e3:.2f} µm")
+            if left[key].get("sign"):  # review 2, #8: a sign the docs mark assumed
+                import textwrap
+
+                for line in textwrap.wrap(f"({left[key]['sign']})", width=72):
+                    say(f"      {line}")
     if f["unidentified"]:
         say(f"  not identified: {', '.join(f['unidentified'])}")
     v = f.get("verdict")

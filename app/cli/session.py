@@ -290,13 +290,23 @@ def _show_option(value: object) -> str:
     return str(value)
 
 
+#: Why ``--format linuxcnc`` is refused until the joints' backlash is stated (review 2, #37).
+BACKLASH_REFUSAL = (
+    "--format linuxcnc: state the joints' backlash first: LinuxCNC ignores [JOINT_n] BACKLASH "
+    "while a COMP_FILE is loaded (src/emc/motion/control.c, compute_screw_comp), so the tables "
+    "must carry it (forward = trim + b/2, reverse = trim - b/2): --set backlash=X=...,Y=...,"
+    "Z=... (mm, the BACKLASH values of the machine's INI when it was measured) or --set "
+    "backlash=0 if the joints have none, or backlash in the machine file's "
+    "[compensation.linuxcnc]; nothing written")
+
+
 def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                          given: dict[str, tuple[object, str]],
                          machine_path: Path | None = None,
                          allow_undetermined: bool = False, increment: bool = False) -> None:
     """Write ``fmt`` for the map of ``source``. ``given``: the options from the command line
     (value, flag); the machine file's ``[compensation]`` fills in the rest."""
-    from app.compensation import compensation_input, load_map, write
+    from app.compensation import compensation_input, load_map
     from reports.export.base import ExportError
 
     check_input(source)
@@ -314,6 +324,8 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                          f"matrixkins, not {kins[0]} ({kins[1]}): trivkins has no matrix")
     t = chosen.pop("tool_offset", ((0.0, 0.0, 0.0), "default"))[0]
     options = {k: v for k, (v, _src) in chosen.items()}
+    if fmt == "linuxcnc" and "backlash" not in options:
+        raise InputError(BACKLASH_REFUSAL, str(source))
     report = [f"tool offset {_show_option(t)} mm ("
               + (given.get("tool_offset") or from_file.get("tool_offset")
                  or (None, "default"))[1] + ")"]
@@ -363,9 +375,16 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
             said = stated(inp, fmt, options)
     except ExportError as exc:
         raise InputError(f"--format {fmt}: {exc}", str(source)) from None
-    written = publish_folder(out_dir, lambda folder: write(fmt, inp, folder, options),
-                             inputs=[("", source), ("--machine", machine_path)], force=force,
-                             refuse=(ExportError, f"--format {fmt}", str(source)))
+    from app.compensation import provenance_of, write_export
+    from app.machine_state import compensation_statement
+
+    prov = provenance_of(source, report, [compensation_statement(state, increment_note)],
+                         map_u_line(m, data, t))
+    written = publish_folder(
+        out_dir, lambda folder: write_export(fmt, inp, folder, options, prov,
+                                             said if fmt in TABLE_FORMATS else None),
+        inputs=[("", source), ("--machine", machine_path)], force=force,
+        refuse=(ExportError, f"--format {fmt}", str(source)))
     click.echo(f"volmap export: {fmt}: " + ", ".join(str(p) for p in written))
     click.echo("volmap export: options: " + "; ".join(report))
     for line in said["lines"]:

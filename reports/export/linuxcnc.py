@@ -15,6 +15,12 @@ What LinuxCNC does with these files (source: ``src/emc/ini/inijoint.cc``,
   increase and any entry beyond ``EMCMOT_COMP_SIZE`` = 256 per joint.
 - Between entries the trim is interpolated linearly; outside the table the end value holds.
   Forward trim while the joint's commanded velocity is positive, reverse while negative.
+- With a COMP_FILE loaded, ``[JOINT_n] BACKLASH`` is ignored: ``compute_screw_comp`` uses
+  ``0.5 * joint->backlash`` only in its branch for a joint without comp entries ("no
+  compensation data, just use +/- 1/2 of backlash"; the INI documentation, ini-config.adoc:
+  "If a COMP_FILE is specified for a joint BACKLASH is not used"). The tables therefore carry
+  the joint's backlash, ``forward = trim + b/2``, ``reverse = trim − b/2`` (the same rule: the
+  source's own comment says a one-entry table of ±b/2 gives exactly that branch's result).
 - matrixkins: ``joint = C · (x, y, z)`` with the nine HAL parameters ``matrixkins.C_xx`` …
   ``matrixkins.C_zz`` (identity by default).
 
@@ -100,6 +106,7 @@ def write_linuxcnc(
     volume=None,
     home: float | Mapping[str, float] | None = None,
     home_trim_limit: float = HOME_TRIM_LIMIT_MM,
+    backlash: float | Mapping[str, float] | None = None,
 ) -> list[Path]:
     """Write the LinuxCNC compensation set for ``inp`` into ``out_dir``.
 
@@ -145,6 +152,12 @@ def write_linuxcnc(
     home_trim_limit : float
         Above this |trim| at ``home``, mm, the INI snippet and the command warn (LinuxCNC
         applies no trim until a joint first moves: :func:`home_trim_warning`).
+    backlash : float or mapping of axis to float, optional
+        The joints' backlash, mm (``[JOINT_n] BACKLASH`` in effect when the map was measured;
+        one number for every axis, or X, Y and Z): LinuxCNC ignores BACKLASH once a COMP_FILE
+        is loaded, so the tables carry it, forward trim + b/2, reverse trim − b/2
+        (:func:`backlash_of`). None: not stated — the tables carry none (reverse = forward)
+        and the INI snippet says so; ``volmap export`` refuses to write until it is stated.
 
     Returns
     -------
@@ -160,7 +173,7 @@ def write_linuxcnc(
     plan = plan_linuxcnc(inp, joints=joints, scale=scale, kinematics=kinematics,
                          reverse=reverse, max_trim=max_trim, tables=tables,
                          extrapolation=extrapolation, volume=volume, home=home,
-                         home_trim_limit=home_trim_limit)
+                         home_trim_limit=home_trim_limit, backlash=backlash)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -197,6 +210,7 @@ def plan_linuxcnc(
     volume=None,
     home: float | Mapping[str, float] | None = None,
     home_trim_limit: float = HOME_TRIM_LIMIT_MM,
+    backlash: float | Mapping[str, float] | None = None,
 ) -> dict:
     """Everything :func:`write_linuxcnc` writes, as text, after every check (no files).
 
@@ -207,7 +221,8 @@ def plan_linuxcnc(
         (3, 3) C, ``trims`` {axis: (nominal, forward, reverse) arrays}, ``scale`` {axis: slope},
         ``notes`` (the INI snippet's comment lines, the warnings after them), ``fit`` the
         TableFit, ``home`` {axis: mm}, ``home_trims`` {axis: (forward, reverse) trim at home,
-        mm}, ``warnings`` (reports/export/stated.ExportWarning).
+        mm}, ``warnings`` (reports/export/stated.ExportWarning), ``backlash`` {axis: mm} or
+        None (not stated).
     """
     if scale not in SCALES:
         raise ExportError(f"scale must be 'table' or 'matrix', not {scale!r}")
@@ -223,6 +238,7 @@ def plan_linuxcnc(
         raise ExportError(f"home_trim_limit must be a number of mm >= 0, not "
                           f"{home_trim_limit!r}")
     homes = _home(inp, home)
+    lash = backlash_of(backlash)
     joint_of = _joint_map(joints, kinematics)
     reverse = dict(reverse or {})
     for key in reverse:
@@ -262,8 +278,9 @@ def plan_linuxcnc(
         if scale == "matrix":
             slope = float(np.polyfit(nominal, fwd_err, 1)[0]) if nominal.size > 1 else 0.0
         slopes[axis] = slope
-        fwd = -(fwd_err - slope * nominal)
-        rev = -(rev_err - slope * nominal)
+        half = 0.5 * (lash or {}).get(axis, 0.0)  # LinuxCNC's ±b/2 (compute_screw_comp)
+        fwd = -(fwd_err - slope * nominal) + half
+        rev = -(rev_err - slope * nominal) - half
         for name, values in (("forward", fwd), ("reverse", rev)):
             worst = int(np.argmax(np.abs(values)))
             if abs(values[worst]) > max_trim:
@@ -284,7 +301,7 @@ def plan_linuxcnc(
         _check_matrix(inp, matrix, max_trim)
     hal = (_hal_text(inp, matrix, square, slopes, scale, kinematics)
            if kinematics in MATRIX_KINS else None)
-    notes = squareness_notes(inp, square, kinematics)
+    notes = squareness_notes(inp, square, kinematics) + [backlash_note(lash)]
     if kinematics in MATRIX_KINS:
         notes.append(_joint_room_note(inp, matrix))
     notes += [fit.summary(), *describe(inp, tables_method, extrapolation, volume)[1:]]
@@ -294,10 +311,65 @@ def plan_linuxcnc(
 
     warnings = home_trim_warning(inp, homes, at_home, home_trim_limit, tables_method)
     warnings += reference_warnings(inp, "linuxcnc")
-    ini = _ini_text(inp, joint_of, kinematics, scale, notes + [str(w) for w in warnings])
+    ini = _ini_text(inp, joint_of, kinematics, scale, notes + [str(w) for w in warnings],
+                    lash)
     return {"tables": tables, "ini": ini, "hal": hal, "matrix": matrix, "trims": trims,
             "scale": slopes, "notes": notes, "fit": fit, "home": homes,
-            "home_trims": at_home, "warnings": warnings}
+            "home_trims": at_home, "warnings": warnings, "backlash": lash}
+
+
+#: Largest backlash accepted, mm (volmap's plausibility limit, as ``max_trim``).
+MAX_BACKLASH_MM = 1.0
+#: Where LinuxCNC ignores ``[JOINT_n] BACKLASH`` with a COMP_FILE (module docstring).
+BACKLASH_SOURCE = "src/emc/motion/control.c, compute_screw_comp"
+
+
+def backlash_of(backlash: float | Mapping[str, float] | None) -> dict[str, float] | None:
+    """The backlash per axis, mm: one number for every axis or a mapping of X, Y and Z (all
+    three: a joint left out would silently lose its backlash compensation); None: not stated.
+
+    Raises
+    ------
+    ExportError
+        An axis missing or unknown, a value that is not a finite number in 0 … 1 mm.
+    """
+    if backlash is None:
+        return None
+    given = dict(backlash) if isinstance(backlash, Mapping) else {a: backlash for a in AXES}
+    unknown = sorted(set(given) - set(AXES))
+    if unknown:
+        raise ExportError(f"backlash: unknown axis {unknown[0]!r} (X, Y, Z)")
+    missing = [a for a in AXES if a not in given]
+    if missing:
+        raise ExportError(f"backlash: {', '.join(missing)} not stated: give every axis "
+                          "(backlash=X=...,Y=...,Z=..., mm; 0 for a joint without backlash), "
+                          "or one number for all")
+    out = {}
+    for axis in AXES:
+        value = given[axis]
+        if (isinstance(value, bool) or not isinstance(value, int | float)
+                or not math.isfinite(value) or not 0.0 <= value <= MAX_BACKLASH_MM):
+            raise ExportError(f"backlash.{axis}: must be a number of mm in 0 … "
+                              f"{MAX_BACKLASH_MM:g}, not {value!r}")
+        out[axis] = float(value)
+    return out
+
+
+def backlash_note(lash: Mapping[str, float] | None) -> str:
+    """One line for the INI snippet, the command and README.txt: that the tables replace
+    ``[JOINT_n] BACKLASH`` and what they carry of it."""
+    head = ("[JOINT_n] BACKLASH: LinuxCNC ignores it while a COMP_FILE is loaded ("
+            f"{BACKLASH_SOURCE}); these tables replace it")
+    if lash is None:
+        return (head + ": backlash NOT STATED, the tables carry none (reverse = forward; the "
+                "map records no approach direction): state it with --set backlash=X=...,Y=...,"
+                "Z=... (mm) or backlash=0")
+    if not any(lash.values()):
+        return (head + ": backlash stated 0 for every joint, the tables carry none (reverse "
+                "= forward; the map records no approach direction)")
+    return (head + " and carry the backlash stated, forward = trim + b/2, reverse = trim - b/2 "
+            "(LinuxCNC's own rule): " + ", ".join(f"{a} b = {lash[a]:g} mm" for a in AXES)
+            + "; the map records no approach direction, so the reversal is that b alone")
 
 
 def _home(inp: CompensationInput, home) -> dict[str, float]:
@@ -514,7 +586,7 @@ def _stamp(inp: CompensationInput) -> str:
 
 
 def _ini_text(inp: CompensationInput, joint_of: Mapping[str, int], kinematics: str, scale: str,
-              notes: Sequence[str]) -> str:
+              notes: Sequence[str], lash: Mapping[str, float] | None = None) -> str:
     t = inp.tool_offset
     lines = [
         f"# volmap: LinuxCNC compensation for {_stamp(inp)}",
@@ -544,8 +616,11 @@ def _ini_text(inp: CompensationInput, joint_of: Mapping[str, int], kinematics: s
                   "# tables hold the whole positioning correction, the scale included.",
                   *[f"# {n}".replace("µ", "u") for n in notes], ""]  # the INI stays ASCII
     for axis in AXES:
+        carried = ("backlash not stated: none carried" if lash is None else
+                   f"this table carries backlash {lash[axis]:g} mm (+-b/2)")
         lines += [f"[JOINT_{joint_of[axis]}]",
-                  f"# axis {axis}",
+                  f"# axis {axis}; keep your BACKLASH = line: ignored with this COMP_FILE, "
+                  f"{carried}",
                   f"COMP_FILE = {comp_file_name(axis)}",
                   "COMP_FILE_TYPE = 1",
                   ""]

@@ -7,8 +7,10 @@ report's "Compensation tables" section and the command's output cannot disagree:
   whose written tables are the fitted node values; for FANUC the one of PITCH.TXT as the
   control applies it (reports/export/fanuc.py: the rounded sums at its own compensation
   points, which need not be the fit's nodes);
-- warnings: the LinuxCNC trim at the home position (linuxcnc.home_trim_warning) and a reference
-  position outside the measured range (:func:`reference_warnings`).
+- warnings: the LinuxCNC trim at the home position (linuxcnc.home_trim_warning), a reference
+  position outside the measured range (:func:`reference_warnings`) and, for SINUMERIK,
+  HEIDENHAIN and FANUC, the assumed sign with what the tables would leave with the opposite
+  one (reports/export/sign.py, review 2 finding 8).
 """
 
 from __future__ import annotations
@@ -16,7 +18,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numpy as np
+
 from reports.export.base import AXES, CompensationInput
+from reports.export.sign import node_check, opposite_residual, sign_warning, table_described
 
 
 @dataclass(frozen=True)
@@ -95,7 +100,11 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
     dict
         ``fit``: the TableFit whose residual is stated (FANUC: that of PITCH.TXT as the control
         applies it); ``lines``: what the command prints, its summary line first (and, for
-        LinuxCNC, what squareness leaves); ``warnings``: ExportWarning (text ``warning: …``).
+        LinuxCNC, what squareness leaves); ``warnings``: ExportWarning (text ``warning: …``),
+        for SINUMERIK, HEIDENHAIN and FANUC the assumed sign's with what the tables would leave
+        with the opposite one (reports/export/sign.py); ``check``: the one-node test's lines
+        (README.txt); ``opposite``: (RMS, max) mm with the opposite sign (not LinuxCNC, whose
+        sign is sourced); ``backlash`` (LinuxCNC): {axis: mm} or None.
 
     Raises
     ------
@@ -109,16 +118,39 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
         from reports.export.linuxcnc import plan_linuxcnc
 
         plan = plan_linuxcnc(inp, **o)
-        return {"fit": plan["fit"], "lines": plan["notes"], "warnings": plan["warnings"]}
+        trims = {(a, a): f for a, (_n, f, _r) in plan["trims"].items()}
+        nodes = {a: n for a, (n, _f, _r) in plan["trims"].items()}
+        from reports.export.tables import table_sum
+
+        check = node_check(inp, fmt, lambda p: -table_sum(trims, nodes, p), trims, nodes)
+        return {"fit": plan["fit"], "lines": plan["notes"], "warnings": plan["warnings"],
+                "check": check, "backlash": plan["backlash"]}
     if fmt == "fanuc":
-        from reports.export.fanuc import plan_fanuc
+        from reports.export.fanuc import applied_compensation, plan_fanuc
 
         plan = plan_fanuc(inp, **o)
-        return {"fit": plan["applied"],
-                "lines": [plan["applied"].summary(), *plan["describe"][1:], plan["between"]],
-                "warnings": plan["warnings"]}
+        axes, unit = plan["axes"], plan["detection_unit"]
+
+        def compensation(p: np.ndarray) -> np.ndarray:  # what the control adds, mm
+            return np.stack([applied_compensation(axes[a], unit, p[:, i])
+                             for i, a in enumerate(AXES)], axis=1)
+
+        fit = plan["applied"]
+        flipped = opposite_residual(inp, fit, compensation)  # (1): +compensation described
+        points = {(a, a): axes[a].correction for a in AXES}
+        check = node_check(inp, fmt, lambda p: -compensation(p), points,
+                           {a: axes[a].boundaries for a in AXES})
+        return {"fit": fit,
+                "lines": [fit.summary(), *plan["describe"][1:], plan["between"]],
+                "warnings": [*plan["warnings"], sign_warning(fmt, fit, flipped)],
+                "check": check, "opposite": flipped}
     fit = export_fit(inp, fmt, o)
+    square = o.get("squareness", "merge")
+    flipped = opposite_residual(inp, fit, table_described(inp, fit, fmt, square, flip=True))
+    check = node_check(inp, fmt, table_described(inp, fit, fmt, square), fit.tables,
+                       fit.positions)
     return {"fit": fit, "lines": [fit.summary(), *describe(inp, o.get("tables", "lsq"),
                                                            o.get("extrapolation", "hold"),
                                                            o.get("volume"))[1:]],
-            "warnings": reference_warnings(inp, fmt)}
+            "warnings": [*reference_warnings(inp, fmt), sign_warning(fmt, fit, flipped)],
+            "check": check, "opposite": flipped}
