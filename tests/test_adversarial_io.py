@@ -500,7 +500,8 @@ def test_read_only_folder_gives_one_line_for_every_writer(tmp_path, capsys,
     try:
         for args in (["import", SEED000, "-o", ro / "s.h5"],
                      ["export", session_file, "-o", ro / "x.csv"],
-                     ["export", session_file, "--format", "linuxcnc", "-o", ro / "lc",
+                     ["export", session_file, "--format", "linuxcnc",
+                      "--set", "backlash=0", "-o", ro / "lc",
                       "--allow-undetermined"],  # a thin map: the write is what is tested
                      ["report", session_file, "-o", ro / "r.html"],
                      ["compare", session_file.parent / "s.map" / "model.json",  # names its machine

@@ -104,7 +104,8 @@ def test_good_file_reaches_the_writers(model_json: Path, tmp_path: Path,  # noqa
     fit = fit_tables(inp, "cross", volume=c.volume)
     assert fit.summary() in out
 
-    code, out, err = export(model_json, tmp_path / "l", "linuxcnc", "--machine", str(machine),
+    code, out, err = export(model_json, tmp_path / "l", "linuxcnc",
+                            "--set", "backlash=0", "--machine", str(machine),
                             capsys=capsys)
     assert code == 0, err
     assert (tmp_path / "l" / "volmapkins.comp").exists()
@@ -134,7 +135,8 @@ def test_command_line_overrides_the_machine_file(model_json: Path, tmp_path: Pat
     assert "extrapolation model (--extrapolation, overrides " in opts
     assert "(tool offset 0, 0, 0 mm)" in out
     # --kinematics over the file's volmapkins
-    code, out, err = export(model_json, tmp_path / "l", "linuxcnc", "--machine", str(machine),
+    code, out, err = export(model_json, tmp_path / "l", "linuxcnc",
+                            "--set", "backlash=0", "--machine", str(machine),
                             "--kinematics", "trivkins", capsys=capsys)
     assert code == 0, err
     assert not (tmp_path / "l" / "volmapkins.comp").exists()
@@ -217,10 +219,12 @@ def test_bad_compensation_table_is_refused(model_json: Path, tmp_path: Path,  # 
 def test_scale_matrix_from_the_file_needs_a_matrix_kinematics(model_json: Path,  # noqa: F811
                                                               tmp_path: Path, capsys) -> None:
     machine = machine_file(tmp_path, '[compensation.linuxcnc]\nscale = "matrix"\n')
-    code, _out, err = export(model_json, tmp_path / "o", "linuxcnc", "--machine", str(machine),
+    code, _out, err = export(model_json, tmp_path / "o", "linuxcnc",
+                             "--set", "backlash=0", "--machine", str(machine),
                              capsys=capsys)
     assert code == 2 and "scale matrix (" in err and "not trivkins (default)" in err, err
-    code, _out, err = export(model_json, tmp_path / "o", "linuxcnc", "--machine", str(machine),
+    code, _out, err = export(model_json, tmp_path / "o", "linuxcnc",
+                             "--set", "backlash=0", "--machine", str(machine),
                              "--kinematics", "volmapkins", capsys=capsys)
     assert code == 0, err
     assert "scale matrix (" in options_line(_out) or "scale matrix" in _out

@@ -238,4 +238,4 @@ def test_export_command_tnc4xx_refused(model_json, tmp_path, capsys):  # noqa: F
                                str(tmp_path / "h"), "--set", "generation=tnc640"], capsys)
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "h").iterdir()) == [
-        "CONFIG.CMA", "VOLMAP_X.COM", "VOLMAP_Y.COM", "VOLMAP_Z.COM"]
+        "CONFIG.CMA", "README.txt", "VOLMAP_X.COM", "VOLMAP_Y.COM", "VOLMAP_Z.COM"]

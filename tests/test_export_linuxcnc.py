@@ -468,12 +468,13 @@ def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
 
 def test_export_command_default_is_trivkins_and_says_what_squareness_leaves(
         model_json: Path, tmp_path: Path, capsys) -> None:
-    code, out, err = run_cli(["export", str(model_json), "--format", "linuxcnc", "-o",
+    code, out, err = run_cli(["export", str(model_json), "--format", "linuxcnc",
+                              "--set", "backlash=0", "-o",
                               str(tmp_path / "lc"), "--tables", "lines",
                               "--extrapolation", "model"], capsys)
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "lc").iterdir()) == [
-        "ini-snippet.ini", "x-comp.txt", "y-comp.txt", "z-comp.txt"]
+        "README.txt", "ini-snippet.ini", "x-comp.txt", "y-comp.txt", "z-comp.txt"]
     assert "squareness is NOT compensated with trivkins" in out and "µm over the Y travel" in out
     # the whole positioning correction (scale included) is in the tables: −EXX of the map
     from app.compensation import compensation_input, load_map
@@ -490,7 +491,8 @@ def test_export_command_default_is_trivkins_and_says_what_squareness_leaves(
 
 def test_export_command_matrixkins_and_scale_options(model_json: Path, tmp_path: Path,
                                                      capsys) -> None:
-    code, out, err = run_cli(["export", str(model_json), "--format", "linuxcnc", "-o",
+    code, out, err = run_cli(["export", str(model_json), "--format", "linuxcnc",
+                              "--set", "backlash=0", "-o",
                               str(tmp_path / "m"), "--kinematics", "matrixkins", "--scale",
                               "matrix"], capsys)
     assert code == 0, err

@@ -42,6 +42,7 @@ RANGES = {
     ("linuxcnc", "max_trim"): (0.001, 10.0, False, False),
     ("linuxcnc", "home"): (-1e6, 1e6, False, False),
     ("linuxcnc", "home_trim_limit"): (0.0, 1.0, False, False),
+    ("linuxcnc", "backlash"): (0.0, 1.0, False, False),
     ("grid", "spacing"): (0.1, 10_000.0, False, False),
 }
 

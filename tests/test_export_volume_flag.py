@@ -41,7 +41,8 @@ def test_volume_flag_is_the_fit_volume(model_json: Path, tmp_path: Path, capsys)
     assert fitted_volume(out) == want
     assert "volume X 300..1100, Z -600..-200 (--volume)" in options_line(out)
     # partly outside the travel: clipped into it, as the machine file's volume is
-    code, out, err = export(model_json, tmp_path / "l", "linuxcnc", "--volume",
+    code, out, err = export(model_json, tmp_path / "l", "linuxcnc",
+                            "--set", "backlash=0", "--volume",
                             "X=-500..700", capsys=capsys)
     assert code == 0, err
     assert fitted_volume(out)["X"] == (0.0, 700.0)

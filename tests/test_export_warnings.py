@@ -50,7 +50,8 @@ def home_warning(found: list[str]) -> str:
 
 def test_linuxcnc_warns_of_the_trim_at_home(model_json: Path, tmp_path: Path,  # noqa: F811
                                             capsys) -> None:
-    code, _out, err = export(model_json, tmp_path / "l", "linuxcnc", capsys=capsys)
+    code, _out, err = export(model_json, tmp_path / "l", "linuxcnc",
+                             "--set", "backlash=0", capsys=capsys)
     assert code == 0, err
     home = {a: 0.0 for a in AXES}  # the map's reference position, inside the travel
     trims = trims_at(tmp_path / "l", home)
@@ -66,7 +67,8 @@ def test_linuxcnc_warns_of_the_trim_at_home(model_json: Path, tmp_path: Path,  #
     assert ini.isascii()
     # the threshold from both sides (the trim read back is the float32 one: a relative 1e-6)
     for limit, warned in ((worst * (1 - 1e-5), True), (worst * (1 + 1e-5), False)):
-        code, _out, err = export(model_json, tmp_path / f"l{warned}", "linuxcnc", "--set",
+        code, _out, err = export(model_json, tmp_path / f"l{warned}", "linuxcnc",
+                                 "--set", "backlash=0", "--set",
                                  f"home_trim_limit={limit!r}", capsys=capsys)
         assert code == 0, err
         assert bool(home_warning(warnings_of(err))) is warned, (limit, err)
@@ -75,7 +77,7 @@ def test_linuxcnc_warns_of_the_trim_at_home(model_json: Path, tmp_path: Path,  #
 def test_linuxcnc_home_position_and_lines_tables(model_json: Path, tmp_path: Path,  # noqa: F811
                                                  capsys) -> None:
     home = {"X": 700.0, "Y": 250.0, "Z": -400.0}
-    code, _out, err = export(model_json, tmp_path / "h", "linuxcnc", "--set",
+    code, _out, err = export(model_json, tmp_path / "h", "linuxcnc", "--set", "backlash=0", "--set",
                              "home=X=700,Y=250,Z=-400", "--set", "home_trim_limit=0",
                              capsys=capsys)
     assert code == 0, err
@@ -85,13 +87,15 @@ def test_linuxcnc_home_position_and_lines_tables(model_json: Path, tmp_path: Pat
         f"{a} {trims[a] * 1e3:+.2f} µm" for a in AXES) in line, line
     # --tables lines --extrapolation model: the component values, zero at the map's reference
     # position (its home); the warning's advice
-    code, _out, err = export(model_json, tmp_path / "n", "linuxcnc", "--tables", "lines",
+    code, _out, err = export(model_json, tmp_path / "n", "linuxcnc",
+                             "--set", "backlash=0", "--tables", "lines",
                              "--extrapolation", "model", capsys=capsys)
     assert code == 0, err
     assert max(abs(v) for v in trims_at(tmp_path / "n", {a: 0.0 for a in AXES}).values()) < 1e-9
     assert home_warning(warnings_of(err)) == ""
     # a home outside the travel is refused in one line, nothing written
-    code, _out, err = export(model_json, tmp_path / "o", "linuxcnc", "--set", "home=X=1600",
+    code, _out, err = export(model_json, tmp_path / "o", "linuxcnc",
+                             "--set", "backlash=0", "--set", "home=X=1600",
                              capsys=capsys)
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and "home.X: 1600 mm is outside the travel" in lines[0]
@@ -106,10 +110,13 @@ def expected_reference_text(values: dict[str, float], axes) -> str:
 @pytest.mark.parametrize("fmt", ["linuxcnc", "sinumerik", "heidenhain", "fanuc"])
 def test_reference_outside_the_measured_range_is_named(model_json: Path, tmp_path: Path,  # noqa: F811
                                                        capsys, fmt) -> None:
-    code, _out, err = export(model_json, tmp_path / fmt, fmt, capsys=capsys)
+    code, _out, err = export(model_json, tmp_path / fmt, fmt,
+                             *(["--set", "backlash=0"] if fmt == "linuxcnc" else []),
+                             capsys=capsys)
     assert code == 0, err
     found = [w for w in warnings_of(err) if "trim at the home position" not in w
-             and "does not record whether the controller's compensation" not in w]
+             and "does not record whether the controller's compensation" not in w
+             and not w.startswith("warning: sign assumed")]  # tests/test_export_sign.py
     zero = {a: 0.0 for a in AXES}
     assert found[0].startswith("warning: the map is zero at its reference position "
                                + expected_reference_text(zero, AXES) + ", outside the measured "

@@ -193,7 +193,8 @@ def test_a_model_json_with_a_bad_machine_name_is_refused(tmp_path: Path, capsys,
     (tmp_path / "at.csv").write_text("x,y,z\n900,700,-700\n", encoding="utf-8")
     args = {"compare": ["compare", a, b, "-o", tmp_path / "c.html"],
             "history": ["history", a, b, "-o", tmp_path / "h.html"],
-            "export": ["export", a, "--format", "linuxcnc", "-o", tmp_path / "lcnc"],
+            "export": ["export", a, "--format", "linuxcnc",
+                       "--set", "backlash=0", "-o", tmp_path / "lcnc"],
             "predict": ["predict", a, "--at", tmp_path / "at.csv", "--out",
                         tmp_path / "p.csv"]}[command]
     before = sorted(p.name for p in tmp_path.iterdir())

@@ -72,9 +72,11 @@ def make_mapped(tmp: Path) -> tuple[Path, Path, dict]:
     machine.write_text(MACHINE)
     for args in (["map", str(csv), "--machine", str(machine), "--degree", "3", "--out",
                   str(tmp / "map")],
-                 ["export", str(tmp / "map" / "model.json"), "--format", "linuxcnc", "-o",
+                 ["export", str(tmp / "map" / "model.json"), "--format", "linuxcnc",
+                  "--set", "backlash=0", "-o",
                   str(tmp / "comp"), "--tables", "lines", "--extrapolation", "model"],
-                 ["export", str(tmp / "map" / "model.json"), "--format", "linuxcnc", "-o",
+                 ["export", str(tmp / "map" / "model.json"), "--format", "linuxcnc",
+                  "--set", "backlash=0", "-o",
                   str(tmp / "comp-lsq")]):  # the defaults: --tables lsq, edge values held
         with pytest.raises(SystemExit) as info:
             main(args)
@@ -263,7 +265,8 @@ def test_volmapkins_compensates_squareness_and_scale_in_linuxcnc_29(
     model_json, _, travel = mapped
     comp = tmp_path / "comp"
     with pytest.raises(SystemExit) as info:
-        main(["export", str(model_json), "--format", "linuxcnc", "-o", str(comp),
+        main(["export", str(model_json), "--format", "linuxcnc",
+              "--set", "backlash=0", "-o", str(comp),
               "--kinematics", "volmapkins", "--scale", "matrix", "--tables", "lines",
               "--extrapolation", "model"])
     assert info.value.code == 0
@@ -549,7 +552,7 @@ def test_closed_loop_through_linuxcnc(linuxcnc_here, tmp_path: Path, sessions: P
             ["--tables", "lines", "--extrapolation", "model", "-o", str(comp)],
             ["-o", str(comp_lsq)]):  # the defaults: --tables lsq, edge values held
         with pytest.raises(SystemExit) as info:
-            main(["export", str(first), "--format", "linuxcnc", *args])
+            main(["export", str(first), "--format", "linuxcnc", "--set", "backlash=0", *args])
         assert info.value.code == 0
     run_loop(install(comp, tmp_path / "after", travel, fast), plan_path, sessions / "after.h5",
              model, seed=2)

@@ -391,7 +391,8 @@ def test_the_reports_tables_say_what_volmap_export_says_of_the_map_u(traced, cap
     machine, which keeps the model's own error ±U."""
     capsys.readouterr()
     out = traced["folder"] / "exp-linuxcnc"
-    assert volmap("export", traced["session"], "--format", "linuxcnc", "-o", out,
+    assert volmap("export", traced["session"], "--format", "linuxcnc",
+                  "--set", "backlash=0", "-o", out,
                   "--allow-undetermined") == 0
     said = [line.removeprefix("volmap export: ") for line in capsys.readouterr().out.splitlines()
             if "the map itself: U = 2u up to" in line]

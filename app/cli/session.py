@@ -324,8 +324,6 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                          f"matrixkins, not {kins[0]} ({kins[1]}): trivkins has no matrix")
     t = chosen.pop("tool_offset", ((0.0, 0.0, 0.0), "default"))[0]
     options = {k: v for k, (v, _src) in chosen.items()}
-    if fmt == "linuxcnc" and "backlash" not in options:
-        raise InputError(BACKLASH_REFUSAL, str(source))
     report = [f"tool offset {_show_option(t)} mm ("
               + (given.get("tool_offset") or from_file.get("tool_offset")
                  or (None, "default"))[1] + ")"]
@@ -362,6 +360,8 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
         vol = given["volume"][0]
         _check_volume(vol, inp.travel, "--volume " + ",".join(
             f"{a}={lo:g}..{hi:g}" for a, (lo, hi) in vol.items()))
+    if fmt == "linuxcnc" and "backlash" not in options:  # after the map and its checks
+        raise InputError(BACKLASH_REFUSAL, str(source))
     said = {"lines": [], "warnings": []}
     if override:
         inp.notes["override"] = override

@@ -301,7 +301,7 @@ def plan_linuxcnc(
         _check_matrix(inp, matrix, max_trim)
     hal = (_hal_text(inp, matrix, square, slopes, scale, kinematics)
            if kinematics in MATRIX_KINS else None)
-    notes = squareness_notes(inp, square, kinematics) + [backlash_note(lash)]
+    notes = [*squareness_notes(inp, square, kinematics), backlash_note(lash)]
     if kinematics in MATRIX_KINS:
         notes.append(_joint_room_note(inp, matrix))
     notes += [fit.summary(), *describe(inp, tables_method, extrapolation, volume)[1:]]

@@ -153,8 +153,8 @@ def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Pr
     name = _safe(inp.machine_name) or "(no name)"
     out += [f"volmap compensation tables: --format {fmt}, machine {name}"]
     out.append("=" * min(WIDTH, len(out[-1])))
-    out += _para(_ascii(f"This file is the provenance of the files beside it; it is text for "
-                        f"the engineer and not loaded by the controller."))
+    out += _para(_ascii("This file is the provenance of the files beside it; it is text for "
+                        "the engineer and not loaded by the controller."))
     session = [f"{k} {_safe(prov.session[k])}" for k in SESSION_KEYS if prov.session.get(k)]
     section("Machine, map, session", [
         f"machine: {name}",
