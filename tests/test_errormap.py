@@ -305,7 +305,8 @@ def test_volmap_export_writes_every_controller_format(tmp_path, capsys) -> None:
                 "isg": "volcomp.csv", "grid": "grid.csv"}
     for fmt, name in expected.items():
         with pytest.raises(SystemExit) as info:
-            main(["export", str(model), "--format", fmt, "-o", str(tmp_path / fmt)])
+            main(["export", str(model), "--format", fmt, "-o", str(tmp_path / fmt),
+                  *(["--set", "backlash=0"] if fmt == "linuxcnc" else [])])
         assert info.value.code == 0, capsys.readouterr().err
         assert (tmp_path / fmt / name).exists()
     # LinuxCNC's own reading rule: three numbers per line, nothing else, increasing

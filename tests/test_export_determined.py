@@ -102,7 +102,8 @@ def _header_lines(path: Path) -> list[str]:
     if path.suffix == ".json":
         return [str(json.loads(text).get("override", ""))]
     marks = {".csv": ("#", "//"), ".lis": ("#",), ".INI": (";",), ".ini": ("#", ";"),
-             ".hal": ("#",), ".TXT": ("volmap", "EXPORTED")}[path.suffix]
+             ".hal": ("#",), ".TXT": ("volmap", "EXPORTED"),
+             ".txt": ("",)}[path.suffix]  # README.txt: text for the engineer, every line
     return [ln for ln in text.splitlines() if ln.lstrip().startswith(marks)]
 
 
@@ -116,7 +117,8 @@ NO_COMMENTS = {"x-comp.txt", "y-comp.txt", "z-comp.txt", "volmapkins.comp", "CON
 
 
 @pytest.mark.parametrize("fmt, extra", [("grid", []), ("isg", []), ("sinumerik", []),
-                                        ("linuxcnc", ["--kinematics", "volmapkins"]),
+                                        ("linuxcnc", ["--kinematics", "volmapkins",
+                                                      "--set", "backlash=0"]),
                                         ("heidenhain", []), ("fanuc", [])])
 def test_the_override_is_stated_in_every_header(thin, tmp_path, fmt, extra) -> None:
     out = tmp_path / "out"
@@ -184,7 +186,8 @@ def test_the_demo_map_exports_everywhere_with_its_own_U(demo_run, tmp_path) -> N
     assert json.loads(model.read_text())["not_determined"] == {}
     U = _dense_U(model)
     for fmt in FORMATS:
-        code, stdout, err = volmap("export", model, "--format", fmt, "-o", tmp_path / fmt)
+        code, stdout, err = volmap("export", model, "--format", fmt, "-o", tmp_path / fmt,
+                                   *(["--set", "backlash=0"] if fmt == "linuxcnc" else []))
         assert code == 0 and "WARNING" not in err and "allow-undetermined" not in stdout, err
         line = next(ln for ln in stdout.splitlines() if "the map itself" in ln)
         printed = float(line.split("U = 2u up to ")[1].split(" um")[0])

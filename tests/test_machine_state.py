@@ -28,7 +28,7 @@ THERMAL = "\n[thermal]\nexpansion_ppm_per_k = 11.5\nexpansion_u_ppm_per_k = 1.0\
 CONDITIONS = "\n[conditions]\nmachine_temperature_c = 23.0\nmachine_temperature_u_c = 0.2\n"
 # every compensation format with the files it writes (LinuxCNC with its matrix: a .hal too)
 FORMATS = [("grid", []), ("isg", []), ("sinumerik", []), ("heidenhain", []), ("fanuc", []),
-           ("linuxcnc", ["--kinematics", "volmapkins"])]
+           ("linuxcnc", ["--kinematics", "volmapkins", "--set", "backlash=0"])]
 
 
 def volmap(capsys, *args) -> tuple[int, str, str]:

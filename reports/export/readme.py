@@ -17,7 +17,6 @@ text building: :func:`readme_text` returns the text, the caller writes it.
 
 from __future__ import annotations
 
-import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -111,10 +110,10 @@ def _safe(text: object) -> str:
     return printable(str(text))
 
 
-def _para(text: str, indent: str = "") -> list[str]:
-    return textwrap.wrap(text, WIDTH, initial_indent=indent,
-                         subsequent_indent=indent + "  ", break_on_hyphens=False,
-                         break_long_words=False) or [""]
+def _para(text: str) -> list[str]:
+    """One statement, one line (not wrapped: each can be found with grep, as in the files'
+    headers)."""
+    return [text]
 
 
 def _ascii(text: str) -> str:
