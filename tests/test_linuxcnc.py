@@ -228,6 +228,73 @@ def test_exported_tables_load_whole_and_linuxcnc_applies_minus_the_map_error(
           f"{worst_smooth * 1e6:.1f} nm (interpolation error of the pitch)")
 
 
+def without_comp_file(ini_text: str, section: str) -> str:
+    """``ini_text`` with the COMP_FILE lines of ``[section]`` removed."""
+    out, current = [], None
+    for line in ini_text.splitlines():
+        if line.strip().startswith("["):
+            current = line.strip()[1:-1]
+        elif current == section and line.split("=")[0].strip() in ("COMP_FILE",
+                                                                    "COMP_FILE_TYPE"):
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def test_backlash_in_the_tables_replaces_joint_backlash(linuxcnc_here, mapped,
+                                                        tmp_path: Path) -> None:
+    """Review 2, finding 37, in the real LinuxCNC 2.9: with a COMP_FILE, ``[JOINT_n]
+    BACKLASH`` is ignored (``compute_screw_comp``), and the tables of ``--set backlash=``
+    carry it by LinuxCNC's own ±b/2 rule.
+
+    X: BACKLASH = 0.012 in the INI and the table exported with X b = 0.012: a reversal steps
+    the trim by 0.012 (not 0.024: the INI's value is not added on top). Y: BACKLASH = 0.008 and
+    no COMP_FILE: LinuxCNC's own ±b/2, the rule X's table reproduces. Z: BACKLASH = 0.005 and
+    the table exported with Z b = 0: no reversal step at all — what a volmap table did to a
+    machine's backlash compensation before (the finding)."""
+    from app.cli import main
+    from app.compensation import load_map
+
+    model_json, _, travel = mapped
+    comp = tmp_path / "comp"
+    with pytest.raises(SystemExit) as info:
+        main(["export", str(model_json), "--format", "linuxcnc", "-o", str(comp),
+              "--set", "backlash=X=0.012,Y=0.008,Z=0", "--tables", "lines",
+              "--extrapolation", "model"])
+    assert info.value.code == 0
+    ini = install(comp, tmp_path / "machine", travel)
+    text = merge_ini(ini.read_text(), "[JOINT_0]\nBACKLASH = 0.012\n[JOINT_1]\n"
+                     "BACKLASH = 0.008\n[JOINT_2]\nBACKLASH = 0.005\n")
+    ini.write_text(without_comp_file(text, "JOINT_1"))
+    messages: list[str] = []
+    rows = measure(ini, travel, messages)
+    assert not [t for t in messages if "compensation" in t], messages
+    m, _ = load_map(model_json)
+    half = {0: 0.006, 1: 0.004, 2: 0.0}  # X: the table's b/2; Y: BACKLASH/2; Z: none applied
+    steps = {0: [], 1: [], 2: []}
+    for j, axis in enumerate("XYZ"):
+        previous = 0.0  # homed at 0
+        for r in (r for r in rows if r["joint"] == j):
+            moved = np.sign(r["target"] - previous)
+            previous = r["target"]
+            if moved == 0:
+                continue  # not moved since start-up: no trim applied yet
+            q = r["pos-cmd"]
+            applied = r["motor-pos-fb"] - r["pos-cmd"] - r["motor-offset"]
+            minus_e = 0.0
+            if j != 1:  # the table's trim without backlash: −E, linear between its nodes
+                nodes = read_comp_file(comp / f"{axis.lower()}-comp.txt", 1).nominal
+                minus_e = float(np.interp(q, nodes, -m.component(f"E{axis}{axis}", nodes)[0]))
+            assert applied == pytest.approx(minus_e + moved * half[j], abs=TRIM_TOL_MM), \
+                (axis, q, moved)
+            steps[j].append(moved * (applied - minus_e))
+    assert all(len(s) >= 10 for s in steps.values())
+    print("\nLinuxCNC reversal offset (forward - reverse trim beyond the table's −E): "
+          + ", ".join(f"{a} {2e3 * np.mean(steps[j]):.3f} µm" for j, a in enumerate("XYZ"))
+          + " (X: table with b = 12 µm and BACKLASH = 0.012; Y: BACKLASH = 0.008 alone; Z: "
+          "table with b = 0 and BACKLASH = 0.005)")
+
+
 @pytest.fixture(scope="module")
 def volmapkins_installed(linuxcnc_here, tmp_path_factory) -> str:
     """volmap's kinematics module built from the exported source and installed, as
