@@ -84,10 +84,13 @@ SIGNS: dict[str, SignBasis] = {
 
 
 def table_described(inp: CompensationInput, fit, fmt: str, squareness: str = "merge",
-                    flip: bool = False) -> Callable[[np.ndarray], np.ndarray]:
+                    flip: bool = False, assumed_only: bool = False
+                    ) -> Callable[[np.ndarray], np.ndarray]:
     """The error the SINUMERIK / HEIDENHAIN tables of ``fit`` (a
     :class:`reports.export.tables.TableFit`) remove at commanded positions (n, 3), mm, as the
-    control applies them with the assumed sign, or (``flip``) the opposite one (1).
+    control applies them with the assumed sign, or (``flip``) the opposite one (1);
+    ``assumed_only``: only the tables whose sign is assumed (SINUMERIK: the CEC tables, what
+    its one-node test switches).
 
     SINUMERIK ``squareness="separate"``: the squareness is in CEC tables of its own (the fit
     leaves it out); ``"none"``: in no table."""
@@ -95,6 +98,8 @@ def table_described(inp: CompensationInput, fit, fmt: str, squareness: str = "me
 
     basis = SIGNS[fmt]
     own = {k: v for k, v in fit.tables.items() if k[0] == k[1]}
+    if assumed_only and basis.flips == "cross":
+        own = {}
     cross = {k: v for k, v in fit.tables.items() if k[0] != k[1]}
     s_cross = -1.0 if flip else 1.0
     s_own = -1.0 if flip and basis.flips == "all" else 1.0

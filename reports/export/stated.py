@@ -147,8 +147,8 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
     fit = export_fit(inp, fmt, o)
     square = o.get("squareness", "merge")
     flipped = opposite_residual(inp, fit, table_described(inp, fit, fmt, square, flip=True))
-    check = node_check(inp, fmt, table_described(inp, fit, fmt, square), fit.tables,
-                       fit.positions)
+    check = node_check(inp, fmt, table_described(inp, fit, fmt, square, assumed_only=True),
+                       fit.tables, fit.positions)
     return {"fit": fit, "lines": [fit.summary(), *describe(inp, o.get("tables", "lsq"),
                                                            o.get("extrapolation", "hold"),
                                                            o.get("volume"))[1:]],
