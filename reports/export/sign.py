@@ -56,31 +56,25 @@ class SignBasis:
     source: str
 
 
-SIGNS: dict[str, SignBasis] = {
-    "linuxcnc": SignBasis(
-        "docs/export-linuxcnc.md", "", "all", "correction",
-        "the trim is added to the joint's commanded position (src/emc/motion/control.c, "
-        "output_to_hal; checked in the real LinuxCNC 2.9, tests/test_linuxcnc.py)"),
-    "sinumerik": SignBasis(
-        "docs/export-sinumerik.md", "the CEC ($AN_CEC) sign", "cross", "error",
-        "MSEC: a positive value moves the axis in the negative direction (SINUMERIK K3); CEC: "
-        "assumed to be the same, the sources found do not say"),
-    "heidenhain": SignBasis(
-        "docs/export-heidenhain.md", "the sign of the *.COM values", "all", "error",
-        "stated for the TNC 4xx (positive if the travel is too long), assumed for the "
-        "MANUALplus 620 / TNC 640"),
-    "fanuc": SignBasis(
-        "docs/export-fanuc.md", "the sign of the pitch error data", "all", "correction",
-        "the data are the compensation amount the control adds; no public source found says "
-        "that a positive value moves the axis in the positive direction"),
-    "isg": SignBasis(
-        "docs/export-grid-isg.md", "the sign of the error list (negate unset)", "all", "error",
-        "written as errors with negate unset; the pages found do not settle it"),
-    "grid": SignBasis(
-        "docs/export-grid-isg.md", "", "all", "correction",
-        "volmap's own format: correction = -(actual - nominal), command nominal + correction "
-        "(the file's own sign line)"),
-}
+#: Per format: the page, what is assumed, what the opposite sign flips, what a value is, why.
+SIGNS: dict[str, SignBasis] = {fmt: SignBasis(*row) for fmt, *row in (
+    ("linuxcnc", "docs/export-linuxcnc.md", "", "all", "correction",
+     "the trim is added to the joint's commanded position (src/emc/motion/control.c, "
+     "output_to_hal; checked in the real LinuxCNC 2.9, tests/test_linuxcnc.py)"),
+    ("sinumerik", "docs/export-sinumerik.md", "the CEC ($AN_CEC) sign", "cross", "error",
+     "MSEC: a positive value moves the axis in the negative direction (SINUMERIK K3); CEC: "
+     "assumed to be the same, the sources found do not say"),
+    ("heidenhain", "docs/export-heidenhain.md", "the sign of the *.COM values", "all", "error",
+     "stated for the TNC 4xx (positive if the travel is too long), assumed for the MANUALplus "
+     "620 / TNC 640"),
+    ("fanuc", "docs/export-fanuc.md", "the sign of the pitch error data", "all", "correction",
+     "the data are the compensation amount the control adds; no public source found says "
+     "that a positive value moves the axis in the positive direction"),
+    ("isg", "docs/export-grid-isg.md", "the sign of the error list (negate unset)", "all",
+     "error", "written as errors with negate unset; the pages found do not settle it"),
+    ("grid", "docs/export-grid-isg.md", "", "all", "correction",
+     "volmap's own format: correction = -(actual - nominal), command nominal + correction "
+     "(the file's own sign line)"))}
 
 
 def table_described(inp: CompensationInput, fit, fmt: str, squareness: str = "merge",
