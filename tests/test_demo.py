@@ -293,3 +293,35 @@ def test_the_docs_state_the_numbers_the_demo_gives(demo_run) -> None:
         "flagged_observations"]
     guide = " ".join((docs / "operator-guide.md").read_text(encoding="utf-8").split())
     assert f"the default demo (seed 1) flags {flagged} readings of one point" in guide
+
+
+def test_demo_states_the_assumed_sign_and_every_folder_has_its_readme(demo_run, tmp_path,
+                                                                      capsys) -> None:
+    """Review 2, finding 8: the demo's SINUMERIK residual says that its CEC sign is assumed,
+    with what the opposite sign would leave — the figure ``volmap export`` prints for the same
+    session; every compensation folder holds its README.txt, the thermal basis and the
+    compensation state the session records (finding 3: the demo's headers state it too)."""
+    import re
+
+    from tests.test_compensation_table import export
+
+    demo = demo_run(1)
+    said = re.search(r"\(with the CEC tables' opposite sign they would leave RMS ([0-9.]+), "
+                     r"max ([0-9.]+) µm\)", " ".join(demo.stderr.split()))
+    assert said and "sign assumed (docs/export-sinumerik.md): confirm with the one-node " \
+                    "test" in " ".join(demo.stderr.split()), demo.stderr
+    code, _out, err = export(demo.out / "session.h5", tmp_path / "s", "sinumerik",
+                             capsys=capsys)
+    assert code == 0, err
+    assert (f"these tables would leave RMS {said.group(1)} µm, max {said.group(2)} µm"
+            in err), err
+    for folder in sorted((demo.out / "compensation").iterdir()):
+        readme = (folder / "README.txt").read_text(encoding="utf-8")
+        assert f"--format {folder.name}, machine volmap demo CMM (simulated)" in readme
+        assert "THERMAL BASIS: tables of the machine at its temperature during the run" in readme
+        assert "COMPENSATION STATE: the map was measured with the controller's compensation " \
+               "off (recorded)" in readme
+        assert "One-node test" in readme
+    assert "THERMAL BASIS" in (demo.out / "compensation" / "sinumerik" / "AX_EEC.INI").read_text()
+    assert "backlash stated 0 for every joint" in (
+        demo.out / "compensation" / "linuxcnc" / "ini-snippet.ini").read_text()

@@ -105,3 +105,20 @@ def test_plan_linuxcnc_backlash_rules() -> None:
                          (float("nan"), "not nan"), (True, "not True")):
         with pytest.raises(ExportError, match=message):
             backlash_of(bad)
+
+
+def test_the_report_row_warns_of_an_unstated_backlash() -> None:
+    """reports/export/stated.stated (the report's "Compensation tables" row): without a stated
+    backlash the LinuxCNC row says the export would be refused; stated, no such warning."""
+    from drivers.sim.machine_model import ErrorModel
+    from reports.export.stated import stated
+    from tests.test_export_linuxcnc import make_input
+
+    inp = make_input(ErrorModel.default())
+    unstated = [w for w in stated(inp, "linuxcnc")["warnings"] if "backlash" in w.text]
+    assert [w.short for w in unstated] == ["backlash not stated: volmap export refuses until it "
+                                           "is"]
+    assert "LinuxCNC ignores [JOINT_n] BACKLASH while a COMP_FILE is loaded" in unstated[0].text
+    said = stated(inp, "linuxcnc", {"backlash": 0.0})
+    assert not [w for w in said["warnings"] if "backlash" in w.text]
+    assert said["backlash"] == {"X": 0.0, "Y": 0.0, "Z": 0.0}

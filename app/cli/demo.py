@@ -414,7 +414,7 @@ def _print(console, s: dict) -> None:
             if left[key].get("sign"):  # review 2, #8: a sign the docs mark assumed
                 import textwrap
 
-                for line in textwrap.wrap(f"({left[key]['sign']})", width=72):
+                for line in textwrap.wrap(left[key]["sign"], width=72):
                     say(f"      {line}")
     if f["unidentified"]:
         say(f"  not identified: {', '.join(f['unidentified'])}")

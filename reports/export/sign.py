@@ -129,8 +129,8 @@ def sign_warning(fmt: str, fit, opposite: tuple[float, float]):
             f"with {which}opposite sign these tables would leave RMS {rms:.2f} µm, max "
             f"{peak:.2f} µm (instead of RMS {fit.rms_after * 1e3:.2f} µm, max "
             f"{fit.max_after * 1e3:.2f} µm)")
-    short = (f"sign assumed ({b.doc}): confirm with the one-node test; with {which}opposite "
-             f"sign they would leave RMS {rms:.2f}, max {peak:.2f} µm")
+    short = (f"sign assumed ({b.doc}): confirm with the one-node test (with {which}opposite "
+             f"sign they would leave RMS {rms:.2f}, max {peak:.2f} µm)")
     return ExportWarning(text, short)
 
 

@@ -123,8 +123,15 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
         from reports.export.tables import table_sum
 
         check = node_check(inp, fmt, lambda p: -table_sum(trims, nodes, p), trims, nodes)
-        return {"fit": plan["fit"], "lines": plan["notes"], "warnings": plan["warnings"],
-                "check": check, "backlash": plan["backlash"]}
+        unstated = [] if plan["backlash"] is not None else [ExportWarning(
+            "warning: the joints' backlash is not stated: LinuxCNC ignores [JOINT_n] BACKLASH "
+            "while a COMP_FILE is loaded, and volmap export refuses to write these tables "
+            "until it is (--set backlash=X=...,Y=...,Z=... or 0, or backlash in the machine "
+            "file's [compensation.linuxcnc]; docs/export-linuxcnc.md)",
+            "backlash not stated: volmap export refuses until it is")]
+        return {"fit": plan["fit"], "lines": plan["notes"],
+                "warnings": [*plan["warnings"], *unstated], "check": check,
+                "backlash": plan["backlash"]}
     if fmt == "fanuc":
         from reports.export.fanuc import applied_compensation, plan_fanuc
 
