@@ -304,7 +304,7 @@ def section_rows(text: str, section_id: str) -> dict[str, list[str]]:
 def test_report_states_what_the_exported_tables_leave(demo1, tmp_path) -> None:
     """The report's predicted residual of the 1-D tables equals, cell for cell, what
     ``volmap export`` of the same session prints for each format (defaults: the demo's machine
-    file has no [compensation] table)."""
+    file's [compensation] states only LinuxCNC's backlash, 0)."""
     page = tmp_path / "r.html"
     code, out = volmap("report", str(demo1 / "session.h5"), "-o", str(page))
     assert code == 0, out
@@ -352,10 +352,11 @@ def test_report_states_what_the_exported_tables_leave(demo1, tmp_path) -> None:
     with h5py.File(session, "r+") as f:
         text = f["machine/toml"].asstr()[()]
         del f["machine/toml"]
-        f["machine"].create_dataset("toml", dtype=h5py.string_dtype(), data=text + (
-            "\n[compensation]\ntool_offset = [0.0, 0.0, -120.0]\n"
-            "volume = { X = [300.0, 1100.0] }\n"
-            "[compensation.linuxcnc]\nkinematics = \"volmapkins\"\n"))
+        assert "[compensation.linuxcnc]\n" in text  # the demo's: its backlash (0)
+        f["machine"].create_dataset("toml", dtype=h5py.string_dtype(), data=text.replace(
+            "[compensation.linuxcnc]\n", "[compensation.linuxcnc]\nkinematics = \"volmapkins\"\n")
+            + "\n[compensation]\ntool_offset = [0.0, 0.0, -120.0]\n"
+            "volume = { X = [300.0, 1100.0] }\n")
     code, out = volmap("report", str(session), "-o", str(tmp_path / "o.html"))
     assert code == 0, out
     text = (tmp_path / "o.html").read_text(encoding="utf-8")
