@@ -125,8 +125,9 @@ def test_the_one_node_test_names_the_files_own_move(model_json: Path, tmp_path: 
     """The move README.txt expects at its node is the written tables' correction there, read
     back by the controller's rules (SINUMERIK: the CEC tables only, their sign is the one
     assumed)."""
-    code, _out, err = export(model_json, tmp_path / fmt, fmt, *EXTRA.get(fmt, []),
-                             capsys=capsys)
+    lash = {"X": 0.012, "Y": 0.008, "Z": 0.004}
+    extra = ["--set", "backlash=X=0.012,Y=0.008,Z=0.004"] if fmt == "linuxcnc" else []
+    code, _out, err = export(model_json, tmp_path / fmt, fmt, *extra, capsys=capsys)
     assert code == 0, err
     p, axis, move = one_node((tmp_path / fmt / "README.txt").read_text(encoding="utf-8"))
     i = AXES.index(axis)
@@ -134,7 +135,9 @@ def test_the_one_node_test_names_the_files_own_move(model_json: Path, tmp_path: 
         from drivers.sim.compensation import read_comp_file
 
         table = read_comp_file(tmp_path / fmt / f"{axis.lower()}-comp.txt", 1)
-        expected = float(table.trim(p[:, i], 1.0)[0])  # the trim is added: the move
+        # the trim is added; without the COMP_FILE the INI's BACKLASH gives +b/2 after a move
+        # in + (compute_screw_comp): the move is the difference
+        expected = float(table.trim(p[:, i], 1.0)[0]) - lash[axis] / 2
     elif fmt == "sinumerik":
         from tests.test_export_sinumerik import control_error, read_export
 

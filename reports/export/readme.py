@@ -110,12 +110,6 @@ def _safe(text: object) -> str:
     return printable(str(text))
 
 
-def _para(text: str) -> list[str]:
-    """One statement, one line (not wrapped: each can be found with grep, as in the files'
-    headers)."""
-    return [text]
-
-
 def _ascii(text: str) -> str:
     """volmap's own words in ASCII (µ -> u, ± -> +-, … -> ...); user text is escaped apart."""
     return (text.replace("µ", "u").replace("±", "+-").replace("…", "...").replace("−", "-")
@@ -144,16 +138,16 @@ def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Pr
     basis = SIGNS[fmt]
     out: list[str] = []
 
-    def section(title: str, paragraphs: Sequence[str]) -> None:
-        out.extend(["", title, "-" * len(title)])
-        for p in paragraphs:
-            out.extend(_para(p))
+    def section(title: str, statements: Sequence[str]) -> None:
+        """One statement a line, not wrapped: each can be found with grep, as in the files'
+        headers."""
+        out.extend(["", title, "-" * len(title), *statements])
 
     name = _safe(inp.machine_name) or "(no name)"
     out += [f"volmap compensation tables: --format {fmt}, machine {name}"]
     out.append("=" * min(WIDTH, len(out[-1])))
-    out += _para(_ascii("This file is the provenance of the files beside it; it is text for "
-                        "the engineer and not loaded by the controller."))
+    out.append("This file is the provenance of the files beside it; it is text for the "
+               "engineer and not loaded by the controller.")
     session = [f"{k} {_safe(prov.session[k])}" for k in SESSION_KEYS if prov.session.get(k)]
     section("Machine, map, session", [
         f"machine: {name}",

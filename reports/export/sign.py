@@ -166,8 +166,9 @@ def node_check(inp: CompensationInput, fmt: str, described: Callable[[np.ndarray
            "heidenhain": "the compensation off (the *.CMA line not active) and on",
            "fanuc": "the pitch error compensation off and on (or the laser reading with and "
                     "without the data)",
-           "linuxcnc": "the COMP_FILE lines removed and in place (restart between), after a "
-                       "move in +"}.get(fmt, "the compensation off and on")
+           "linuxcnc": "the COMP_FILE lines removed (the joint's BACKLASH then applies "
+                       "again) and in place (restart between), after a move in +"}.get(
+               fmt, "the compensation off and on")
     lines = [f"One-node test ({'settles the assumed sign' if b.assumed else 'confirms the sign'}"
              f"; {b.doc}, \"Sign\"): move to {where} mm (the node of axis {i} where the "
              f"tables move {o} most) and measure the {o} position with a dial indicator or "

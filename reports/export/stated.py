@@ -118,7 +118,10 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
         from reports.export.linuxcnc import plan_linuxcnc
 
         plan = plan_linuxcnc(inp, **o)
-        trims = {(a, a): f for a, (_n, f, _r) in plan["trims"].items()}
+        # the one-node test compares the COMP_FILE in place with it removed, when the INI's
+        # BACKLASH (= the b the tables carry) applies again: the move is the trim less b/2
+        lash = plan["backlash"] or {}
+        trims = {(a, a): f - 0.5 * lash.get(a, 0.0) for a, (_n, f, _r) in plan["trims"].items()}
         nodes = {a: n for a, (n, _f, _r) in plan["trims"].items()}
         from reports.export.tables import table_sum
 
