@@ -140,8 +140,9 @@ def node_check(inp: CompensationInput, fmt: str, described: Callable[[np.ndarray
     """The one-node test for README.txt: the compensation node where the tables move one axis
     most, and by how much (``described`` with the assumed sign: the error they remove).
 
-    The node: of every table ``(input, output)`` the node of the input axis with the largest
-    |value|, the other axes at the map's reference position (clipped into the travel); the
+    The node: of every table ``(input, output)`` the node of the input axis inside its travel
+    with the largest |value|, the other axes at the map's reference position (clipped into the
+    travel); the
     move expected there is −described(p) of the output axis (the tables remove the error they
     describe: the machine moves by the correction).
     """
@@ -152,8 +153,13 @@ def node_check(inp: CompensationInput, fmt: str, described: Callable[[np.ndarray
     for (i, o), v in (tables or {}).items():
         if b.flips == "cross" and i == o:
             continue  # SINUMERIK: only the CEC sign is assumed
-        j = int(np.argmax(np.abs(v)))
-        p = np.array([[float(positions[i][j]) if a == i else ref[a] for a in AXES]])
+        q = np.asarray(positions[i], dtype=float)
+        lo, hi = inp.travel[i]
+        inside = (q >= lo - 1e-9) & (q <= hi + 1e-9)  # a node the machine can move to
+        if not inside.any():
+            continue
+        j = int(np.argmax(np.where(inside, np.abs(v), -1.0)))
+        p = np.array([[float(q[j]) if a == i else ref[a] for a in AXES]])
         move = -float(described(p)[0, AXES.index(o)])
         if best is None or abs(move) > abs(best[2]):
             best = (i, o, move, p[0])
