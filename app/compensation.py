@@ -148,6 +148,8 @@ def provenance_of(source: Path, options: list[str], state_lines: list[str], map_
 
             meta = read_session(source).metadata
             session = {k: str(meta[k]) for k in SESSION_KEYS if meta.get(k)}
+        else:  # a model.json: the session its summary.json beside it names, if any
+            session = _summary_input(Path(source).with_name("summary.json"))
     text = map_text(source)
     ident = software_identity()
     return Provenance(
@@ -157,6 +159,15 @@ def provenance_of(source: Path, options: list[str], state_lines: list[str], map_
         written=datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC"),
         software=f"{ident['software']} (commit {ident['software_commit']})",
         state=list(state_lines), map_u=map_u)
+
+
+def _summary_input(path: Path) -> dict[str, str]:
+    """``{"input": …}`` of the map's summary.json (what ``volmap map`` was run on), or {}."""
+    try:
+        value = json.loads(path.read_text(encoding="utf-8")).get("input")
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return {"input": f"{value} (named by {path.name} beside the map)"} if value else {}
 
 
 def write_export(fmt: str, inp, out_dir: Path, options: dict | None, provenance,

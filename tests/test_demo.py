@@ -318,10 +318,12 @@ def test_demo_states_the_assumed_sign_and_every_folder_has_its_readme(demo_run, 
     for folder in sorted((demo.out / "compensation").iterdir()):
         readme = (folder / "README.txt").read_text(encoding="utf-8")
         assert f"--format {folder.name}, machine volmap demo CMM (simulated)" in readme
-        assert "THERMAL BASIS: tables of the machine at its temperature during the run" in readme
+        assert "\nTHERMAL BASIS: tables of the machine at " in readme
         assert "COMPENSATION STATE: the map was measured with the controller's compensation " \
                "off (recorded)" in readme
         assert "One-node test" in readme
-    assert "THERMAL BASIS" in (demo.out / "compensation" / "sinumerik" / "AX_EEC.INI").read_text()
+    header = (demo.out / "compensation" / "sinumerik" / "AX_EEC.INI").read_text()
+    (basis,) = re.findall(r"^; (THERMAL BASIS: .*)$", header, re.M)  # the header states it too
+    assert f"\n{basis}\n" in (demo.out / "compensation" / "sinumerik" / "README.txt").read_text()
     assert "backlash stated 0 for every joint" in (
         demo.out / "compensation" / "linuxcnc" / "ini-snippet.ini").read_text()

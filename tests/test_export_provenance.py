@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 import shutil
 from pathlib import Path
@@ -152,6 +153,7 @@ def test_the_one_node_test_names_the_files_own_move(model_json: Path, tmp_path: 
 def test_every_export_folder_has_a_readme_with_its_provenance(model_json: Path,  # noqa: F811
                                                               tmp_path: Path, capsys) -> None:
     sha = hashlib.sha256(model_json.read_bytes()).hexdigest()
+    made_from = json.loads((model_json.parent / "summary.json").read_text())["input"]
     for fmt in FORMATS:
         code, out, err = export(model_json, tmp_path / fmt, fmt, *EXTRA.get(fmt, []),
                                 capsys=capsys)
@@ -160,6 +162,7 @@ def test_every_export_folder_has_a_readme_with_its_provenance(model_json: Path, 
         lines = readme.splitlines()
         assert lines[0].startswith(f"volmap compensation tables: --format {fmt}, machine ")
         assert f"map: {model_json}; its model.json SHA-256 {sha}" in lines
+        assert f"session: input {made_from} (named by summary.json beside the map)" in lines
         assert any(ln.startswith("written: ") and "UTC by volmap " in ln for ln in lines)
         # the statements the command prints, word for word
         printed = [ln.removeprefix("volmap export: ") for ln in out.splitlines()]

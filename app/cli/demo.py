@@ -412,8 +412,6 @@ def _print(console, s: dict) -> None:
             say(f"    {name}: RMS {left[key]['rms'] * 1e3:.2f} µm, max "
                 f"{left[key]['max'] * 1e3:.2f} µm")
             if left[key].get("sign"):  # review 2, #8: a sign the docs mark assumed
-                import textwrap
-
                 for line in textwrap.wrap(left[key]["sign"], width=72):
                     say(f"      {line}")
     if f["unidentified"]:

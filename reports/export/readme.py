@@ -117,8 +117,8 @@ def _ascii(text: str) -> str:
 
 
 #: The session metadata README.txt names, in this order.
-SESSION_KEYS = ("started", "operator", "machine_serial", "tracker_maker", "tracker_model",
-                "tracker_serial", "plan", "compensation", "software")
+SESSION_KEYS = ("input", "started", "operator", "machine_serial", "tracker_maker",
+                "tracker_model", "tracker_serial", "plan", "compensation", "software")
 
 
 def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Provenance,
