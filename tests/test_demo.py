@@ -315,6 +315,17 @@ def test_demo_states_the_assumed_sign_and_every_folder_has_its_readme(demo_run, 
     assert code == 0, err
     assert (f"these tables would leave RMS {said.group(1)} µm, max {said.group(2)} µm"
             in err), err
+    # docs/export-tables.md quotes the demo's figures for the three formats
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "export-tables.md").read_text(
+        encoding="utf-8")
+    for fmt, row in (("sinumerik", "SINUMERIK (CEC negated)"),
+                     ("heidenhain", "HEIDENHAIN (all negated)"), ("fanuc", "FANUC (all negated)")):
+        code, _out, err = export(demo.out / "session.h5", tmp_path / fmt, fmt, capsys=capsys)
+        assert code == 0, err
+        opp_rms, opp_max, rms, peak = re.search(
+            r"would leave RMS ([0-9.]+) µm, max ([0-9.]+) µm \(instead of RMS ([0-9.]+) µm, "
+            r"max ([0-9.]+) µm\)", err).groups()
+        assert f"| {row} | {rms} / {peak} µm | {opp_rms} / {opp_max} µm |" in docs, (fmt, err)
     for folder in sorted((demo.out / "compensation").iterdir()):
         readme = (folder / "README.txt").read_text(encoding="utf-8")
         assert f"--format {folder.name}, machine volmap demo CMM (simulated)" in readme
