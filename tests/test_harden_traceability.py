@@ -110,6 +110,10 @@ def test_plain_tracker_tables_are_taken(tmp_path: Path, capsys, table: str) -> N
     plan = write_plan(tmp_path)
     plan.write_text(plan_text() + table, encoding="utf-8")
     code, _, err = volmap(capsys, "plan", "check", plan)
+    if "scale_u_ppm = 100" in table:  # taken, and then in the prediction: 100 ppm is U ≈ 385 µm
+        assert code == 1 and "plan is not usable: predicted volumetric u" in err, err
+        assert "tracker scale 100 ppm" in err
+        return
     assert code == 0, err
 
 
