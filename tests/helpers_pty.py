@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import sys
 from pathlib import Path
 
@@ -11,6 +12,15 @@ import pexpect
 
 ROOT = Path(__file__).resolve().parents[1]
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b[()][A-Za-z0-9]|\r")
+
+
+def _as_a_shell_starts_a_job() -> None:
+    """In the child before exec: the default dispositions a shell gives a foreground job. An
+    ignored signal is inherited through exec, and Python installs no KeyboardInterrupt for a
+    SIGINT it finds ignored: a test process that ignores SIGINT (a test before it in the same
+    xdist worker, or a parent that did) would otherwise make the terminal's ^C do nothing."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 class Terminal:
@@ -21,7 +31,7 @@ class Terminal:
         env.update(TERM="xterm-256color", PYTHONPATH=str(ROOT))
         self.child = pexpect.spawn(sys.executable, ["-m", "app.cli", *args], cwd=str(ROOT),
                                    env=env, encoding="utf-8", dimensions=(40, 120),
-                                   timeout=60)
+                                   timeout=60, preexec_fn=_as_a_shell_starts_a_job)
         self.seen = ""  # everything shown so far, escape sequences removed
 
     def _read(self) -> None:
