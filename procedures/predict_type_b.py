@@ -59,12 +59,16 @@ class TypeB:
         return out
 
     def excluded(self, machine) -> list[str]:
-        """What the prediction (and the map) leaves out because the files do not state it."""
+        """What the prediction leaves out because the files do not state it (the map too,
+        unless the run records the machine temperature)."""
         out = []
-        if self.expansion is None:
+        if self.expansion is None and machine.expansion is None:
+            out.append("the machine temperature (the machine file gives no [thermal] "
+                       "expansion coefficient: the map is not corrected to 20 °C)")
+        elif self.expansion is None:
             out.append("the machine temperature (the plan states no [conditions] "
-                       "machine_temperature_c" + ("" if machine.expansion is not None else
-                                                  ", the machine file no [thermal]") + ")")
+                       "machine_temperature_c; a temperature the run records enters the map, "
+                       "not this prediction: its value is not known before the run)")
         if self.scale_u_ppm is None:
             out.append("the tracker scale (the plan states no [tracker] scale_u_ppm)")
         if self.centring_mm is None:

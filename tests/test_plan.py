@@ -673,9 +673,13 @@ def test_the_predicted_type_b_u_is_what_the_map_of_the_run_carries(demo_run, tmp
     summary = json.loads((tmp_path / "map" / "summary.json").read_text())
     assert summary["adjustment"]["covariance_scale"] == 1.0 and summary["fit"][
         "residuals_explained"]  # no scaling by the data: u is the propagated one
-    assert summary["scale_type_b"]["propagated"] and (terms["temperature"] is None or summary[
-        "thermal"]["propagated"]) and ("centring_um" not in terms or summary["centring"][
-            "propagated"])
+    assert summary["scale_type_b"]["propagated"] and ("centring_um" not in terms or summary[
+        "centring"]["propagated"])
+    if terms["temperature"] is not None:  # the plan's temperature, as the prediction's
+        assert summary["thermal"]["propagated"] and summary["thermal"][
+            "temperature_source"]["kind"] == "plan"
+    else:
+        assert "propagated" not in summary.get("thermal", {})
     m, data = read_model(tmp_path / "map" / "model.json")
     region = {a: tuple(v) for a, v in data["measured_range_mm"].items()}
     found, _ = largest_u(m, data["kinematics"]["pitch"], region)
@@ -716,6 +720,7 @@ def test_plan_check_says_noise_only_with_type_b_and_what_it_excludes(demo_run, t
                           in stdout), stdout
     assert "the predicted u excludes the reflector centring (no [[offsets]] centring_u_um)" \
         in stdout and "excludes the machine temperature" not in stdout
+    assert "proves no length" not in stdout
     code, stdout, stderr = run(capsys, "plan", "check",
                                str(_type_b_plan(tmp_path, demo, temperature=25.0)), "--json")
     report = json.loads(stdout)
@@ -726,5 +731,7 @@ def test_plan_check_says_noise_only_with_type_b_and_what_it_excludes(demo_run, t
                           str(_type_b_plan(tmp_path, demo, temperature=None, scale_u_ppm=None)))
     assert code == 0 and "u (noise only) 0.578 µm (U = 2u 1.157 µm)" in stdout
     assert ("the predicted u excludes the machine temperature (the plan states no "
-            "[conditions] machine_temperature_c); the tracker scale (the plan states no "
-            "[tracker] scale_u_ppm); the reflector centring") in stdout
+            "[conditions] machine_temperature_c; a temperature the run records enters the "
+            "map, not this prediction: its value is not known before the run); the tracker "
+            "scale (the plan states no [tracker] scale_u_ppm); the reflector centring") in stdout
+    assert "the verdict proves no length: 'undecided: U incomplete'" in stdout

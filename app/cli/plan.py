@@ -189,8 +189,11 @@ def _print_report(report) -> None:
                        f"measured region, worst direction) u (noise only) {noise:.3f} µm"
                        f"{total} (U = 2u {2 * u:.3f} µm); squareness {sq} µrad")
         if type_b["excluded"]:
-            click.echo("  the predicted u excludes " + "; ".join(type_b["excluded"])
-                       + ": the map will carry them only when the files state them")
+            click.echo("  the predicted u excludes " + "; ".join(type_b["excluded"]))
+        if any(e.startswith(("the machine temperature", "the tracker scale"))
+               for e in type_b["excluded"]):
+            click.echo("  (without the machine temperature and the tracker scale in its U the "
+                       "verdict proves no length: 'undecided: U incomplete', docs/reports.md)")
     for w in d["warnings"]:
         click.echo(f"warning: {w}")
     for problem in d["problems"]:
