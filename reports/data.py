@@ -384,6 +384,33 @@ def _complete(check: dict, gaps: list[str]) -> dict:
             "incomplete": list(gaps)}
 
 
+def undetermined_of(summary: dict | None) -> dict[str, str]:
+    """Components and squareness of the map (summary.json ``not_determined``) whose values
+    carry a truncation bias that no u covers: orders the rank analysis fixed to 0, a fixed
+    parameter merged into them, or not identified at all (app/errormap/assess.py). Between the
+    measured positions such a component is whatever the fixed orders make it: a B-spline map
+    of 3 spans on 5 positions an axis put the datum-free volumetric max at 42.3 µm, noise
+    free, where the simulated machine has 29.9 µm, with u 1.2 µm. A component whose only
+    reason is a large u is not here: its U covers it."""
+    nd = (summary or {}).get("not_determined") or {}
+    if isinstance(nd, list):
+        nd = {str(k): "not determined" for k in nd}
+    return {str(k): str(v) for k, v in nd.items()
+            if "truncation bias" in str(v) or str(v).startswith(("not identified",
+                                                                 "not determined"))}
+
+
+def _determined(check: dict, names: list[str]) -> dict:
+    """``check`` as judged when its value rests on the components ``names`` that the data do
+    not determine (:func:`undetermined_of`): a proven decision becomes "undecided" with the
+    names as ``undetermined`` (the decision with this U alone in ``decision_determined``)."""
+    if not names:
+        return check
+    return {**check, "decision_determined": check.get("decision_without_gaps",
+                                                      check["decision"]),
+            "decision": "undecided", "undetermined": sorted(names)}
+
+
 def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
             region: dict | None = None) -> dict:
     """Check an error map — the machine before compensation — against the machine file's
@@ -408,6 +435,9 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
     checks = []
     used = set()
     gaps = u_gaps(summary)  # review 2, finding 1: no proof from a U without its scale terms
+    # and none from a figure the data do not determine: the volumetric error rests on every
+    # component, a component's range or a squareness on itself
+    undetermined = undetermined_of(summary)
     vol = volumetric_with_u(model, pitch, region)
     ref = ", ".join(f"{a} {float(r):g}" for a, r in zip("XYZ", model.kinematics.reference,
                                                         strict=True))
@@ -425,11 +455,11 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
         tol = _number(tolerances.get(key))
         if tol is not None:
             used.add(key)
-            checks.append(_complete({"name": "volumetric " + key.split("_")[1], "what": what,
-                                     "value": value, "u": u, "u_lack_of_fit": u_b,
-                                     "U": 2 * u, "tolerance": tol, "unit": "µm", "key": key,
-                                     "decision": iso14253(value, u, tol) if known
-                                     else "undecided"}, gaps))
+            checks.append(_determined(_complete(
+                {"name": "volumetric " + key.split("_")[1], "what": what, "value": value,
+                 "u": u, "u_lack_of_fit": u_b, "U": 2 * u, "tolerance": tol, "unit": "µm",
+                 "key": key, "decision": iso14253(value, u, tol) if known else "undecided"},
+                gaps), list(undetermined)))
     for name in (*SQUARENESS, *COMPONENTS):
         tol, key = tolerance_for(name, tolerances)
         if tol is None:
@@ -453,7 +483,8 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
                  "decision": iso14253(value, u, tol)}
         # positioning (EXX, EYY, EZZ) carries the scales' expansion and the tracker's scale;
         # angles, squareness and straightness only to second order (k · slope, ~1e-10)
-        checks.append(_complete(check, gaps) if name in POSITIONING else check)
+        check = _complete(check, gaps) if name in POSITIONING else check
+        checks.append(_determined(check, [name] if name in undetermined else []))
     unchecked = sorted(k for k in tolerances if k not in used)
     decisions = {c["decision"] for c in checks}
     if not checks:
@@ -470,6 +501,7 @@ def verdict(model, summary: dict, tolerances: dict, pitch: dict | None = None,
     # them (not judged; docs/errormap.md "The reference position")
     return {"verdict": v, "checks": checks, "unchecked": unchecked, "volumetric": vol,
             "incomplete": gaps if any(c.get("incomplete") for c in checks) else [],
+            "undetermined": sorted({n for c in checks for n in c.get("undetermined", ())}),
             "region": region, "u_statement": "; ".join(filter(None, (
                 network_statement(summary.get("adjustment")), getattr(model, "u_statement", "")))),
             "datum": datum_summary(model, pitch, region)}

@@ -209,12 +209,21 @@ def incomplete_text(gaps: list[str]) -> str:
     return "undecided: " + gaps_text(gaps)
 
 
+def undetermined_text(names: list[str]) -> str:
+    """``EXX, EYX not determined by these data (their truncation bias is not in U)``."""
+    return (", ".join(names) + (" is" if len(names) == 1 else " are") + " not determined by "
+            "these data (a truncation bias no U covers)")
+
+
 def decision_text(check: dict) -> str:
     """A check's decision in the report's and the demo's words: "pass: conformance proven",
-    "FAIL: non-conformance proven", "undecided" (U straddles the tolerance) or "undecided: U
-    incomplete (…)" (:func:`u_gaps`)."""
-    if check.get("incomplete"):
-        return incomplete_text(list(check["incomplete"]))
+    "FAIL: non-conformance proven", "undecided" (U straddles the tolerance), "undecided: U
+    incomplete (…)" (:func:`u_gaps`) or "undecided: EXX … not determined by these data (…)"
+    (``undetermined``: components whose orders the rank analysis fixed to 0)."""
+    why = ([gaps_text(list(check["incomplete"]))] if check.get("incomplete") else []) + (
+        [undetermined_text(list(check["undetermined"]))] if check.get("undetermined") else [])
+    if why:
+        return "undecided: " + "; ".join(why)
     return {"conforms": "pass: conformance proven",
             "does not conform": "FAIL: non-conformance proven",
             "undecided": "undecided"}.get(check.get("decision", ""), str(check.get("decision")))

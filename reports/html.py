@@ -297,6 +297,9 @@ def _header(d: _Data, v: dict | None) -> str:
         open_ = [c["name"] for c in v["checks"] if c["decision"] == "undecided"
                  and not c.get("incomplete")]
         short = [c["name"] for c in v["checks"] if c.get("incomplete")]
+        from reports.decision import undetermined_text
+
+        undetermined = [c["name"] for c in v["checks"] if c.get("undetermined")]
         verdict_html = (f"<p>Verdict on {esc(_machine_state(d))}, against the machine "
                         "file's tolerances (ISO 14253-1, U = 2u): "
                         + verdict_badge(v["verdict"])
@@ -307,6 +310,8 @@ def _header(d: _Data, v: dict | None) -> str:
                         + (f" Undecided, {esc(gaps_text(v['incomplete']))}: "
                            f"{esc(', '.join(short))} (no proof from a U without them)."
                            if short else "")
+                        + (f" Undecided, {esc(undetermined_text(v['undetermined']))}: "
+                           f"{esc(', '.join(undetermined))}." if undetermined else "")
                         + (" Based on a map whose network residuals are not in this session "
                            "(no volmap solve)." if d.solve is None else "")
                         + (f" The run did not finish ({esc(run['status'])}): the map rests on "

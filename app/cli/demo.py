@@ -474,7 +474,9 @@ def _verdict(session: Path) -> dict | None:
             "checks": [{**{k: c[k] for k in ("name", "value", "U", "tolerance", "unit",
                                              "decision")},
                         "result": decision_text(c),
-                        **({"incomplete": c["incomplete"]} if c.get("incomplete") else {})}
+                        **({"incomplete": c["incomplete"]} if c.get("incomplete") else {}),
+                        **({"undetermined": c["undetermined"]} if c.get("undetermined")
+                           else {})}
                        for c in v["checks"]],
             "datum": {k: v["datum"][k] for k in ("reference_mm", "datum_free_max_mm",
                                                  "datum_free_u_max_mm", "datum_free_rms_mm",
