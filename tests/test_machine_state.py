@@ -82,6 +82,9 @@ def maps(tmp_path_factory) -> dict:
     removed), ``recorded`` (off, with a ``machine_temperature`` column of 23.0 °C)."""
     root = tmp_path_factory.mktemp("state")
     with World(seed=1, time_scale=TIME_SCALE) as world:
+        # a machine with no thermometer the run could read (finding 2: else the run records
+        # the simulator's and the plan's [conditions] is only the fallback)
+        world.tracker.machine_temperature = None
         out = {"on": _run(root / "on", world, "on"),
                "warm": _run(root / "warm", world, "off", CONDITIONS, THERMAL)}
     assert _call("export", out["warm"], "--format", "csv", "-o", root / "warm.csv") == 0

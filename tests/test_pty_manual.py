@@ -60,6 +60,8 @@ def test_typed_readings_checked_redone_and_q_aborts(tmp_path: Path) -> None:
     try:
         term.wait_for(r"place the tracker at station S1")
         term.answer("")
+        term.wait_for(r"machine \(scale\) temperature at the start")  # finding 2
+        term.answer("20.2")
         term.wait_for(r"mount the reflector")
         term.answer("")
         term.wait_for(r"interferometer zeroed\? \[Enter/y = yes, q = abort\]")
@@ -117,10 +119,11 @@ def test_an_empty_line_at_the_reading_asks_again_and_only_q_aborts(tmp_path: Pat
     the shown key, q, aborts."""
     term, session = start_run(tmp_path)
     try:
-        for prompt in (r"place the tracker at station S1", r"mount the reflector",
-                       r"interferometer zeroed\?"):
+        for prompt, answer in ((r"place the tracker at station S1", ""),
+                               (r"temperature at the start", "n"),
+                               (r"mount the reflector", ""), (r"interferometer zeroed\?", "")):
             term.wait_for(prompt)
-            term.answer("")
+            term.answer(answer)
         jog(term, 0)
         term.wait_for(r"Distance reading in mm \(q = abort, \? = help\):")
         for _ in range(2):

@@ -36,10 +36,12 @@ def test_typed_readings_go_into_the_session(tmp_path) -> None:
     tracker = (-400.0 + 40.0, -300.0, -1300.0)
     readings = [f"{math.dist(p, tracker) - math.dist(points[0], tracker) + 100.0:.4f}"
                 for p in points]
-    lines = ["", ""]  # place the tracker at S1; mount the reflector
+    # place the tracker at S1; the machine temperature (finding 2); mount the reflector
+    lines = ["", "20.3", ""]
     lines += [""]  # the tracker's home confirmation
     for k, value in enumerate(readings):
         lines += ["", "abc" if k == 2 else value] + ([value] if k == 2 else [])  # jog; reading
+    lines += ["20.5"]  # the machine temperature at the end
     result = CliRunner().invoke(
         cli, ["run", str(tmp_path / "plan.toml"), "--machine", "manual", "--tracker", "manual",
               "--session", str(session), "--operator", "J. Smith"],
@@ -50,3 +52,6 @@ def test_typed_readings_go_into_the_session(tmp_path) -> None:
     assert [f"{v:.4f}" for v in obs["distance"]] == readings
     assert math.isnan(obs["hz"].iloc[0])
     assert read_session(session).metadata["operator"] == "J. Smith"
+    meta = read_session(session).metadata
+    assert meta["machine_temperature_mean_c"] == "20.4"
+    assert meta["machine_temperature_source"] == "typed by the technician"
