@@ -302,6 +302,8 @@ BAD_TOML = "[components]\nEXQ = [1.0e-6]\n"
         (["--time-scale", "0"], "time scale must be a finite number > 0"),
         (["--time-scale", "inf"], "--time-scale': not a finite number"),
         (["--time-scale", "fast"], "--time-scale"),
+        (["--expansion-ppm-per-k", "1150"], "an expansion coefficient in -20 … 100 ppm/K"),
+        (["--expansion-ppm-per-k", "nan"], "--expansion-ppm-per-k"),
     ],
 )
 def test_sim_bad_flags(registered, capsys, tmp_path: Path, args: list[str],

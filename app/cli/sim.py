@@ -71,6 +71,16 @@ def _max_feed(ctx: click.Context, param: click.Parameter, value: float) -> float
     return value
 
 
+def _expansion(ctx: click.Context, param: click.Parameter, value: float) -> float:
+    from procedures.machine import EXPANSION_PPM_PER_K
+
+    lo, hi = EXPANSION_PPM_PER_K
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise click.BadParameter(f"must be an expansion coefficient in {lo:g} … {hi:g} ppm/K "
+                                 f"(steel 11.5), got {value}")
+    return value
+
+
 def _port(ctx: click.Context, param: click.Parameter, value: int) -> int:
     if not 0 <= value <= 65535:
         raise click.BadParameter(f"must be 0..65535 (0: any free port), got {value}")
@@ -115,12 +125,18 @@ def _wait_until(stop_requested: list[int]) -> None:
               help="Fastest the simulated machine moves, mm/s: a move commanded faster (the "
               "machine file's [controller] feed) runs at this speed. Set it at or above the "
               "machine file's feed for the run to take what `volmap plan check` estimates.")
+@click.option("--expansion-ppm-per-k", "expansion", type=DECIMAL, default=0.0,
+              show_default=True, metavar="ALPHA", callback=_expansion,
+              help="The simulated scales' expansion coefficient, ppm/K: they expand by "
+              "ALPHA (T - 20 C) at the temperature the world simulates and reports (SIM:TEMP?, "
+              "registers 36-39); 0: they do not. Give the machine file's [thermal] value for "
+              "a run whose map is corrected to 20 C (docs/simulator.md).")
 def sim_command(host: str, machine_port: int, tracker_port: int, machine_errors: Path | None,
                 faults: dict[str, float], seed: int | None,
                 tool_offset: tuple[float, float, float] | None,
                 station: tuple[float, float, float] | None,
                 compensation_file: Path | None = None, time_scale: float = 1.0,
-                max_feed: float = 500.0) -> None:
+                max_feed: float = 500.0, expansion: float = 0.0) -> None:
     """Serve a simulated machine (Modbus TCP) and tracker (line protocol) sharing one world.
 
     Prints both addresses, then runs until Ctrl-C or SIGTERM.
@@ -128,6 +144,7 @@ def sim_command(host: str, machine_port: int, tracker_port: int, machine_errors:
     import numpy as np
 
     from drivers.sim.machine_model import ErrorModel
+    from drivers.sim.thermal import ScaleTemperature
     from drivers.sim.world import DEFAULT_STATION, World, WorldStartError
 
     model = None
@@ -178,6 +195,7 @@ def sim_command(host: str, machine_port: int, tracker_port: int, machine_errors:
         tracker_port=tracker_port,
         time_scale=time_scale,
         max_feed=max_feed,
+        temperature=ScaleTemperature(expansion_ppm_per_k=expansion),
     )
 
     world.machine.compensation = compensation
