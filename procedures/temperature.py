@@ -128,13 +128,16 @@ class TemperatureLog:
         goes on, the value is missing).
     clock : callable
         Unix seconds for the event's ``time``.
+    show : callable, optional
+        Shows each value read from a sensor or the simulator (a typed one is on the screen).
     """
 
     def __init__(self, read: Callable[[str], tuple[float, float | None] | None] | None,
                  source: str, journal, warn: Callable[[str], None],
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time,
+                 show: Callable[[str], None] | None = None) -> None:
         self.read, self.source, self.journal = read, source, journal
-        self.warn, self.clock = warn, clock
+        self.warn, self.clock, self.show = warn, clock, show
         self.values: list[float] = []
 
     def record(self, when: str) -> float | None:
@@ -168,6 +171,8 @@ class TemperatureLog:
                              "message": f"machine temperature at {at(when)}: {value:.3f} °C "
                              f"({self.source})"})
         self.values.append(float(value))
+        if self.show is not None and u is not None:
+            self.show(f"machine temperature at {at(when)}: {value:.3f} °C ({self.source})")
         return float(value)
 
 

@@ -609,7 +609,8 @@ def temperature_log(machine, tracker, simulated: bool, yes: bool, screen: Screen
                     "message": message})
     if read is None:
         screen.echo(f"note: {message}")
-    return TemperatureLog(read, source, journal, lambda text: screen.echo(f"note: {text}"))
+    return TemperatureLog(read, source, journal, lambda text: screen.echo(f"note: {text}"),
+                          show=screen.echo)
 
 
 def record_end(thermo, screen: Screen) -> None:
