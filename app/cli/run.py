@@ -610,7 +610,7 @@ def temperature_log(machine, tracker, simulated: bool, yes: bool, screen: Screen
     if read is None:
         screen.echo(f"note: {message}")
     return TemperatureLog(read, source, journal, lambda text: screen.echo(f"note: {text}"),
-                          show=screen.echo)
+                          show=None if yes else screen.echo)  # --yes: the journal says it
 
 
 def record_end(thermo, screen: Screen) -> None:
