@@ -155,15 +155,16 @@ def test_a_kept_volumetric_figure_is_the_one_computed_afresh(a_map) -> None:
         first = volumetric.volumetric_with_u(a_map, PITCH, REGION)
     again = volumetric.volumetric_with_u(a_map, PITCH, REGION)
     assert volumetric._FIGURES.hits == 3
-    assert again == volumetric._volumetric_with_u(a_map, PITCH, REGION, (0.0, 0.0, 0.0))
+    assert again == volumetric.with_lack_of_fit(  # the kept part, then the fit's own term
+        volumetric._volumetric_with_u(a_map, PITCH, REGION, (0.0, 0.0, 0.0)), a_map)
     # a changed map, pitch, region or tool offset is another figure
     other = changed(a_map, by=2e-5)
     for args in [(other, PITCH, REGION), (a_map, {**PITCH, "Z": 50.0}, REGION),
                  (a_map, PITCH, {**REGION, "Z": (-800.0, -100.0)}),
                  (a_map, PITCH, REGION, (0.0, 0.0, -100.0))]:
         got = volumetric.volumetric_with_u(*args)
-        fresh = volumetric._volumetric_with_u(*args, *([(0.0, 0.0, 0.0)] if len(args) == 3
-                                                       else []))
+        fresh = volumetric.with_lack_of_fit(volumetric._volumetric_with_u(
+            *args, *([(0.0, 0.0, 0.0)] if len(args) == 3 else [])), args[0])
         assert got == fresh and got != again
     cov = a_map.cov.copy()
     cov[0, 0] *= 4.0  # u depends on the covariance too
