@@ -282,36 +282,85 @@ def test_stated_residual_is_what_the_sinumerik_files_leave(tmp_path: Path,
 
 
 def test_zero_at_the_reference_is_the_constrained_minimum() -> None:
-    """FANUC's tables are zero at the reference position: the fit under that constraint (2)
-    holds it exactly after the edge values are held (the reference 0 lies outside the measured
-    range 250..1250 on X), and every perturbation that keeps the constraint increases the
-    objective (40 random directions projected onto the constraint, fixed seed); dropping the
-    constraint by subtracting the value at the reference, as a controller would, leaves more."""
+    """FANUC's tables are zero at the reference position: with the reference inside the fit
+    volume (X 600 in the measured range 250..1250, Y 0 and Z 0 at its edges) the fit under that
+    constraint (2) holds it exactly after the edge values are held, and every perturbation
+    that keeps the constraint increases the objective (40 random directions projected onto the
+    constraint, fixed seed); dropping the constraint by subtracting the value at the
+    reference, as a controller would, leaves more."""
     from reports.export.tables import _hat, _hold_matrix, export_fit
 
     model = ErrorModel.default()
     inp = dataclasses.replace(make_input(model), measured_range={
         "X": (250.0, 1250.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)})
-    fit = export_fit(inp, "fanuc")
+    at = {"X": 600.0, "Y": 0.0, "Z": 0.0}
+    fit = export_fit(inp, "fanuc", {"reference_position": at})
     free = fit_tables(inp, "positioning")
-    assert fit.status["X"][0] == "held"
+    assert list(fit.status["X"][:3]) == ["held", "held", "edge"]  # none goes "to zero"
     for a in AXES:
-        assert abs(np.interp(0.0, fit.positions[a], fit.table(a, a))) < 1e-15
+        assert abs(np.interp(at[a], fit.positions[a], fit.table(a, a))) < 1e-15
     best = objective(inp, fit, fit.tables)
     rng = np.random.default_rng(3)
     for _ in range(40):
         step = {}
         for (i, o), v in fit.tables.items():
             a = _hold_matrix(fit.positions[i], fit.status[i], fit.volume[i])
-            c = _hat(fit.positions[i], np.array([0.0])).toarray()[0] @ a  # constraint row
+            c = _hat(fit.positions[i], np.array([at[i]])).toarray()[0] @ a  # constraint row
             d = rng.standard_normal(v.size)
             d -= c * (c @ d) / (c @ c)  # keeps the value at the reference 0
             step[(i, o)] = v + 1e-4 * (a @ d)
-            assert abs(np.interp(0.0, fit.positions[i], step[(i, o)])) < 1e-12
+            assert abs(np.interp(at[i], fit.positions[i], step[(i, o)])) < 1e-12
         assert objective(inp, fit, step) > best
-    shifted = {k: v - np.interp(0.0, free.positions[k[0]], v) for k, v in free.tables.items()}
+    shifted = {k: v - np.interp(at[k[0]], free.positions[k[0]], v)
+               for k, v in free.tables.items()}
     assert objective(inp, fit, shifted) > best
     assert objective(inp, free, free.tables) <= best
+
+
+@pytest.mark.parametrize("measured, reference", [
+    # the demo's ranges (reference 0 on a node, one held node on X and Y, two on Z)
+    ({"X": (150.0, 1350.0), "Y": (120.0, 1080.0), "Z": (-900.0, -100.0)}, 0.0),
+    # the reference between two held nodes (X 50, Y 50) and below the range (Z -1000)
+    ({"X": (350.0, 1350.0), "Y": (320.0, 1080.0), "Z": (-700.0, -100.0)},
+     {"X": 50.0, "Y": 50.0, "Z": -1000.0}),
+])
+def test_fanuc_reference_beyond_the_measured_range_goes_to_zero_outside_it(
+        measured, reference) -> None:
+    """Finding 32: with FANUC's reference position beyond the measured range, the zero there
+    is reached over the travel no sample sees, (3): every fitted node (measured and edge) is
+    the unconstrained least-squares table's (LinuxCNC's) to 1e-12 mm, so the fit leaves what
+    that leaves; the nodes between the reference and the measured edge lie on the line from
+    the table's value at the edge to 0 at the reference and are marked "to zero", the nodes
+    beyond the reference hold. Constraining the held edge value instead (the old fit) gave
+    the demo's X table 0, +3.2, -3.2 um at 0, 100, 200 mm against LinuxCNC's -3.7, -4.1,
+    -3.2: 7.4 um apart at the edge node."""
+    from reports.export.tables import describe, export_fit
+
+    model = ErrorModel.default()
+    inp = dataclasses.replace(make_input(model), measured_range=measured)
+    fit = export_fit(inp, "fanuc", {"reference_position": reference})
+    free = export_fit(inp, "linuxcnc")
+    assert fit.rms_after == pytest.approx(free.rms_after, abs=1e-12)
+    refs = {a: reference if isinstance(reference, float) else reference[a] for a in AXES}
+    lines = describe(inp, "lsq", "hold", None, refs)
+    for a in AXES:
+        q, v, s, ref = fit.positions[a], fit.table(a, a), fit.status[a], refs[a]
+        assert abs(np.interp(ref, q, v)) < 1e-15
+        fitted = (s == "measured") | (s == "edge")
+        np.testing.assert_allclose(v[fitted], free.table(a, a)[fitted], rtol=0, atol=1e-12)
+        lo, hi = fit.volume[a]
+        edge = lo if ref < lo else hi
+        at_edge = np.interp(edge, q[fitted], v[fitted])
+        ramp = s == "to zero"
+        assert ramp.any() and not (ramp & ((q > lo) & (q < hi))).any()
+        between = ramp & ((q >= ref - 1e-9) if ref < lo else (q <= ref + 1e-9))
+        np.testing.assert_allclose(v[between], at_edge * (q[between] - ref) / (edge - ref),
+                                   rtol=0, atol=1e-15)
+        beyond = ramp & ~between
+        if beyond.any():  # the first value beyond the reference, held
+            assert np.ptp(v[beyond]) == 0.0
+            assert abs(v[beyond][0]) <= abs(at_edge) * inp.pitch[a] / abs(edge - ref) + 1e-15
+        assert f"to zero {q[ramp].min():g}" in lines[1 + AXES.index(a)]
 
 
 def test_squareness_only_machine_by_hand() -> None:

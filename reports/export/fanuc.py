@@ -381,7 +381,7 @@ def plan_fanuc(
             "applied": applied, "between": between,
             "warnings": reference_warnings(inp, "fanuc", {a: axes[a].reference_position
                                                           for a in AXES}),
-            "describe": describe(inp, tables, extrapolation, volume)}
+            "describe": describe(inp, tables, extrapolation, volume, zero_at)}
 
 
 def applied_compensation(pitch: AxisPitch, unit: float, at: np.ndarray) -> np.ndarray:

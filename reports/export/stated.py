@@ -54,8 +54,8 @@ def reference_warnings(inp: CompensationInput, fmt: str,
       measured range on an axis that zero is extrapolated, so every value the tables hold on
       that axis is relative to an extrapolated value.
     - FANUC (``fanuc_reference``: its reference position per axis, mm): the compensation is
-      zero at the reference position, so outside the measured range the tables are pinned to
-      the map's value there, held from the measured edge or extrapolated.
+      zero at the reference position, so outside the measured range the tables go to 0 there
+      over travel the map does not measure (reports/export/tables.py, (3)).
     """
     rng = inp.measured_range
     if not rng:
@@ -82,9 +82,11 @@ def reference_warnings(inp: CompensationInput, fmt: str,
                        "warning: FANUC's compensation is zero at its reference position "
                        + ", ".join(f"{a} = {fanuc_reference[a]:g} mm (measured "
                                    f"{rng[a][0]:g}..{rng[a][1]:g} mm)" for a in pinned)
-                       + ", outside the measured range: the tables are pinned there to a "
-                       "value the map does not measure (held from the measured edge, or "
-                       "the model's extrapolation); give the machine's reference position "
+                       + ", outside the measured range: between the measured edge and "
+                       "there the tables go from their value at the edge to 0 ('to zero' "
+                       "nodes), on travel the map does not measure (or, fitted over a "
+                       "volume that reaches it, to the model's extrapolation); give the "
+                       "machine's reference position "
                        "(--set reference_position=X=...,Y=...,Z=...) and measure a range "
                        "that includes it",
                        "FANUC's zero, its reference position, lies outside the measured "

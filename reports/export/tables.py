@@ -27,6 +27,16 @@ that constraint, ``zero_at``:
 
     min Σ |e_o − h_oo|²  subject to  h_oo(reference) = 0                            (2)
 
+When the reference lies beyond the fit volume among the held nodes (the demo: reference 0,
+measured from 150 mm), no sample sees the held nodes, so (2) is met there instead: the fitted
+nodes are the unconstrained fit and the held nodes on the reference's side go linearly from
+the table's value at the volume's edge f(lo) to 0 at the reference r,
+
+    h_oo(q_j) = f(lo) · (q_j − r) / (lo − r)  ("to zero"; beyond r: held)              (3)
+
+Holding f(lo) and constraining it to 0 instead made the edge node take the constraint (its
+interval holds only the measured edge): 0, +3.2, −3.2 µm at X 0, 100, 200 mm (finding 32).
+
 Values are ERRORS (actual − nominal, mm) of the output coordinate, as the writers' effective
 tables: a writer converts them to its controller's sign.
 """
@@ -64,7 +74,8 @@ class TableFit:
         The nodes of each axis (:meth:`CompensationInput.positions`), mm.
     status : dict of str to (n,) str
         Per node: "measured" (inside the fit volume), "edge" (outside, fitted from the volume
-        part of its interval), "held" (the fitted value at the volume's edge).
+        part of its interval), "held" (the fitted value at the volume's edge), "to zero"
+        (``zero_at`` beyond the volume: on the line from that value to 0 there, (3)).
     volume : dict of str to (float, float)
         The fit volume, mm.
     tool_offset : (3,) float
@@ -105,7 +116,7 @@ class TableFit:
         """Which nodes of ``axis`` are measured and which are held (one line)."""
         q, s = self.positions[axis], self.status[axis]
         parts = []
-        for kind in ("measured", "edge", "held"):
+        for kind in ("measured", "edge", "held", "to zero"):
             sel = q[s == kind]
             if sel.size:
                 parts.append(f"{kind} {_ranges(q, s == kind)}")
@@ -152,9 +163,11 @@ def fit_volume(inp: CompensationInput, volume: Mapping[str, tuple[float, float]]
 
 
 def describe(inp: CompensationInput, method: str = "lsq", extrapolation: str = "hold",
-             volume: Mapping[str, tuple[float, float]] | None = None) -> list[str]:
+             volume: Mapping[str, tuple[float, float]] | None = None,
+             zero_at: Mapping[str, float] | None = None) -> list[str]:
     """Lines for a file's header: how the tables were made, which nodes are measured and which
-    hold the edge value."""
+    hold the edge value (``zero_at``, as :func:`fit_tables`: which go to 0 at the reference
+    position beyond the fit volume, (3))."""
     vol = fit_volume(inp, volume, extrapolation)
     how = ("least squares: the values that leave the least volumetric error over"
            if method == "lsq" else "component values along the reference lines; fit volume")
@@ -168,14 +181,22 @@ def describe(inp: CompensationInput, method: str = "lsq", extrapolation: str = "
             lo, hi = (float(v) for v in rng[a])  # extrapolation, not measured (review 4, #15)
             s = np.where((s == "measured") & ((q < lo - 1e-9) | (q > hi + 1e-9)),
                          "extrapolated", s)
+        side = (to_zero_nodes(q, _status(q, *vol[a]), vol[a], float(zero_at[a]))
+                if method == "lsq" and zero_at and a in zero_at else None)
+        if side is not None:
+            s = np.where(side, "to zero", s)
         parts = [f"{k} {_ranges(q, s == k)}" for k in ("measured", "extrapolated", "edge",
-                                                       "held") if (s == k).any()]
+                                                       "held", "to zero") if (s == k).any()]
         why = [w for k, w in (("extrapolated", "extrapolated: inside the fit volume but beyond "
                                f"the measured range {_ranges_of(rng.get(a))}, the tables fit "
                                "the model's extrapolation there; --extrapolation hold holds "
                                "only beyond the fit volume"),
                               ("edge", "edge: fitted from the measured part of its interval"),
-                              ("held", "held: the table's value at that range's edge"))
+                              ("held", "held: the table's value at that range's edge"),
+                              ("to zero", "to zero: from the table's value at that range's "
+                               "edge linearly to 0 at the reference position "
+                               f"{a} {float((zero_at or {}).get(a, 0.0)):g} mm, where the "
+                               "control's compensation is zero, then held"))
                if (s == k).any()]
         out.append(f"axis {a} nodes: " + "; ".join(parts) + " mm"
                    + (f" ({'; '.join(why)})" if why else ""))
@@ -354,13 +375,22 @@ def _fit_tables(inp: CompensationInput, structure: str, method: str, volume, too
     zero = dict(zero_at or {})
     if zero and structure != "positioning":
         raise ExportError("zero_at applies to positioning tables only")
+    # lsq, the reference beyond the fit volume: the fitted nodes stay the unconstrained fit,
+    # the held nodes on the reference's side go to 0 there (3); else the constrained fit (2)
+    ramps = {a: r for a in zero if method == "lsq"
+             and (r := to_zero_nodes(nodes[a], status[a], vol[a], zero[a])) is not None}
+    constrained = {a: at for a, at in zero.items() if a not in ramps}
     if method == "lines":
         tables = _lines(inp, pairs, nodes, without_squareness)
     else:
         tables = _lsq(error, samples, nodes, pairs,
-                      {a: _hold_matrix(nodes[a], status[a], vol[a]) for a in zero}, zero)
+                      {a: _hold_matrix(nodes[a], status[a], vol[a]) for a in constrained},
+                      constrained)
     for (i, _o), v in tables.items():  # beyond the volume: hold (edge nodes keep their fit)
         _hold(v, nodes[i], status[i], vol[i], method)
+    for a, side in ramps.items():
+        _to_zero(tables[(a, a)], nodes[a], status[a], vol[a], zero[a], side)
+        status[a] = np.where(side, "to zero", status[a])
     for a, at in zero.items():  # lsq: 0 there already (to rounding); lines: as the controller
         tables[(a, a)] -= float(np.interp(at, nodes[a], tables[(a, a)]))
     if method == "lsq":  # constants into the positioning table
@@ -528,6 +558,45 @@ def _hold(v: np.ndarray, q: np.ndarray, status: np.ndarray, vol, method: str) ->
         at_lo, at_hi = np.interp([lo, hi], q, fitted)
     v[(q < lo) & ~keep] = at_lo
     v[(q > hi) & ~keep] = at_hi
+
+
+def to_zero_nodes(q: np.ndarray, status: np.ndarray, vol, at: float) -> np.ndarray | None:
+    """The nodes that go to 0 at a reference position ``at`` (mm) beyond the fit volume (3):
+    the held nodes on its side, when the reference lies among them (at or beyond the held
+    node next to the volume); None when it does not (inside the volume, or within the
+    interval of the outermost fitted node: the constrained fit (2) then applies)."""
+    lo, hi = vol
+    held = status == "held"
+    if at < lo - 1e-9:
+        side = held & (q < lo)
+        ok = side.any() and at <= q[side].max() + 1e-9
+    elif at > hi + 1e-9:
+        side = held & (q > hi)
+        ok = side.any() and at >= q[side].min() - 1e-9
+    else:
+        return None
+    return side if ok else None
+
+
+def _to_zero(v: np.ndarray, q: np.ndarray, status: np.ndarray, vol, at: float,
+             side: np.ndarray) -> None:
+    """The held nodes ``side`` (:func:`to_zero_nodes`) on the line from the table's value at
+    the volume's edge to 0 at the reference position ``at`` (3); the nodes beyond the
+    reference hold the line's value at the first node beyond it (0 when the reference is a
+    node), so the table is exactly 0 there and goes from its fitted value to 0 outside the
+    fit volume, where no data constrain it: the fitted nodes are those of the unconstrained
+    fit (finding 32: the constraint on the held value moved the barely determined edge node
+    instead, 0, +3.2, −3.2 µm at X 0, 100, 200 mm on the demo)."""
+    lo, hi = vol
+    edge = lo if at < lo else hi
+    keep = status != "held"
+    f = float(np.interp(edge, q[keep], v[keep]))
+    line = f * (q - at) / (edge - at)
+    beyond = side & ((q < at - 1e-9) if at < lo else (q > at + 1e-9))
+    v[side & ~beyond] = line[side & ~beyond]
+    if beyond.any():
+        first = int(np.flatnonzero(beyond)[-1 if at < lo else 0])
+        v[beyond] = line[first]
 
 
 def _lines(inp: CompensationInput, pairs, nodes, without_squareness: bool):
