@@ -429,3 +429,40 @@ def test_refuses_missing_component_and_bad_arguments(tmp_path):
     with pytest.raises(ExportError, match="max_points"):
         write_sinumerik(inp, tmp_path, max_points=1)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_tables_not_zero_at_the_reference_point_are_warned_of(tmp_path):
+    """Review 2, finding 9: docs/export-sinumerik.md has the engineer make the map's reference
+    the axes' reference points, where K3 wants the compensation zero; the least-squares tables
+    are not zero there, and the export says by how much, in both files' headers and on the
+    console (stated): the MSEC values at the reference position as this file's reader
+    interpolates them, and the sum of every table acting on the axis there. The components
+    themselves (``lines`` with the model's extrapolation) are zero there: no warning."""
+    import dataclasses
+
+    from reports.export.stated import stated
+
+    inp = dataclasses.replace(make_input(ErrorModel.default()), reference={
+        "X": 0.0, "Y": 0.0, "Z": 0.0}, measured_range={
+        "X": (150.0, 1350.0), "Y": (120.0, 1080.0), "Z": (-900.0, -100.0)})
+    files = write_sinumerik(inp, tmp_path / "lsq")
+    enc, cec, _ = read_export(files)
+    at = np.zeros((1, 3))
+    own = {a: float(enc[NAMES[a]].at(at[:, 0])[0]) for a in AXES}
+    total = control_error(enc, cec, at)[0]
+    assert max(abs(v) for v in own.values()) > 1e-3  # the case the warning is for
+    text = ("X 0, Y 0, Z 0 mm): " + ", ".join(f"{a} {own[a] * 1e3:+.2f}" for a in AXES)
+            + " um (all tables acting on the axis, the cross tables at the reference too: "
+            + ", ".join(f"{a} {total[i] * 1e3:+.2f}" for i, a in enumerate(AXES)) + " um)")
+    for f in files:
+        header = [line for line in f.read_text().splitlines() if line.startswith("; warning")]
+        assert any("not zero at the map's reference position" in h and text in h
+                   for h in header), f.name
+    said = stated(inp, "sinumerik")["warnings"]
+    assert sum(text in w.text for w in said) == 1
+    heid = stated(inp, "heidenhain")["warnings"]
+    assert sum("own column are not zero" in w.text and text in w.text for w in heid) == 1
+    comps = {"tables": "lines", "extrapolation": "model"}
+    assert not any("not zero" in w.text for w in stated(inp, "sinumerik", comps)["warnings"])
+    files = write_sinumerik(inp, tmp_path / "lines", **comps)
+    assert not any("not zero" in f.read_text() for f in files)

@@ -374,10 +374,14 @@ def write_sinumerik(
     lec = [t for t in tables if t.kind == "positioning"]
     cec = [t for t in tables if t.kind == "cross"]
     cov = coverage(inp, tables, extrapolation=extrapolation, volume=volume)
-    from reports.export.tables import describe
+    from reports.export.stated import reference_value_warnings
+    from reports.export.tables import describe, export_fit
 
+    fit = export_fit(inp, "sinumerik", {"tables": tables_method, "extrapolation": extrapolation,
+                                        "volume": volume, "squareness": squareness})
     header = _header(inp, cov, squareness) + [
-        f"; {line}" for line in describe(inp, tables_method, extrapolation, volume)]
+        f"; {line}" for line in describe(inp, tables_method, extrapolation, volume)] + [
+        f"; {w}" for w in reference_value_warnings(inp, fit, "sinumerik")]
 
     eec_blocks: dict[str, list[str]] = {}
     for t in lec:

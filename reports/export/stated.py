@@ -8,9 +8,10 @@ report's "Compensation tables" section and the command's output cannot disagree:
   control applies it (reports/export/fanuc.py: the rounded sums at its own compensation
   points, which need not be the fit's nodes);
 - warnings: the LinuxCNC trim at the home position (linuxcnc.home_trim_warning), a reference
-  position outside the measured range (:func:`reference_warnings`) and, for SINUMERIK,
-  HEIDENHAIN and FANUC, the assumed sign with what the tables would leave with the opposite
-  one (reports/export/sign.py, review 2 finding 8).
+  position outside the measured range (:func:`reference_warnings`), for SINUMERIK and
+  HEIDENHAIN tables not zero at the reference position (:func:`reference_value_warnings`),
+  and, for SINUMERIK, HEIDENHAIN and FANUC, the assumed sign with what the tables would leave
+  with the opposite one (reports/export/sign.py, review 2 finding 8).
 """
 
 from __future__ import annotations
@@ -94,6 +95,49 @@ def reference_warnings(inp: CompensationInput, fmt: str,
     return out
 
 
+#: Above this |table value| at the map's reference position, mm, the SINUMERIK and HEIDENHAIN
+#: exports warn (as LinuxCNC's home_trim_limit: 1 µm).
+REFERENCE_VALUE_LIMIT_MM = 0.001
+
+
+def reference_value_warnings(inp: CompensationInput, fit, fmt: str,
+                             limit: float = REFERENCE_VALUE_LIMIT_MM) -> list[ExportWarning]:
+    """One warning when a table of ``fit`` (reports/export/tables.TableFit, errors in mm) is
+    not zero at the map's reference position (clipped into the travel), beyond ``limit`` mm.
+
+    docs/export-sinumerik.md asks the engineer to make the map's reference the axes'
+    reference points, where the K3 manual recommends a compensation value of zero (MSEC
+    becomes active once the axis is referenced, and steps it by the value there); the map's
+    components are zero there, the least-squares tables are not (review 2, finding 9: the
+    demo's X -3.68, Y +5.66, Z -2.86 um)."""
+    from reports.export.tables import table_sum
+
+    ref = {a: min(max(float((inp.reference or {}).get(a, 0.0)), inp.travel[a][0]),
+                  inp.travel[a][1]) for a in AXES}
+    own = {a: float(np.interp(ref[a], fit.positions[a], fit.table(a, a))) for a in AXES}
+    total = table_sum(fit.tables, fit.positions, np.array([[ref[a] for a in AXES]]))[0]
+    if max(max(abs(v) for v in own.values()), float(np.max(np.abs(total)))) <= limit:
+        return []
+    where = ", ".join(f"{a} {ref[a]:g}" for a in AXES)
+    values = ", ".join(f"{a} {own[a] * 1e3:+.2f}" for a in AXES)
+    cross = any(i != o for i, o in fit.tables)
+    together = (" (all tables acting on the axis, the cross tables at the reference too: "
+                + ", ".join(f"{a} {total[k] * 1e3:+.2f}" for k, a in enumerate(AXES))
+                + " um)") if cross else ""
+    table = {"sinumerik": "leadscrew (MSEC) tables", "heidenhain": "tables of each axis's own "
+             "column"}.get(fmt, "positioning tables")
+    lines_hint = ("; --tables lines --extrapolation model writes the components, zero there"
+                  if fit.method == "lsq" else "")
+    return [ExportWarning(
+        f"warning: the {table} are not zero at the map's reference position ({where} mm): "
+        f"{values} um{together}; a control that activates the compensation once an axis is "
+        "referenced steps the axis by that much there (SINUMERIK K3 recommends zero at the "
+        "reference point): with the map's reference at the axes' reference points, the "
+        "least-squares tables hold the error over the measured range, not zero at the "
+        f"reference{lines_hint} (docs/export-tables.md)",
+        f"not zero at the reference position ({where} mm): {values} um")]
+
+
 def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> dict:
     """What ``volmap export --format fmt`` states with the writer ``options``.
 
@@ -164,5 +208,6 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
     return {"fit": fit, "lines": [fit.summary(), *describe(inp, o.get("tables", "lsq"),
                                                            o.get("extrapolation", "hold"),
                                                            o.get("volume"))[1:]],
-            "warnings": [*reference_warnings(inp, fmt), sign_warning(fmt, fit, flipped)],
+            "warnings": [*reference_warnings(inp, fmt), *reference_value_warnings(inp, fit, fmt),
+                         sign_warning(fmt, fit, flipped)],
             "check": check, "opposite": flipped}
