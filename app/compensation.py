@@ -102,8 +102,8 @@ def write(fmt: str, inp, out_dir: Path, options: dict | None = None) -> list[Pat
         from reports.export.linuxcnc import write_linuxcnc
 
         return write_linuxcnc(inp, out_dir, **options)
-    if options and fmt == "isg":
-        raise ValueError(f"--format {fmt} takes no options {sorted(options)}")
+    if fmt == "isg" and (other := sorted(set(options) - {"extrapolation"})):
+        raise ValueError(f"--format {fmt} takes no options {other}")
     if fmt == "sinumerik":
         from reports.export.sinumerik import write_sinumerik as writer
     elif fmt == "heidenhain":

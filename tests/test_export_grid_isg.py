@@ -337,6 +337,52 @@ def test_isg_csv_holds_iso_errors(tmp_path: Path, which: str) -> None:
     assert f"vol_comp[0].max_records  {records}" in stup
 
 
+@pytest.mark.parametrize("extrapolation", ["hold", "model"])
+def test_isg_beyond_the_measured_range_holds_the_edge_and_says_so(tmp_path: Path,
+                                                                  extrapolation: str) -> None:
+    """Review 2, finding 10: beyond the map's measured range the ISG tables hold each
+    component's value at the nearer measured edge (default, the grid's rule) or follow the
+    model (``model``), and both files' comment rows say the range, the rule and which nodes
+    are which. Truth: the simulator's components at the nodes, and at the edge as the kernel
+    interpolates the map's nodes (linear, GRID)."""
+    import dataclasses
+
+    model = ErrorModel.default()
+    rng = {"X": (150.0, 1350.0), "Y": (120.0, 1080.0), "Z": (-900.0, -100.0)}
+    inp = dataclasses.replace(make_input(model), measured_range=rng)
+    write_isg(inp, tmp_path, **({} if extrapolation == "hold" else {"extrapolation": "model"}))
+    text = (tmp_path / "volcomp.csv").read_text()
+    blocks = parse_isg_csv(text)
+    for header, rows in blocks[1:]:
+        axis = header[0]
+        q = rows[:, 0]
+        lo, hi = rng[axis]
+        inside = (q >= lo) & (q <= hi)
+        assert inside.any() and (~inside).any()
+        for j, name in enumerate(header[1:], start=1):
+            nodes = inp.positions(axis)
+            truth = model.component(name, q)
+            if extrapolation == "hold":
+                at_edge = np.interp(np.clip(q, lo, hi), nodes, model.component(name, nodes))
+                truth = np.where(inside, truth, at_edge)
+            np.testing.assert_allclose(rows[:, j], truth, rtol=0,
+                                       atol=0.5 * 10.0 ** -decimals_of(name) * (1 + 1e-6))
+        if extrapolation == "hold":  # constant beyond each edge
+            assert np.ptp(rows[q < lo, 1:], axis=0).max() == 0.0
+            assert np.ptp(rows[q > hi, 1:], axis=0).max() == 0.0
+    rule = ("each component holds its value at the measured edge (--extrapolation hold)"
+            if extrapolation == "hold" else "the model's polynomial extrapolation")
+    kind = "held" if extrapolation == "hold" else "extrapolated"
+    for name, mark in (("volcomp.csv", "// "), ("volcomp.lis", "# ")):
+        lines = (tmp_path / name).read_text().splitlines()
+        assert any(line.startswith(f"{mark}measured range: X 150..1350, Y 120..1080, Z "
+                                   "-900..-100 mm; beyond it: " + rule) for line in lines), name
+        assert f"{mark}axis X nodes: measured 200..1300; {kind} 0..100, 1400..1500 mm" in text \
+            if name == "volcomp.csv" else any(line.startswith(
+                f"{mark}axis Z nodes: measured -900..-100; {kind} -1000..-950, -50..0 mm")
+                for line in lines)
+
+
 def test_isg_refusals(tmp_path: Path) -> None:
     model = ErrorModel.default()
     inp = make_input(model)

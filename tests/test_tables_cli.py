@@ -68,3 +68,29 @@ def test_grid_extrapolation_flag(model_json: Path, tmp_path: Path, capsys) -> No
     held = (tmp_path / "hold" / "grid.csv").read_text(encoding="utf-8")
     assert "# beyond_measured: edge value held" in held
     assert held != (tmp_path / "model" / "grid.csv").read_text(encoding="utf-8")
+
+
+def test_isg_extrapolation_flag(model_json: Path, tmp_path: Path, capsys) -> None:  # noqa: F811
+    """Review 2, finding 10: --extrapolation reaches the ISG writer (hold by default, as the
+    grid), and the console prints the measured range and the node-status lines the files
+    hold, as for the 1-D tables."""
+    outs = {}
+    for mode in (None, "hold", "model"):
+        extra = [] if mode is None else ["--extrapolation", mode]
+        code, out, err = export(model_json, tmp_path / str(mode), "isg", *extra, capsys=capsys)
+        assert code == 0, err
+        outs[mode] = out
+    default = (tmp_path / "None" / "volcomp.csv").read_text(encoding="ascii")
+    held = (tmp_path / "hold" / "volcomp.csv").read_text(encoding="ascii")
+    model = (tmp_path / "model" / "volcomp.csv").read_text(encoding="ascii")
+    assert "extrapolation hold (default)" in outs[None]
+    strip = [line for line in default.splitlines() if not line.startswith("// volmap:")]
+    assert strip == [line for line in held.splitlines() if not line.startswith("// volmap:")]
+    assert "// measured range: " in held and "beyond it: each component holds" in held
+    assert "beyond it: the model's polynomial extrapolation" in model
+    for mode in ("hold", "model"):
+        lines = [line.removeprefix("volmap export: ") for line in outs[mode].splitlines()]
+        rows = [line.removeprefix("// ") for line in (tmp_path / mode / "volcomp.csv")
+                .read_text(encoding="ascii").splitlines()]
+        said = [line for line in lines if line.startswith(("measured range:", "axis "))]
+        assert len(said) == 4 and all(line in rows for line in said), said

@@ -86,8 +86,8 @@ def import_command(csv_path: Path, output: Path, force: bool,
               "values that leave the least volumetric error over the measured range) or lines "
               "(the component values along the reference lines); docs/export-tables.md.")
 @click.option("--extrapolation", type=click.Choice(["hold", "model"]), default=None,
-              help="Tables and grid beyond the measured range: hold the edge value (default) "
-              "or use the model's extrapolation.")
+              help="Tables, grid and isg beyond the measured range: hold the edge value "
+              "(default) or use the model's extrapolation.")
 @click.option("--volume", "volume", default=None, metavar="X=LO..HI,...",
               help="The working volume the 1-D tables are fitted over, mm, e.g. "
               "X=200..800,Y=100..900 (axes not given: the measured range; default: the machine "
@@ -130,7 +130,7 @@ def export_command(source: Path, fmt: str, output: Path, tool_offset: str | None
     if tables is not None and fmt not in ("linuxcnc", "sinumerik", "heidenhain", "fanuc"):
         raise InputError("--tables applies to the 1-D tables (linuxcnc, sinumerik, heidenhain, "
                          f"fanuc), not --format {fmt}")
-    if extrapolation is not None and fmt in ("csv", "isg"):
+    if extrapolation is not None and fmt == "csv":
         raise InputError(f"--extrapolation does not apply to --format {fmt}")
     if volume is not None:
         if fmt not in TABLE_FORMATS:
@@ -268,7 +268,7 @@ def _machine_options(source: Path, fmt: str, machine_path: Path | None
     common = {"tool_offset": c.tool_offset, "volume": c.volume, "tables": c.tables,
               "extrapolation": c.extrapolation}
     applies = {"tool_offset": True, "volume": fmt in TABLE_FORMATS,
-               "tables": fmt in TABLE_FORMATS, "extrapolation": fmt != "isg"}
+               "tables": fmt in TABLE_FORMATS, "extrapolation": True}
     for key, value in common.items():
         if value is not None:
             out[key] = (value, where(key) + ("" if applies[key] else
@@ -327,9 +327,9 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
     report = [f"tool offset {_show_option(t)} mm ("
               + (given.get("tool_offset") or from_file.get("tool_offset")
                  or (None, "default"))[1] + ")"]
-    if fmt in TABLE_FORMATS:
+    if fmt in (*TABLE_FORMATS, "isg"):
         for key, default in (("tables", "lsq"), ("extrapolation", "hold")):
-            if key not in chosen:
+            if key not in chosen and (key != "tables" or fmt in TABLE_FORMATS):
                 report.append(f"{key} {default} (default)")
     for key, (value, src) in {**from_file, **given}.items():
         if key == "tool_offset":
@@ -373,6 +373,11 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
             from reports.export.stated import stated
 
             said = stated(inp, fmt, options)
+        elif fmt == "isg":  # what it holds beyond the measured range (review 2, finding 10)
+            from reports.export.isg import extent_lines
+
+            said = {"lines": extent_lines(inp, str(options.get("extrapolation", "hold"))),
+                    "warnings": []}
     except ExportError as exc:
         raise InputError(f"--format {fmt}: {exc}", str(source)) from None
     from app.compensation import provenance_of, write_export

@@ -69,6 +69,7 @@ def write_isg(
     axis_numbers: Mapping[str, int] | None = None,
     file_path: str | None = None,
     max_records: int | None = None,
+    extrapolation: str = "hold",
 ) -> list[Path]:
     """Write ``volcomp.csv`` (ISG CSV, errors), ``volcomp.lis`` (compensation list) and
     ``hochlauf-snippet.lis`` (startup-list lines) into ``out_dir``.
@@ -84,6 +85,10 @@ def write_isg(
         the kernel wants the path as its file system sees it, e.g. ``C:\\vc\\volcomp.csv``).
     max_records : int, optional
         The controller's ``vol_comp[i].max_records``; refuse a file with more records.
+    extrapolation : {"hold", "model"}
+        Beyond the map's measured range (``inp.measured_range``): every component holds its
+        value at the measured edge (default, as the grid and the 1-D tables), or the model's
+        extrapolation. Both files say which (:func:`extent_lines`).
 
     Raises
     ------
@@ -97,15 +102,17 @@ def write_isg(
     for axis, n in numbers.items():
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 0 <= n <= 65535:
             raise ExportError(f"axis_numbers.{axis}: a logical axis number 0 … 65535, not {n!r}")
-    text, records = isg_csv_text(inp)
+    if extrapolation not in EXTRAPOLATIONS:
+        raise ExportError(f"extrapolation must be 'hold' or 'model', not {extrapolation!r}")
+    text, records = isg_csv_text(inp, extrapolation)
     if max_records is not None and records > max_records:
         raise ExportError(f"{records} records, more than vol_comp[].max_records = {max_records}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     csv_path, lis_path, stup_path = out / CSV_NAME, out / LIST_NAME, out / STARTUP_NAME
     csv_path.write_text(text, encoding="ascii", newline="\n")
-    lis_path.write_text(_list_text(inp, numbers, file_path or CSV_NAME), encoding="ascii",
-                        newline="\n")
+    lis_path.write_text(_list_text(inp, numbers, file_path or CSV_NAME, extrapolation),
+                        encoding="ascii", newline="\n")
     stup_path.write_text(_startup_text(records), encoding="ascii", newline="\n")
     return [csv_path, lis_path, stup_path]
 
@@ -117,8 +124,61 @@ def chain_and_workpiece_axes(inp: CompensationInput) -> tuple[str, int]:
     return work + "".join(inp.tool_chain), len(inp.work_chain)
 
 
-def isg_csv_text(inp: CompensationInput) -> tuple[str, int]:
-    """The ISG CSV parameter file text and its number of records (data rows)."""
+EXTRAPOLATIONS = ("hold", "model")
+
+
+def held_positions(inp: CompensationInput, axis: str, extrapolation: str = "hold"
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(nodes, positions the components are taken at) of ``axis``, mm: with ``hold`` and a
+    measured range, each node beyond it takes the component at the nearest measured edge (the
+    node clipped into the range: the grid's rule, reports/export/grid.build_grid); otherwise
+    the node itself (the model, extrapolated beyond the measured range)."""
+    q = inp.positions(axis)
+    rng = inp.measured_range or {}
+    if extrapolation == "hold" and axis in rng:
+        lo, hi = (float(v) for v in rng[axis])
+        return q, np.clip(q, lo, hi)
+    return q, q
+
+
+def extent_lines(inp: CompensationInput, extrapolation: str = "hold") -> list[str]:
+    """What the ISG files hold beyond the measured range: the range and the rule, then one
+    line per axis naming the measured and the held (or extrapolated) nodes (ASCII; the
+    comment rows of volcomp.csv and volcomp.lis, and the command's output)."""
+    from reports.export.tables import node_ranges
+
+    rng = inp.measured_range
+    if not rng:
+        return ["measured range: not recorded in the map (made by an older volmap): every node "
+                "is the model's value, beyond the measured range its extrapolation"]
+    rule = ("each component holds its value at the measured edge (--extrapolation hold)"
+            if extrapolation == "hold" else "the model's polynomial extrapolation "
+            "(--extrapolation model)")
+    out = ["measured range: " + ", ".join(f"{a} {lo:g}..{hi:g}" for a, (lo, hi) in rng.items())
+           + f" mm; beyond it: {rule}"]
+    kind = "held" if extrapolation == "hold" else "extrapolated"
+    for a in AXES:
+        if a not in rng:
+            continue
+        q = inp.positions(a)
+        lo, hi = (float(v) for v in rng[a])
+        inside = (q >= lo - 1e-9) & (q <= hi + 1e-9)
+        parts = [f"{k} {node_ranges(q, m)}" for k, m in (("measured", inside),
+                                                          (kind, ~inside)) if m.any()]
+        if not (~inside).any():
+            why = ""
+        elif extrapolation == "hold":
+            why = f" ({kind}: each component's value at {a} {lo:g} or {hi:g} mm, the nearer)"
+        else:
+            why = f" ({kind}: the model beyond {a} {lo:g}..{hi:g} mm)"
+        out.append(f"axis {a} nodes: " + "; ".join(parts) + " mm" + why)
+    return out
+
+
+def isg_csv_text(inp: CompensationInput, extrapolation: str = "hold") -> tuple[str, int]:
+    """The ISG CSV parameter file text and its number of records (data rows); beyond the
+    measured range the components hold their edge value or follow the model
+    (``extrapolation``, :func:`held_positions`)."""
     t = inp.tool_offset
     chain, nwork = chain_and_workpiece_axes(inp)
     rows = [
@@ -128,6 +188,7 @@ def isg_csv_text(inp: CompensationInput) -> tuple[str, int]:
         f"// Kinematic chain {chain}, {nwork} workpiece axes; map made for tool (reflector)",
         f"// offset {t[0]:g}, {t[1]:g}, {t[2]:g} mm.",
         "// Position errors: squareness EC0Y -> C0Y, EB0Z -> B0Z, EA0Z -> A0Z.",
+        *(f"// {line}" for line in extent_lines(inp, extrapolation)),
     ]
     names = [POSITION_ERROR_NAMES[s] for s in SQUARENESS]
     values = []
@@ -142,11 +203,11 @@ def isg_csv_text(inp: CompensationInput) -> tuple[str, int]:
                    if (inp.components["component"] == c).any()]
         if not present:
             continue
-        q = inp.positions(axis)
+        q, at = held_positions(inp, axis, extrapolation)
         block = [[axis, *present]]
         columns = {}
         for name in present:
-            columns[name] = _sampled(inp, name, q)
+            columns[name] = _sampled(inp, name, at)
         for i, qi in enumerate(q):
             row = [f"{qi:.4f}"]
             for name in present:
@@ -212,11 +273,13 @@ def _stamp(inp: CompensationInput) -> str:
     return f"{comment_text(inp.machine_name, ascii_only=True) or 'machine'}, written {when}{note}"
 
 
-def _list_text(inp: CompensationInput, numbers: Mapping[str, int], file_path: str) -> str:
+def _list_text(inp: CompensationInput, numbers: Mapping[str, int], file_path: str,
+               extrapolation: str = "hold") -> str:
     chain, nwork = chain_and_workpiece_axes(inp)
     return "\n".join([
         f"# volmap: Volumetric Compensation list for {_stamp(inp)}",
         "# Named by vol_comp[0].file_name in the startup list (see hochlauf-snippet.lis).",
+        *(f"# {line}" for line in extent_lines(inp, extrapolation)),
         "# Logical axis numbers of the ISO 230 axes:",
         f"X                        {numbers['X']}",
         f"Y                        {numbers['Y']}",

@@ -123,6 +123,11 @@ class TableFit:
         return f"axis {axis} nodes: " + "; ".join(parts) + " mm"
 
 
+def node_ranges(q: np.ndarray, mask: np.ndarray) -> str:
+    """The nodes ``q`` (mm) where ``mask`` holds, as runs: ``0..100, 1400..1500``."""
+    return _ranges(q, mask)
+
+
 def _ranges(q: np.ndarray, mask: np.ndarray) -> str:
     out, i = [], 0
     while i < len(q):
