@@ -1,68 +1,106 @@
-"""The loop closes: map the simulated machine, export, re-measure with the compensation active."""
+"""The closed loop (review 2, finding 25): what ``volmap export`` says a re-check will show is
+what a re-check shows.
+
+A small plan (tests/test_run.py's, 3 planes × 8 points, the demo's 3 reflector offsets, 5
+stations: 360 readings) is run on the
+simulated machine and mapped; its LinuxCNC tables (trivkins) are loaded into the simulator's
+controller (drivers/sim/compensation.py reads them by LinuxCNC's rules), the same machine is
+run again with a fresh tracker seed and mapped again. The re-check map is zero at its own
+reference and has its own measurement frame removed, so its reference-based figure differs
+from "left by the tables" by a rigid motion (the tables' constant at the reference among it);
+its datum-free figure (summary.json ``datum.datum_free_*``: the least-squares rigid motion over
+the measured region removed) is what the export states "as a re-check map shows it".
+
+Truth: the re-check map, an independent measurement of the machine with the tables loaded.
+Limit: |predicted − re-checked| ≤ 3.29 u_c, u_c² = u(predicted)² + u(re-checked)², the two
+maps' independent 1σ (the prediction's from the first map's covariance, the re-check's from
+its own): a two-sided normal limit that a correct prediction exceeds with probability 0.1 %.
+"""
 
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
-import numpy as np
 import pytest
-from rich.console import Console
 
-from app.adjustment import SolveOptions, adjust
-from app.cli.demo import DEMO_TIME_SCALE
-from app.cli.map import make_map
-from app.cli.run import execute
-from app.session import session_to_table
+from app.cli import main
 from drivers.sim.compensation import load_compensation
 from drivers.sim.world import World
-from procedures.plan import load_plan
+from tests.test_run import MACHINE, TIME_SCALE, plan_text
+
+#: The two-sided standard normal quantile of a 0.1 % false-failure rate.
+Z_999 = 3.29
+RECHECK = re.compile(r"as a re-check map shows it \(best-fit rigid motion removed\): RMS "
+                     r"([\d.]+) \+- ([\d.]+) um, max ([\d.]+) \+- ([\d.]+) um \(U = 2u\)")
 
 
-def rigid_free_rms(error: np.ndarray, p: np.ndarray) -> float:
-    """RMS of the error vectors after removing their best-fit rigid motion (the map's frame
-    terms are not machine errors and a compensation does not remove them)."""
-    r = (p - p.mean(axis=0)) / 1000.0
-    rows = []
-    for x, y, z in r:
-        rows += [[1, 0, 0, 0, z, -y], [0, 1, 0, -z, 0, x], [0, 0, 1, y, -x, 0]]
-    A = np.array(rows)
-    theta, *_ = np.linalg.lstsq(A, error.ravel(), rcond=None)
-    return float(np.sqrt(np.mean((error.ravel() - A @ theta) ** 2)))
+#: 3 planes (Z to degree 2) of 8 points (3 positions per axis), the demo's three
+#: non-collinear reflector offsets (every component determined, so the export writes): 72
+#: points, 360 readings.
+PLAN = plan_text(planes=3, points=8).replace(
+    '[[offsets]]\nname = "T1"\nt = [0.0, 0.0, -100.0]\n',
+    '[[offsets]]\nname = "T1"\nt = [0.0, 0.0, -100.0]\n\n'
+    '[[offsets]]\nname = "T2"\nt = [100.0, 0.0, -100.0]\n\n'
+    '[[offsets]]\nname = "T3"\nt = [0.0, 100.0, -100.0]\n')
+assert PLAN.count("[[offsets]]") == 3
 
 
-@pytest.fixture(scope="module")
-def mapped(demo_run):
-    """The session's shared ``volmap demo --seed 2`` (tests/conftest.py; read-only)."""
-    run = demo_run(2)
-    assert run.code == 0, run.stderr
-    return run.out
+def volmap(capsys, *args) -> str:
+    """``volmap ARGS`` in-process; asserts exit status 0, returns standard output."""
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    assert info.value.code in (0, None), err
+    return out
 
 
-def test_grid_compensation_from_the_measured_map_reduces_the_error(mapped, tmp_path) -> None:
-    plan = load_plan(mapped / "plan.toml")
-    compensation = load_compensation(mapped / "compensation" / "grid" / "grid.csv")
-    axes = [np.linspace(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), k)
-            for (lo, hi), k in zip(plan.machine.travel.values(), (7, 6, 5), strict=True)]
-    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    with World(seed=9, time_scale=DEMO_TIME_SCALE) as world:
-        world.machine.tool_offset = np.zeros(3)  # the grid was exported for t = 0
-        before = np.array([world.reflector_at(p) - p for p in nodes])
-        world.machine.compensation = compensation
-        after = np.array([world.reflector_at(p) - p for p in nodes])
-        # re-measure the compensated machine with the same plan
-        addr = world.addresses
-        run = execute(mapped / "plan.toml", addr.machine_url, addr.tracker_url,
-                      tmp_path / "again.h5", resume=False, yes=True, operator="loop",
-                      force=False, console=Console(stderr=True, quiet=True))
-    assert run["status"] == "finished"
-    reduction = 1 - rigid_free_rms(after, nodes) / rigid_free_rms(before, nodes)
-    assert reduction >= 0.80, reduction
-    # the re-measurement sees it too: the measured volumetric error at the points drops
-    table = session_to_table(tmp_path / "again.h5")
-    net = table.to_network(relative=True)
-    result = adjust(net, SolveOptions(sigma_offset=plan.measure.sigma_offset_mm,
-                                      sigma_ppm=plan.measure.sigma_ppm))
-    again, _ = make_map(table, net, result, plan.machine, 3, (0.0, 0.0, 0.0), tmp_path / "map",
-                        "again")
-    first = json.loads((mapped / "map" / "summary.json").read_text())
-    assert again["volumetric_mm"]["measured_rms"] < 0.5 * first["volumetric_mm"]["measured_rms"]
+def run(folder: Path, seed: int, capsys, compensation: Path | None = None) -> Path:
+    """The plan run on the simulated machine (its default errors), mapped at degree 2."""
+    folder.mkdir(parents=True)
+    (folder / "machine.toml").write_text(MACHINE, encoding="utf-8")
+    (folder / "plan.toml").write_text(PLAN, encoding="utf-8")
+    session = folder / "s.h5"
+    with World(seed=seed, time_scale=TIME_SCALE) as world:
+        if compensation is not None:
+            world.machine.compensation = load_compensation(compensation)
+        a = world.addresses
+        volmap(capsys, "run", folder / "plan.toml", "--machine", a.machine_url, "--tracker",
+               a.tracker_url, "--session", session, "--yes", "--compensation",
+               "off" if compensation is None else "on")
+    volmap(capsys, "map", session, "--degree", "2")
+    return session
+
+
+def test_recheck_shows_what_the_export_predicts(tmp_path: Path, capsys) -> None:
+    first = run(tmp_path / "first", 1, capsys)
+    out = volmap(capsys, "export", first, "--format", "linuxcnc", "-o", tmp_path / "lc")
+    stated = RECHECK.search(out)
+    assert stated, out
+    rms, u_rms, peak, u_peak = (float(v) * 1e-3 for v in stated.groups())
+    u_rms, u_peak = u_rms / 2, u_peak / 2  # printed as U = 2u
+    raw = re.search(r"left by the tables: RMS ([\d.]+) um, max ([\d.]+) um", out)
+    assert raw, out
+    again = run(tmp_path / "again", 2, capsys, tmp_path / "lc" / "ini-snippet.ini")
+    summary = json.loads((again.parent / "s.map" / "summary.json").read_text())
+    model = json.loads((first.parent / "s.map" / "model.json").read_text())
+    assert summary["machine_state"]["compensation"] == "on"
+    # like with like: the re-check's figure over the region the tables were fitted over,
+    # at the tool offset they were made for
+    assert summary["measured_range_mm"] == model["measured_range_mm"]
+    assert summary["datum"]["tool_offset_mm"] == [0.0, 0.0, 0.0]
+    region = ", ".join(f"{a} {lo:g}..{hi:g}" for a, (lo, hi) in
+                       summary["measured_range_mm"].items())
+    assert f"over {region} mm (tool offset 0, 0, 0 mm)" in out
+    z = summary["datum"]
+    for predicted, u_pred, key in ((rms, u_rms, "rms"), (peak, u_peak, "max")):
+        found, u_found = z[f"datum_free_{key}_mm"], z[f"datum_free_u_{key}_mm"]
+        u_c = (u_pred**2 + u_found**2) ** 0.5
+        assert abs(predicted - found) <= Z_999 * u_c, (key, predicted, found, u_c)
+    # the raw figure is not in the re-check's datum: it lies off the re-check by more than
+    # the limit (what finding 25 saw: 6.77 left, 11.97 in the verdict, 5.67 datum-free)
+    raw_rms = float(raw.group(1)) * 1e-3
+    assert abs(raw_rms - z["datum_free_rms_mm"]) > Z_999 * (u_rms**2 + z[
+        "datum_free_u_rms_mm"]**2) ** 0.5

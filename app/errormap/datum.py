@@ -175,6 +175,75 @@ def _datum_free(model, pitch, region, t) -> dict:
                                           for v in u_rho[3:]]}}
 
 
+def rigid_free_figures(error, axes: list[np.ndarray], t=(0.0, 0.0, 0.0)) -> dict:
+    """Max and RMS of |error| over the box the node ``axes`` span (mm) after its least-squares
+    rigid motion there is removed, for any error function ``error``: commanded (n, 3) mm ->
+    (n, 3) mm, with the rigid motion acting on the reflector at p + ``t``.
+
+    The same quadrature, weights, rigid basis and refined max as :func:`datum_free_with_u`
+    (which this equals for a map's own error, without its u): what a map of the field
+    ``error`` states as its datum-free figure, whatever reference and frame it was taken in
+    (reports/export/tables.py: what tables leave, as a re-check map shows it; review 2,
+    finding 25).
+
+    Returns
+    -------
+    dict
+        ``max``, ``rms`` (mm), ``at`` (3,) mm, ``rigid`` (6,): the translation (mm) and the
+        rotation (rad per ROTATION_SCALE_MM mm) removed, about ``centre`` (3,) mm.
+    """
+    t3 = np.broadcast_to(np.asarray(t, float), 3)
+    points, w = _quadrature(axes)
+    centre = w @ (points + t3)
+
+    def rigid(p: np.ndarray) -> np.ndarray:
+        return rigid_motion_basis(p + t3, centre, ROTATION_SCALE_MM)
+
+    G = rigid(points)
+    N = np.einsum("n,nia,nib->ab", w, G, G)
+    rho = np.linalg.solve(N, np.einsum("n,nia,ni->a", w, G, np.asarray(error(points), float)))
+
+    def free(p: np.ndarray) -> np.ndarray:
+        return np.asarray(error(p), float) - rigid(p) @ rho
+
+    found = max_and_rms(free, axes)
+    return {"max": found["max"], "rms": found["rms"], "at": found["at"], "rigid": rho,
+            "centre": centre}
+
+
+def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
+    """:func:`rigid_free_figures` of the field e(p) − other(p), e the map's error at tool
+    offset ``t`` and ``other`` a fixed field ((n, 3) mm -> (n, 3) mm: what tables describe),
+    with the 1σ of its max and RMS from the map's covariance (eq. 1–2 with the residual field
+    in place of e: ``other`` carries no uncertainty, so the gradients are those of
+    :func:`datum_free_with_u` taken at r' instead of e'; ``other`` ≡ 0 gives that function's
+    figures and u).
+
+    Returns
+    -------
+    dict
+        ``max``, ``u_max``, ``rms``, ``u_rms`` (mm), ``at`` (3,) mm.
+    """
+    t3 = np.broadcast_to(np.asarray(t, float), 3)
+    rf = RigidFree(model, axes, t3)
+    coef, C = model.coef[rf.use], model.cov[np.ix_(rf.use, rf.use)]
+
+    def field(p: np.ndarray) -> np.ndarray:
+        return _machine_design(model, p, t3)[0] @ coef - np.asarray(other(p), float)
+
+    found = rigid_free_figures(field, axes, t3)
+    assert np.allclose(found["centre"], rf.centre)  # the same quadrature and rigid basis
+    points, w = _quadrature(axes)
+    r = field(points) - rf._rigid(points) @ found["rigid"]  # r' at the quadrature points
+    rms, best, peak = found["rms"], np.asarray(found["at"], float), found["max"]
+    g_rms = (np.einsum("n,ni,nij->j", w, r, rf.A_quad) / rms if rms > 0
+             else np.zeros(len(coef)))  # Σ w r'ᵀ G = 0 (LS), so Σ w r'ᵀ A' = Σ w r'ᵀ A
+    r_best = field(best[None, :])[0] - rf._rigid(best[None, :])[0] @ found["rigid"]
+    g_max = (r_best / peak) @ rf.design(best[None, :])[0] if peak > 0 else np.zeros(len(coef))
+    return {"max": peak, "u_max": float(np.sqrt(max(g_max @ C @ g_max, 0.0))), "rms": rms,
+            "u_rms": float(np.sqrt(max(g_rms @ C @ g_rms, 0.0))), "at": best}
+
+
 def region_squareness(model, pitch: dict | None = None, region: dict | None = None) -> dict:
     """The squareness of the mean least-squares reference straight lines of the axes'
     trajectories over ``region`` (tool offset 0), eq. 3 of the module docstring: independent
@@ -364,6 +433,15 @@ def datum_summary(model, pitch: dict | None, region: dict | None, t=(0.0, 0.0, 0
         "(docs/errormap.md, 'The reference position')"}
 
 
-__all__ = ["SQUARENESS_DEFINED", "RigidFree", "datum_free_with_u", "datum_summary",
-           "line_squareness",
-           "reference_spread", "region_squareness", "rereference"]
+__all__ = [
+    "SQUARENESS_DEFINED",
+    "RigidFree",
+    "datum_free_with_u",
+    "datum_summary",
+    "line_squareness",
+    "reference_spread",
+    "region_squareness",
+    "rereference",
+    "residual_free_with_u",
+    "rigid_free_figures",
+]

@@ -402,17 +402,18 @@ def applied_fit(inp: CompensationInput, fit, axes: Mapping[str, AxisPitch], unit
     on the fit's own grid (reports/export/tables.residual), not the fit's own residual at its
     nodes: the points lie at the compensation interval, which need not be the fit's pitch, and
     hold whole units."""
-    from reports.export.tables import residual
+    from reports.export.tables import recheck, residual
 
     def described(p: np.ndarray) -> np.ndarray:
         return np.stack([-applied_compensation(axes[a], unit, p[:, i])
                          for i, a in enumerate(AXES)], axis=1)
 
     rms, peak = residual(inp, fit.volume, fit.tool_offset, described)
+    again = recheck(inp, fit.volume, fit.tool_offset, described)
     intervals = ", ".join(f"{a} {axes[a].interval:g}" for a in AXES)
     how = (f"PITCH.TXT as the control applies it: its whole units at the compensation points "
            f"every {intervals} mm, linear between them")
-    return dataclasses.replace(fit, rms_after=rms, max_after=peak,
+    return dataclasses.replace(fit, rms_after=rms, max_after=peak, **again,
                                notes={**fit.notes, "left": how})
 
 

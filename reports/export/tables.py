@@ -82,6 +82,11 @@ class TableFit:
     method, structure, extrapolation : str
     rms_before, max_before, rms_after, max_after : float
         Volumetric error |e| before and after the tables over the fit volume's sample, mm.
+    rms_recheck, max_recheck, u_rms_recheck, u_max_recheck : float or None
+        What the tables leave as a re-check map states it (its datum-free figure): |e − T|
+        after the least-squares rigid motion over the fit volume is removed, on the map's own
+        nodes and quadrature, and its 1σ from the map's covariance (:func:`recheck`), mm;
+        None when not computed (u: when ``inp`` carries no map).
     """
 
     tables: dict[tuple[str, str], np.ndarray]
@@ -97,6 +102,10 @@ class TableFit:
     rms_after: float
     max_after: float
     notes: dict[str, str] = field(default_factory=dict)
+    rms_recheck: float | None = None
+    max_recheck: float | None = None
+    u_rms_recheck: float | None = None
+    u_max_recheck: float | None = None
 
     def table(self, input_axis: str, output_axis: str) -> np.ndarray:
         return self.tables[(input_axis, output_axis)]
@@ -110,7 +119,19 @@ class TableFit:
         return (f"{self.method} {self.structure} tables over {v} mm (tool offset {t[0]:g}, "
                 f"{t[1]:g}, {t[2]:g} mm): volumetric error RMS {self.rms_before * 1e3:.2f} um, "
                 f"max {self.max_before * 1e3:.2f} um; left by the tables: RMS "
-                f"{self.rms_after * 1e3:.2f} um, max {self.max_after * 1e3:.2f} um{how}")
+                f"{self.rms_after * 1e3:.2f} um, max {self.max_after * 1e3:.2f} um{how}"
+                + self.recheck_text())
+
+    def recheck_text(self) -> str:
+        """``; as a re-check map shows it …`` (the datum-free figure), or "" when not known."""
+        if self.rms_recheck is None or self.max_recheck is None:
+            return ""
+        known = self.u_rms_recheck is not None and self.u_max_recheck is not None
+        u_rms = f" +- {2 * self.u_rms_recheck * 1e3:.2f}" if known else ""
+        u_max = f" +- {2 * self.u_max_recheck * 1e3:.2f}" if known else ""
+        return (f"; as a re-check map shows it (best-fit rigid motion removed): RMS "
+                f"{self.rms_recheck * 1e3:.2f}{u_rms} um, max {self.max_recheck * 1e3:.2f}"
+                f"{u_max} um" + (" (U = 2u)" if known else ""))
 
     def extent(self, axis: str) -> str:
         """Which nodes of ``axis`` are measured and which are held (one line)."""
@@ -409,12 +430,52 @@ def _fit_tables(inp: CompensationInput, structure: str, method: str, volume, too
     # before: the one volumetric figure of the fit volume (= the verdict's in the measured
     # region, edges and corners included: app/errormap/volumetric.py)
     before = before_tables(inp, vol, t)
+    def described(p: np.ndarray) -> np.ndarray:  # what the tables (and a matrix) remove, mm
+        return table_sum(tables, nodes, p) + (
+            _squareness_field(inp, p) if without_squareness and not squareness_left else 0)
+
     left = np.linalg.norm(err - table_sum(tables, nodes, grid)
                           + (_squareness_field(inp, grid)
                              if without_squareness and squareness_left else 0), axis=1)
     return TableFit(tables, nodes, status, vol, (float(t[0]), float(t[1]), float(t[2])), method,
                     structure, extrapolation, before["rms"], before["max"],
-                    float(np.sqrt(np.mean(left**2))), float(left.max()))
+                    float(np.sqrt(np.mean(left**2))), float(left.max()),
+                    **recheck(inp, vol, t, described))
+
+
+def recheck(inp: CompensationInput, volume: Mapping[str, tuple[float, float]], t,
+            described) -> dict[str, float | None]:
+    """What tables leave as a re-check map states it, mm (review 2, finding 25): the
+    TableFit fields ``rms_recheck``, ``max_recheck``, ``u_rms_recheck``, ``u_max_recheck``.
+
+    A re-check map (the machine measured again with the tables loaded) is zero at its
+    reference and has the measurement frame removed, so it cannot show the part of what the
+    tables leave, e(p, t) − ``described(p)`` (``described``: (n, 3) mm -> (n, 3) mm, what
+    the tables remove), that is a rigid motion over the measured region — the tables'
+    constant at the reference included: its reference-based figure differs from "left by the
+    tables" by such a motion (the demo's LinuxCNC set: RMS 6.77 µm left, 11.97 µm in the
+    re-check's verdict figure). Its datum-free figure removes the least-squares rigid motion
+    over the region (app/errormap/datum.py); this is that figure of the residual over
+    ``volume``, on the map's nodes and quadrature (:func:`app.errormap.volumetric.
+    region_axes_of`), so it is the one a re-check map's summary.json gives
+    (``datum.datum_free_rms_mm``, ``_max_mm``) when ``volume`` is its measured region (the
+    demo: 5.73 / 17.94 µm predicted, 5.67 ± 0.05 / 18.06 ± 0.21 µm re-checked). u: from the
+    map's covariance when ``inp.volumetric`` is a map's (app/compensation.MapError), else
+    None."""
+    from app.errormap.datum import residual_free_with_u, rigid_free_figures
+    from app.errormap.volumetric import region_axes_of
+
+    t = np.asarray(t, float)
+    axes = region_axes_of(inp.travel, inp.pitch, volume)
+    model = getattr(inp.volumetric, "model", None)
+    if model is not None and hasattr(model, "cov"):
+        found = residual_free_with_u(model, axes, t, described)
+        return {"rms_recheck": float(found["rms"]), "max_recheck": float(found["max"]),
+                "u_rms_recheck": found["u_rms"], "u_max_recheck": found["u_max"]}
+    found = rigid_free_figures(lambda p: np.asarray(inp.volumetric(p, t), float)
+                               - described(p), axes, t)
+    return {"rms_recheck": float(found["rms"]), "max_recheck": float(found["max"]),
+            "u_rms_recheck": None, "u_max_recheck": None}
 
 
 def before_tables(inp, volume: dict, t) -> dict:
