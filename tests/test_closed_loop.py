@@ -1,8 +1,8 @@
 """The closed loop (review 2, finding 25): what ``volmap export`` says a re-check will show is
 what a re-check shows.
 
-A small plan (tests/test_run.py's, 3 planes × 8 points, the demo's 3 reflector offsets, 5
-stations: 360 readings) is run on the
+A small plan (tests/test_run.py's, 3 planes × 8 points, the demo's 3 reflector offsets, 4
+stations: 288 readings) is run on the
 simulated machine and mapped; its LinuxCNC tables (trivkins) are loaded into the simulator's
 controller (drivers/sim/compensation.py reads them by LinuxCNC's rules), the same machine is
 run again with a fresh tracker seed and mapped again. The re-check map is zero at its own
@@ -28,7 +28,7 @@ import pytest
 from app.cli import main
 from drivers.sim.compensation import load_compensation
 from drivers.sim.world import World
-from tests.test_run import MACHINE, TIME_SCALE, plan_text
+from tests.test_run import MACHINE, STATIONS, TIME_SCALE, plan_text
 
 #: The two-sided standard normal quantile of a 0.1 % false-failure rate.
 Z_999 = 3.29
@@ -38,8 +38,8 @@ RECHECK = re.compile(r"as a re-check map shows it \(best-fit rigid motion remove
 
 #: 3 planes (Z to degree 2) of 8 points (3 positions per axis), the demo's three
 #: non-collinear reflector offsets (every component determined, so the export writes): 72
-#: points, 360 readings.
-PLAN = plan_text(planes=3, points=8).replace(
+#: points, 4 stations at 4 heights: 288 readings.
+PLAN = plan_text(planes=3, points=8, stations=STATIONS[:4]).replace(
     '[[offsets]]\nname = "T1"\nt = [0.0, 0.0, -100.0]\n',
     '[[offsets]]\nname = "T1"\nt = [0.0, 0.0, -100.0]\n\n'
     '[[offsets]]\nname = "T2"\nt = [100.0, 0.0, -100.0]\n\n'
