@@ -947,7 +947,7 @@ def _sec_compensation(d: _Data) -> str:
         try:
             said = stated(inp, fmt_name, opts)
         except ExportError as exc:  # the export refuses these options: say so in the row
-            rows.append([fmt_name, f"refused by volmap export: {exc}", *["—"] * 7])
+            rows.append([fmt_name, f"refused by volmap export: {exc}", *["—"] * 9])
             continue
         fit = said["fit"]
         how = (f"{fit.method} {fit.structure.replace('cross', 'positioning + cross')}, "
@@ -957,7 +957,9 @@ def _sec_compensation(d: _Data) -> str:
         notes += [f"{fmt_name}: {w.text.removeprefix('warning: ')}" for w in said["warnings"]]
         rows.append([fmt_name, how, ", ".join(f"{v:g}" for v in fit.tool_offset), volume,
                      fmt(fit.rms_before, 2, 1e3), fmt(fit.max_before, 2, 1e3),
-                     fmt(fit.rms_after, 2, 1e3), fmt(fit.max_after, 2, 1e3), warned])
+                     fmt(fit.rms_after, 2, 1e3), fmt(fit.max_after, 2, 1e3),
+                     _with_u(fit.rms_recheck, fit.u_rms_recheck),
+                     _with_u(fit.max_recheck, fit.u_max_recheck), warned])
     source = ("the session's machine file, [compensation]" if c is not None else
               "the defaults (the session's machine file has no [compensation] table)")
     return (f"<p>What the 1-D compensation tables of <code>volmap export SESSION --format F</code>"
@@ -965,17 +967,30 @@ def _sec_compensation(d: _Data) -> str:
             "range, or the working volume the machine file gives), RMS and max on a grid of up "
             "to 25 samples per axis: the export's own fit (FANUC: PITCH.TXT as the control "
             "applies it, its whole units at its compensation points), with the options of "
-            f"{esc(source)}; the export prints the same numbers and warnings. Grid and ISG hold "
+            f"{esc(source)}; the export prints the same numbers and warnings. A re-check map "
+            "(the machine measured again with the tables loaded) is zero at its reference and "
+            "has its frame removed, so it shows what the tables leave up to a rigid motion: "
+            "compare its datum-free figure (best-fit rigid motion removed) with the columns "
+            "'as a re-check shows it' (± U, k = 2, from this map's covariance), not with "
+            "'left by the tables'. Grid and ISG hold "
             "the full 3-D correction (zero at their nodes, the interpolation error between). "
             "docs/export-tables.md.</p>"
             + table(["format", "tables", "tool offset / mm", "fit volume / mm",
                      "uncompensated RMS / µm", "uncompensated max / µm",
                      "left by the tables: RMS / µm", "left by the tables: max / µm",
+                     "as a re-check shows it: RMS / µm", "as a re-check shows it: max / µm",
                      "warnings"],
-                    rows, {4, 5, 6, 7})
+                    rows, {4, 5, 6, 7, 8, 9})
             + f'<p class="note">{esc(map_u_line(d.model, d.model_data, t))}.</p>'
             + ("<p>The warnings in full, as <code>volmap export</code> prints them:</p><ul>"
                + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>" if notes else ""))
+
+
+def _with_u(value: float | None, u: float | None) -> str:
+    """``5.73 ± 0.11`` (µm, ± U = 2u) of a figure in mm; ``—`` when not known."""
+    if value is None:
+        return "—"
+    return fmt(value, 2, 1e3) + ("" if u is None else f" ± {2 * u * 1e3:.2f}")
 
 
 def _sec_uncertainty(d: _Data) -> str:
