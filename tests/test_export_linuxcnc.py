@@ -705,12 +705,16 @@ def test_ini_states_what_the_written_tables_leave_and_which_nodes_are_held(
     assert len(said) == 1, ini
     m = re.fullmatch(r"# lsq positioning tables over X 250\.\.1250, Y 0\.\.1200, Z -1000\.\.0 "
                      r"mm \(tool offset 0, 0, 0 mm\): volumetric error RMS (\S+) um, max (\S+) "
-                     r"um; left by the tables: RMS (\S+) um, max (\S+) um", said[0])
+                     r"um; left by the tables: RMS (\S+) um, max (\S+) um; as a re-check map "
+                     r"shows it \(best-fit rigid motion removed\): RMS (\S+) um, max (\S+) um",
+                     said[0])
     assert m, said[0]
     assert float(m[3]) == pytest.approx(rms_left * 1e3, abs=0.006)
     assert float(m[4]) == pytest.approx(max_left * 1e3, abs=0.006)
     assert float(m[3]) == pytest.approx(plan["fit"].rms_after * 1e3, abs=0.006)
     assert float(m[1]) > float(m[3]) + 1.0  # the tables do something
+    # the re-check's figure (tests/test_closed_loop.py holds it to a re-check)
+    assert float(m[5]) == pytest.approx(plan["fit"].rms_recheck * 1e3, abs=0.006)
     assert ("# axis X nodes: measured 300..1200; edge 200, 1300; held 0..100, 1400..1500 mm "
             "(edge: fitted from the measured part of its interval; held: the table's value at "
             "that range's edge)") in ini

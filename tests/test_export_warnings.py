@@ -116,6 +116,7 @@ def test_reference_outside_the_measured_range_is_named(model_json: Path, tmp_pat
     assert code == 0, err
     found = [w for w in warnings_of(err) if "trim at the home position" not in w
              and "does not record whether the controller's compensation" not in w
+             and "are not zero at the map's reference position" not in w
              and not w.startswith("warning: sign assumed")]  # tests/test_export_sign.py
     zero = {a: 0.0 for a in AXES}
     assert found[0].startswith("warning: the map is zero at its reference position "

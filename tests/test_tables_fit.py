@@ -552,6 +552,29 @@ def test_fit_states_its_settings_and_the_error_before_over_the_fit_volume() -> N
     assert fit.summary() == (
         "lsq cross tables over X 200..800, Y 100..600, Z -400..0 mm (tool offset 1.5, -2.5, "
         f"-150 mm): volumetric error RMS {rms * 1e3:.2f} um, max {k * 597.5 * 1e3:.2f} um; "
-        "left by the tables: RMS 0.00 um, max 0.00 um")
+        "left by the tables: RMS 0.00 um, max 0.00 um; as a re-check map shows it (best-fit "
+        "rigid motion removed): RMS 0.00 um, max 0.00 um")
     model = fit_tables(inp, "positioning", extrapolation="model")
     assert (model.structure, model.extrapolation) == ("positioning", "model")
+
+
+def test_a_rigid_motion_left_is_not_what_a_recheck_shows() -> None:
+    """Review 2, finding 25, by hand: a machine whose whole error is a rotation ω about Z
+    through the origin (EYX = ω·x, EC0Y = ω: Δx = −ω y, Δy = ω x) and a scale error of X
+    (EXX = s·x). LinuxCNC's positioning tables take the scale and the mean translation; what
+    they leave is the rotation about the travel's centre (the samples are symmetric), RMS
+    ω·√(mean((x − x̄)² + (y − ȳ)²)) on the grid the residual is stated on, which a re-check
+    map, with its frame removed, cannot see: its figure is 0."""
+    from reports.export.tables import evaluation_grid, export_fit
+
+    omega, scale = 8e-6, 5e-6
+    inp = make_input(ErrorModel(("Y", "X", "Z"), (), {"EYX": (omega,), "EXX": (scale,)},
+                                {"EC0Y": omega}))
+    fit = export_fit(inp, "linuxcnc")
+    assert fit.rms_recheck < 1e-9 and fit.max_recheck < 1e-9
+    assert fit.u_rms_recheck is None  # the simulator's truth carries no covariance
+    assert fit.rms_after > 1e-3  # the rotation is left, micrometres of it
+    p = evaluation_grid(inp, fit.volume)
+    centre = [np.mean(TRAVEL[a]) for a in ("X", "Y")]
+    by_hand = omega * np.sqrt(np.mean((p[:, 0] - centre[0]) ** 2 + (p[:, 1] - centre[1]) ** 2))
+    assert fit.rms_after == pytest.approx(by_hand, rel=1e-9)
