@@ -230,6 +230,13 @@ def test_one_volumetric_figure_in_every_output(demo_run) -> None:
     said = re.findall(r"left by the tables: RMS ([0-9.]+) um, max ([0-9.]+) um",
                       "".join(p.read_text(encoding="utf-8") for p in lin.iterdir()))
     assert said and set(said) == {left["LinuxCNC (trivkins)"]}, (said, left)
+    # and what a re-check map would show of them, as the INI says (review 2, finding 25)
+    again = re.findall(r"as a re-check map shows it \(best-fit rigid motion removed\): RMS "
+                       r"([0-9.]+) \+- ([0-9.]+) um, max ([0-9.]+) \+- ([0-9.]+) um",
+                       (lin / "ini-snippet.ini").read_text(encoding="utf-8"))
+    printed = re.findall(r"\n +as a re-check shows it: RMS ([0-9.]+) ± ([0-9.]+), max "
+                         r"([0-9.]+) ± ([0-9.]+) µm \(U\)", demo.stderr)
+    assert len(printed) == 2 and again and printed[0] == again[0], (printed, again)
     page = (demo.out / "report.html").read_text(encoding="utf-8")
     assert f">{mx}<" in page
 

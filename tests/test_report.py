@@ -282,6 +282,8 @@ def test_report_renders_every_part_in_chromium(chromium, demo1, tmp_path) -> Non
 SUMMARY = re.compile(r"volmap export: (\w+) (positioning|cross) tables over (.+?) mm \(tool offset "
                      r"(.+?) mm\): volumetric error RMS ([\d.]+) um, max ([\d.]+) um; left by the "
                      r"tables: RMS ([\d.]+) um, max ([\d.]+) um")
+RECHECK = re.compile(r"; as a re-check map shows it \(best-fit rigid motion removed\): RMS "
+                     r"([\d.]+) \+- ([\d.]+) um, max ([\d.]+) \+- ([\d.]+) um \(U = 2u\)")
 
 
 def compensation_rows(text: str) -> dict[str, list[str]]:
@@ -314,7 +316,7 @@ def test_report_states_what_the_exported_tables_leave(demo1, tmp_path) -> None:
     in_full = {html.unescape(li) for li in re.findall(r"<li>(.*?)</li>", section, re.S)}
     assert sorted(rows) == ["fanuc", "heidenhain", "linuxcnc", "sinumerik"]
     for fmt_name, cells in rows.items():
-        assert len(cells) == 9 and all(c.strip() and c != "—" for c in cells), cells
+        assert len(cells) == 11 and all(c.strip() and c != "—" for c in cells), cells
         code, out = volmap("export", str(demo1 / "session.h5"), "--format", fmt_name, "-o",
                            str(tmp_path / fmt_name))
         assert code == 0, out
@@ -325,21 +327,25 @@ def test_report_states_what_the_exported_tables_leave(demo1, tmp_path) -> None:
         assert cells[2] == tool and cells[3] == volume
         assert cells[4:8] == numbers, (fmt_name, cells, numbers)
         assert float(numbers[2]) < float(numbers[0])  # the tables leave less than there was
+        # as a re-check map shows it, ± U (review 2, finding 25): the export's figures
+        (again,) = RECHECK.findall(out)
+        assert cells[8:10] == [f"{again[0]} ± {again[1]}", f"{again[2]} ± {again[3]}"], cells
         # the export's warnings: the gist in the row, in full below the table
         warned = re.findall(r"^volmap export: warning: (.*)$", out, re.M)
-        assert len(cells[8].split("; ")) == len(warned), (cells[8], warned)
+        assert len(cells[10].split("; ")) == len(warned), (cells[10], warned)
         for w in warned:
             assert f"{fmt_name}: {w}" in in_full, w
         # the demo's reference position 0, 0, 0 lies outside its measured range on every axis
-        assert cells[8].startswith("the map's reference position lies outside the measured "
-                                   "range: X 0 (measured 150..1350), Y 0 (measured 120..1080), Z 0 "
-                                   "(measured -900..-100) mm") or fmt_name == "linuxcnc", cells[8]
+        assert cells[10].startswith("the map's reference position lies outside the measured "
+                                    "range: X 0 (measured 150..1350), Y 0 (measured 120..1080), "
+                                    "Z 0 (measured -900..-100) mm") or fmt_name == "linuxcnc", \
+            cells[10]
         if fmt_name == "linuxcnc":  # the trims at home, per axis in µm, and what to do
             (trims,) = re.findall(r"trim at the home position \(X 0, Y 0, Z 0 mm\) is "
                                   r"X (\S+) µm, Y (\S+) µm, Z (\S+) µm", out)
-            assert cells[8].startswith(f"trim at home (X 0, Y 0, Z 0 mm): X {trims[0]}, Y "
-                                       f"{trims[1]}, Z {trims[2]} µm, above 1 µm: move each "
-                                       "joint once after homing"), cells[8]
+            assert cells[10].startswith(f"trim at home (X 0, Y 0, Z 0 mm): X {trims[0]}, Y "
+                                        f"{trims[1]}, Z {trims[2]} µm, above 1 µm: move each "
+                                        "joint once after homing"), cells[10]
     assert rows["linuxcnc"][1] == "lsq positioning, hold, trivkins"
     # the 3-D-capable cross tables leave less than the positioning tables alone
     assert float(rows["sinumerik"][6]) < float(rows["linuxcnc"][6])

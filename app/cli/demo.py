@@ -286,7 +286,12 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                                                "sign": sign.short,
                                                "opposite_rms": said["sinumerik"]["opposite"][0],
                                                "opposite_max": said["sinumerik"]["opposite"][1]
-                                               }}}
+                                               }},
+             # as a re-check map shows it: its best-fit rigid motion removed (± U, k = 2)
+             "tables_recheck_mm": {k: {"rms": f.rms_recheck, "max": f.max_recheck,
+                                       "U_rms": 2 * (f.u_rms_recheck or 0.0),
+                                       "U_max": 2 * (f.u_max_recheck or 0.0)}
+                                   for k, f in (("linuxcnc", lin), ("sinumerik", sin))}}
     return {"found": found, "map": str(out_dir / "map"),
             **{f"compensation_{k}": v for k, v in tables.items()}}
 
@@ -411,6 +416,11 @@ def _print(console, s: dict) -> None:
         for name, key in (("LinuxCNC (trivkins)", "linuxcnc"), ("SINUMERIK", "sinumerik")):
             say(f"    {name}: RMS {left[key]['rms'] * 1e3:.2f} µm, max "
                 f"{left[key]['max'] * 1e3:.2f} µm")
+            r = (f.get("tables_recheck_mm") or {}).get(key)
+            if r:  # the figure a re-check map gives, frame removed (review 2, finding 25)
+                say(f"      as a re-check shows it: RMS {r['rms'] * 1e3:.2f} ± "
+                    f"{r['U_rms'] * 1e3:.2f}, max {r['max'] * 1e3:.2f} ± "
+                    f"{r['U_max'] * 1e3:.2f} µm (U)")
             if left[key].get("sign"):  # review 2, #8: a sign the docs mark assumed
                 for line in textwrap.wrap(left[key]["sign"], width=72):
                     say(f"      {line}")
