@@ -458,6 +458,10 @@ def test_tables_not_zero_at_the_reference_point_are_warned_of(tmp_path):
         header = [line for line in f.read_text().splitlines() if line.startswith("; warning")]
         assert any("not zero at the map's reference position" in h and text in h
                    for h in header), f.name
+    fit = stated(inp, "sinumerik")["fit"]  # and what a re-check would show (finding 25)
+    assert fit.recheck_text().startswith("; as a re-check map shows it")
+    for f in files:
+        assert f";{fit.recheck_text()[1:]}" in f.read_text().splitlines(), f.name
     said = stated(inp, "sinumerik")["warnings"]
     assert sum(text in w.text for w in said) == 1
     heid = stated(inp, "heidenhain")["warnings"]

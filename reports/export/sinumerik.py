@@ -379,7 +379,8 @@ def write_sinumerik(
 
     fit = export_fit(inp, "sinumerik", {"tables": tables_method, "extrapolation": extrapolation,
                                         "volume": volume, "squareness": squareness})
-    header = _header(inp, cov, squareness) + [
+    header = _header(inp, cov, squareness) + (
+        [f";{fit.recheck_text()[1:]}"] if fit.recheck_text() else []) + [
         f"; {line}" for line in describe(inp, tables_method, extrapolation, volume)] + [
         f"; {w}" for w in reference_value_warnings(inp, fit, "sinumerik")]
 
