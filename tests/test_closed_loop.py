@@ -19,11 +19,11 @@ its own): a two-sided normal limit that a correct prediction exceeds with probab
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 from pathlib import Path
-
-import pytest
 
 from app.cli import main
 from drivers.sim.compensation import load_compensation
@@ -47,18 +47,23 @@ PLAN = plan_text(planes=3, points=8, stations=STATIONS[:4]).replace(
 assert PLAN.count("[[offsets]]") == 3
 
 
-def volmap(capsys, *args) -> str:
-    """``volmap ARGS`` in-process; asserts exit status 0, returns standard output."""
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as info:
-        main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    assert info.value.code in (0, None), err
-    return out
+def volmap(*args) -> str:
+    """``volmap ARGS`` in-process, its standard output (and standard error) held back;
+    raises on an exit status other than 0, with what it said on standard error."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main([str(a) for a in args])
+        except SystemExit as exc:
+            if exc.code not in (0, None):
+                raise AssertionError(f"volmap {args[0]}: exit {exc.code}: "
+                                     f"{err.getvalue()}") from None
+    return out.getvalue()
 
 
-def run(folder: Path, seed: int, capsys, compensation: Path | None = None) -> Path:
-    """The plan run on the simulated machine (its default errors), mapped at degree 2."""
+def run(folder: Path, seed: int, compensation: Path | None = None) -> Path:
+    """:data:`PLAN` run on the simulated machine (its default errors) with the tables of
+    ``compensation`` loaded, if any, and mapped at degree 2; the session."""
     folder.mkdir(parents=True)
     (folder / "machine.toml").write_text(MACHINE, encoding="utf-8")
     (folder / "plan.toml").write_text(PLAN, encoding="utf-8")
@@ -67,23 +72,23 @@ def run(folder: Path, seed: int, capsys, compensation: Path | None = None) -> Pa
         if compensation is not None:
             world.machine.compensation = load_compensation(compensation)
         a = world.addresses
-        volmap(capsys, "run", folder / "plan.toml", "--machine", a.machine_url, "--tracker",
+        volmap("run", folder / "plan.toml", "--machine", a.machine_url, "--tracker",
                a.tracker_url, "--session", session, "--yes", "--compensation",
                "off" if compensation is None else "on")
-    volmap(capsys, "map", session, "--degree", "2")
+    volmap("map", session, "--degree", "2")
     return session
 
 
-def test_recheck_shows_what_the_export_predicts(tmp_path: Path, capsys) -> None:
-    first = run(tmp_path / "first", 1, capsys)
-    out = volmap(capsys, "export", first, "--format", "linuxcnc", "-o", tmp_path / "lc")
+def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
+    first = run(tmp_path / "first", 1)
+    out = volmap("export", first, "--format", "linuxcnc", "-o", tmp_path / "lc")
     stated = RECHECK.search(out)
     assert stated, out
     rms, u_rms, peak, u_peak = (float(v) * 1e-3 for v in stated.groups())
     u_rms, u_peak = u_rms / 2, u_peak / 2  # printed as U = 2u
     raw = re.search(r"left by the tables: RMS ([\d.]+) um, max ([\d.]+) um", out)
     assert raw, out
-    again = run(tmp_path / "again", 2, capsys, tmp_path / "lc" / "ini-snippet.ini")
+    again = run(tmp_path / "again", 2, tmp_path / "lc" / "ini-snippet.ini")
     summary = json.loads((again.parent / "s.map" / "summary.json").read_text())
     model = json.loads((first.parent / "s.map" / "model.json").read_text())
     assert summary["machine_state"]["compensation"] == "on"
