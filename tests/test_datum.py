@@ -11,9 +11,15 @@ import pytest
 from helpers_maps import Maps
 from scipy.stats import chi2
 
-from app.errormap.datum import datum_free_with_u, reference_spread, region_squareness, rereference
+from app.errormap.datum import (
+    datum_free_with_u,
+    reference_spread,
+    region_squareness,
+    rereference,
+    residual_free_with_u,
+)
 from app.errormap.model import COMPONENTS, SQUARENESS
-from app.errormap.volumetric import volumetric_with_u
+from app.errormap.volumetric import region_axes, volumetric_with_u
 from drivers.sim.machine_model import ErrorModel
 
 REGION = {"X": (50.0, 1450.0), "Y": (50.0, 1150.0), "Z": (-950.0, -50.0)}
@@ -75,6 +81,33 @@ def test_another_reference_moves_the_reference_based_figures_not_the_datum_free_
     spread = reference_spread(m, COARSE, REGION)
     assert spread["min_um"] < spread["at_centre_um"] < spread["max_um"]
     assert spread["max_um"] - spread["min_um"] > 5 * base["u_max_um"]
+
+
+def test_a_field_less_a_rigid_motion_has_the_maps_datum_free_figures(maps) -> None:
+    """The figure what tables leave is stated by (reports/export/tables.recheck, review 2,
+    finding 25): with nothing subtracted it is the map's datum-free max, RMS and u; with a
+    rigid motion subtracted (a translation of 7 µm and a rotation of 5 µrad about an
+    arbitrary point, the one a re-check's frame and reference take out) nothing changes; a
+    field that is not rigid (a scale of X) changes the figures. Planted: without the rigid
+    motion removed the max came out 35.84 µm against the datum-free 29.79 µm."""
+    m = maps.first
+    axes = region_axes(m, COARSE, REGION)
+    free = datum_free_with_u(m, COARSE, REGION)
+    t = np.zeros(3)
+
+    def rigid(p: np.ndarray) -> np.ndarray:
+        return np.array([7e-3, -4e-3, 2e-3]) + np.cross([5e-6, -3e-6, 4e-6], p - [300.0, 2e3,
+                                                                                    -70.0])
+
+    for other in (np.zeros_like, rigid):
+        got = residual_free_with_u(m, axes, t, other)
+        assert got["max"] * 1e3 == pytest.approx(free["max_um"], rel=1e-9, abs=1e-9)
+        assert got["rms"] * 1e3 == pytest.approx(free["rms_um"], rel=1e-9)
+        assert got["u_max"] * 1e3 == pytest.approx(free["u_max_um"], rel=1e-6)
+        assert got["u_rms"] * 1e3 == pytest.approx(free["u_rms_um"], rel=1e-6)
+    scaled = residual_free_with_u(m, axes, t, lambda p: np.stack(
+        [5e-6 * p[:, 0], 0 * p[:, 0], 0 * p[:, 0]], axis=1))
+    assert abs(scaled["rms"] * 1e3 - free["rms_um"]) > 10 * free["u_rms_um"]
 
 
 def test_the_region_squareness_of_pure_squareness_is_the_squareness(maps) -> None:

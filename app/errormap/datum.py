@@ -217,7 +217,8 @@ def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
     with the 1σ of its max and RMS from the map's covariance (eq. 1–2 with the residual field
     in place of e: ``other`` carries no uncertainty, so the gradients are those of
     :func:`datum_free_with_u` taken at r' instead of e'; ``other`` ≡ 0 gives that function's
-    figures and u).
+    figures and u) and a rejected fit's lack of fit in quadrature, as summary.json's
+    datum-free u (:func:`app.errormap.volumetric.with_lack_of_fit`).
 
     Returns
     -------
@@ -240,8 +241,11 @@ def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
              else np.zeros(len(coef)))  # Σ w r'ᵀ G = 0 (LS), so Σ w r'ᵀ A' = Σ w r'ᵀ A
     r_best = field(best[None, :])[0] - rf._rigid(best[None, :])[0] @ found["rigid"]
     g_max = (r_best / peak) @ rf.design(best[None, :])[0] if peak > 0 else np.zeros(len(coef))
-    return {"max": peak, "u_max": float(np.sqrt(max(g_max @ C @ g_max, 0.0))), "rms": rms,
-            "u_rms": float(np.sqrt(max(g_rms @ C @ g_rms, 0.0))), "at": best}
+    # a rejected fit's lack of fit in quadrature, as the map's own datum-free u (finding 11)
+    u = with_lack_of_fit({"u_max_um": float(np.sqrt(max(g_max @ C @ g_max, 0.0))) * 1e3,
+                          "u_rms_um": float(np.sqrt(max(g_rms @ C @ g_rms, 0.0))) * 1e3}, model)
+    return {"max": peak, "u_max": u["u_max_um"] * 1e-3, "rms": rms,
+            "u_rms": u["u_rms_um"] * 1e-3, "at": best}
 
 
 def region_squareness(model, pitch: dict | None = None, region: dict | None = None) -> dict:
