@@ -80,7 +80,7 @@ def run(folder: Path, seed: int, compensation: Path | None = None) -> Path:
 
 
 def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
-    first = run(tmp_path / "first", 1)
+    first = run(tmp_path / "first", 3)
     out = volmap("export", first, "--format", "linuxcnc", "-o", tmp_path / "lc")
     stated = RECHECK.search(out)
     assert stated, out
@@ -88,10 +88,15 @@ def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
     u_rms, u_peak = u_rms / 2, u_peak / 2  # printed as U = 2u
     raw = re.search(r"left by the tables: RMS ([\d.]+) um, max ([\d.]+) um", out)
     assert raw, out
-    again = run(tmp_path / "again", 2, tmp_path / "lc" / "ini-snippet.ini")
+    again = run(tmp_path / "again", 4, tmp_path / "lc" / "ini-snippet.ini")
     summary = json.loads((again.parent / "s.map" / "summary.json").read_text())
     model = json.loads((first.parent / "s.map" / "model.json").read_text())
     assert summary["machine_state"]["compensation"] == "on"
+    for m in (summary, json.loads((first.parent / "s.map" / "summary.json").read_text())):
+        # seeds whose maps pass the 5 % fit test, so each u is its covariance's and the
+        # limit is tight enough to tell the datums apart (seed 1's map is rejected, p = 1.5 %,
+        # and its u carries the lack of fit: 0.47 µm RMS instead of 0.06)
+        assert m["fit"]["residuals_explained"], m["fit"]
     # like with like: the re-check's figure over the region the tables were fitted over,
     # at the tool offset they were made for
     assert summary["measured_range_mm"] == model["measured_range_mm"]
