@@ -453,13 +453,13 @@ def recheck(inp: CompensationInput, volume: Mapping[str, tuple[float, float]], t
     tables leave, e(p, t) − ``described(p)`` (``described``: (n, 3) mm -> (n, 3) mm, what
     the tables remove), that is a rigid motion over the measured region — the tables'
     constant at the reference included: its reference-based figure differs from "left by the
-    tables" by such a motion (the demo's LinuxCNC set: RMS 6.77 µm left, 11.97 µm in the
+    tables" by such a motion (the demo's LinuxCNC set: RMS 6.77 µm left, 11.95 µm in the
     re-check's verdict figure). Its datum-free figure removes the least-squares rigid motion
     over the region (app/errormap/datum.py); this is that figure of the residual over
     ``volume``, on the map's nodes and quadrature (:func:`app.errormap.volumetric.
     region_axes_of`), so it is the one a re-check map's summary.json gives
     (``datum.datum_free_rms_mm``, ``_max_mm``) when ``volume`` is its measured region (the
-    demo: 5.73 / 17.94 µm predicted, 5.67 ± 0.05 / 18.06 ± 0.21 µm re-checked). u: from the
+    demo: 5.74 / 17.95 µm predicted, 5.67 ± 0.05 / 18.12 ± 0.34 µm (1σ) re-checked). u: from the
     map's covariance when ``inp.volumetric`` is a map's (app/compensation.MapError), else
     None."""
     from app.errormap.datum import residual_free_with_u, rigid_free_figures
