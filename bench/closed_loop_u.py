@@ -9,7 +9,8 @@ z = (predicted − re-checked) / √(u_pred² + u_re²). An honest u gives z of 
 About 5 CPU-seconds per k; run it under ``nice -n 19``.
 
 Measured (24 pairs, 2026-12-22): z_rms mean 0.01, sd 1.04 (spread of the difference 0.089 µm
-against u_c 0.085 µm); z_max mean 0.06, sd 0.92 (0.276 µm against 0.301 µm); largest |z| 2.2.
+against a median u_c of 0.084 µm); z_max mean 0.07, sd 0.90 (spread 0.276 µm); largest |z| 2.2;
+3 pairs with a map whose fit the 5 % test rejects (u with the lack of fit, larger).
 """
 
 from __future__ import annotations
