@@ -8,9 +8,10 @@ report's "Compensation tables" section and the command's output cannot disagree:
   control applies it (reports/export/fanuc.py: the rounded sums at its own compensation
   points, which need not be the fit's nodes);
 - warnings: the LinuxCNC trim at the home position (linuxcnc.home_trim_warning), a reference
-  position outside the measured range (:func:`reference_warnings`) and, for SINUMERIK,
-  HEIDENHAIN and FANUC, the assumed sign with what the tables would leave with the opposite
-  one (reports/export/sign.py, review 2 finding 8).
+  position outside the measured range (:func:`reference_warnings`), for SINUMERIK and
+  HEIDENHAIN tables not zero at the reference position (:func:`reference_value_warnings`),
+  and, for SINUMERIK, HEIDENHAIN and FANUC, the assumed sign with what the tables would leave
+  with the opposite one (reports/export/sign.py, review 2 finding 8).
 """
 
 from __future__ import annotations
@@ -54,8 +55,8 @@ def reference_warnings(inp: CompensationInput, fmt: str,
       measured range on an axis that zero is extrapolated, so every value the tables hold on
       that axis is relative to an extrapolated value.
     - FANUC (``fanuc_reference``: its reference position per axis, mm): the compensation is
-      zero at the reference position, so outside the measured range the tables are pinned to
-      the map's value there, held from the measured edge or extrapolated.
+      zero at the reference position, so outside the measured range the tables go to 0 there
+      over travel the map does not measure (reports/export/tables.py, (3)).
     """
     rng = inp.measured_range
     if not rng:
@@ -82,14 +83,59 @@ def reference_warnings(inp: CompensationInput, fmt: str,
                        "warning: FANUC's compensation is zero at its reference position "
                        + ", ".join(f"{a} = {fanuc_reference[a]:g} mm (measured "
                                    f"{rng[a][0]:g}..{rng[a][1]:g} mm)" for a in pinned)
-                       + ", outside the measured range: the tables are pinned there to a "
-                       "value the map does not measure (held from the measured edge, or "
-                       "the model's extrapolation); give the machine's reference position "
+                       + ", outside the measured range: between the measured edge and "
+                       "there the tables go from their value at the edge to 0 ('to zero' "
+                       "nodes), on travel the map does not measure (or, fitted over a "
+                       "volume that reaches it, to the model's extrapolation); give the "
+                       "machine's reference position "
                        "(--set reference_position=X=...,Y=...,Z=...) and measure a range "
                        "that includes it",
                        "FANUC's zero, its reference position, lies outside the measured "
                        "range: " + _where(fanuc_reference, rng, pinned)))
     return out
+
+
+#: Above this |table value| at the map's reference position, mm, the SINUMERIK and HEIDENHAIN
+#: exports warn (as LinuxCNC's home_trim_limit: 1 µm).
+REFERENCE_VALUE_LIMIT_MM = 0.001
+
+
+def reference_value_warnings(inp: CompensationInput, fit, fmt: str,
+                             limit: float = REFERENCE_VALUE_LIMIT_MM) -> list[ExportWarning]:
+    """One warning when a table of ``fit`` (reports/export/tables.TableFit, errors in mm) is
+    not zero at the map's reference position (clipped into the travel), beyond ``limit`` mm.
+
+    docs/export-sinumerik.md asks the engineer to make the map's reference the axes'
+    reference points, where the K3 manual recommends a compensation value of zero (MSEC
+    becomes active once the axis is referenced, and steps it by the value there); the map's
+    components are zero there, the least-squares tables are not (review 2, finding 9: the
+    demo's X -3.68, Y +5.66, Z -2.86 um)."""
+    from reports.export.tables import table_sum
+
+    ref = {a: min(max(float((inp.reference or {}).get(a, 0.0)), inp.travel[a][0]),
+                  inp.travel[a][1]) for a in AXES}
+    own = {a: float(np.interp(ref[a], fit.positions[a], fit.table(a, a))) for a in AXES}
+    total = table_sum(fit.tables, fit.positions, np.array([[ref[a] for a in AXES]]))[0]
+    if max(max(abs(v) for v in own.values()), float(np.max(np.abs(total)))) <= limit:
+        return []
+    where = ", ".join(f"{a} {ref[a]:g}" for a in AXES)
+    values = ", ".join(f"{a} {own[a] * 1e3:+.2f}" for a in AXES)
+    cross = any(i != o for i, o in fit.tables)
+    together = (" (all tables acting on the axis, the cross tables at the reference too: "
+                + ", ".join(f"{a} {total[k] * 1e3:+.2f}" for k, a in enumerate(AXES))
+                + " um)") if cross else ""
+    table = {"sinumerik": "leadscrew (MSEC) tables", "heidenhain": "tables of each axis's own "
+             "column"}.get(fmt, "positioning tables")
+    lines_hint = ("; --tables lines --extrapolation model writes the components, zero there"
+                  if fit.method == "lsq" else "")
+    return [ExportWarning(
+        f"warning: the {table} are not zero at the map's reference position ({where} mm): "
+        f"{values} um{together}; a control that activates the compensation once an axis is "
+        "referenced steps the axis by that much there (SINUMERIK K3 recommends zero at the "
+        "reference point): with the map's reference at the axes' reference points, the "
+        "least-squares tables hold the error over the measured range, not zero at the "
+        f"reference{lines_hint} (docs/export-tables.md)",
+        f"not zero at the reference position ({where} mm): {values} um")]
 
 
 def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> dict:
@@ -162,5 +208,6 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
     return {"fit": fit, "lines": [fit.summary(), *describe(inp, o.get("tables", "lsq"),
                                                            o.get("extrapolation", "hold"),
                                                            o.get("volume"))[1:]],
-            "warnings": [*reference_warnings(inp, fmt), sign_warning(fmt, fit, flipped)],
+            "warnings": [*reference_warnings(inp, fmt), *reference_value_warnings(inp, fit, fmt),
+                         sign_warning(fmt, fit, flipped)],
             "check": check, "opposite": flipped}
