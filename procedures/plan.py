@@ -14,7 +14,7 @@ from __future__ import annotations
 import datetime
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -240,6 +240,9 @@ class Plan:
     thermometer_u_c : float or None
         ``[conditions] thermometer_u_c``: the standard uncertainty of the thermometer whose
         readings the technician types at the run's temperature prompts, K.
+    report : dict
+        ``[report]``: the report's identification the laboratory gives (laboratory,
+        customer, report_id, …: :data:`app.report_fields.FIELDS`), as the report states it.
     """
 
     path: Path
@@ -254,6 +257,7 @@ class Plan:
     tracker: TrackerCalibration = TrackerCalibration()
     conditions: PerAxis | None = None
     thermometer_u_c: float | None = None
+    report: dict[str, str] = field(default_factory=dict)
 
     def points(self) -> list[PlannedPoint]:
         """Every nominal position: offset by offset, grid order within an offset."""
@@ -336,6 +340,7 @@ def load_plan(path: str | Path) -> Plan:
     measure = _measure(root)
     tracker = _tracker(root)
     conditions, thermometer_u_c = read_conditions_table(root)
+    report = read_report(root)
     root.finish()
     if conditions is not None and machine.expansion is None:
         raise root.error("conditions.machine_temperature_c", "the correction to 20 °C also "
@@ -347,7 +352,7 @@ def load_plan(path: str | Path) -> Plan:
                          f"{len(grid.points)} points × {measure.repeats} repeats = {stops} stops "
                          f"is more than the {MAX_STOPS} a plan may hold", str(path))
     plan = Plan(Path(path), machine_path, machine, name, notes, grid, offsets, stations, measure,
-                tracker, conditions, thermometer_u_c)
+                tracker, conditions, thermometer_u_c, report)
     _check_travel(plan, doc)
     _check_distinct(plan, doc)
     return plan
@@ -492,6 +497,30 @@ def _tracker(root: Section) -> TrackerCalibration:
     if out.calibrated and out.calibration_due and out.calibration_due < out.calibrated:
         raise t.error("calibration_due", f"{out.calibration_due} is before the calibration "
                       f"date {out.calibrated}")
+    return out
+
+
+def read_report(root: Section) -> dict[str, str]:
+    """``[report]``: the report's identification (:mod:`app.report_fields`; {} without)."""
+    from app.report_fields import FIELDS, check_value
+
+    t = root.table("report", required=False)
+    if t is None:
+        return {}
+    if t.has("issue_date"):
+        raise t.error("issue_date", "the date of issue is known when the report is issued: "
+                      "give it to volmap report --set issue_date=YYYY-MM-DD")
+    out = {}
+    for key in FIELDS:
+        if key == "issue_date":
+            continue
+        value = t.raw(key, None)
+        if value is not None:
+            try:
+                out[key] = check_value(key, value)
+            except ValueError as exc:
+                raise t.error(key, str(exc)) from None
+    t.finish()
     return out
 
 

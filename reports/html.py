@@ -130,22 +130,30 @@ def verdict_badge(verdict: str) -> str:
     return f'<span class="verdict {cls}">{esc(verdict.upper())}</span>'
 
 
-def page(title: str, header_html: str, sections: list[tuple[str, str, str]]) -> str:
-    """A complete HTML document. ``sections``: (anchor id, heading, body HTML)."""
+def page(title: str, header_html: str, sections: list[tuple[str, str, str]],
+         report_id: str | None = None) -> str:
+    """A complete HTML document. ``sections``: (anchor id, heading, body HTML). With
+    ``report_id`` (a session report) every printed page carries it and "page x of y"
+    (reports/identification.py), and the page ends with "End of report …"."""
+    from reports.identification import print_css
+
     nav = " ".join(f'<a href="#{esc(a)}">{esc(h)}</a>' for a, h, _ in sections)
     body = "\n".join(f'<section id="{esc(a)}"><h2>{esc(h)}</h2>\n{b}\n</section>'
                      for a, h, b in sections)
     made = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+    paged = print_css(report_id) if report_id is not None else ""
+    end = (f'<p class="end">End of report {esc(report_id)}.</p>\n'
+           if report_id is not None else "")
     return (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n"
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
-        f"<title>{esc(title)}</title>\n<style>{CSS}</style>\n"
+        f"<title>{esc(title)}</title>\n<style>{CSS}{paged}</style>\n"
         f"<script type=\"text/javascript\">{plotly.offline.get_plotlyjs()}</script>\n"
         "</head><body>\n"
         f"{header_html}\n<nav>{nav}</nav>\n{body}\n"
         f'<p class="note">Made by volmap {esc(__version__)} on {esc(made)}. Self-contained: '
         "plotly.js is embedded; this file makes no network requests.</p>\n"
-        "</body></html>\n"
+        f"{end}</body></html>\n"
     )
 
 
@@ -271,18 +279,22 @@ def _no_tolerances(d: _Data) -> str:
             else "none was recorded") + "), so there are no tolerances to check.")
 
 
-def _header(d: _Data, v: dict | None) -> str:
+def _header(d: _Data, v: dict | None, ident) -> str:
+    """The report's head: title, identification (``ident``: reports/identification.py), the
+    run, the relation statement, the verdict and the decision rule."""
+    from reports.decision import COVERAGE
+    from reports.identification import RELATION, TITLE
+
     s = d.s
     meta = d.meta
-    date = meta.get("started") or s.created
-    fields = [("Machine", d.machine_shown), ("Date", date), ("Operator", meta.get("operator", "")),
+    fields = [*ident.rows, ("Operator", meta.get("operator", "")),
               ("Notes", meta.get("notes", "")), ("Plan", s.plan_name or meta.get("plan", "")),
               ("Software (measurement)", s.software or meta.get("software", "")),
               ("Software (report)", f"volmap {__version__}"), ("Session file", s.path),
               ("Source", s.source)]
     run = run_state(d)
     if run is not None:
-        fields.insert(2, ("Run", run["text"]))
+        fields.insert(len(ident.rows), ("Run", run["text"]))
     rows = "".join(f"<tr><th>{esc(k)}</th><td>{esc(val) or '—'}</td></tr>" for k, val in fields)
     if v is None:
         verdict_html = ("<p>Verdict: " + verdict_badge("no map") + " the session has no error "
@@ -318,8 +330,11 @@ def _header(d: _Data, v: dict | None) -> str:
                            f"what was measured ({esc(run['measured'])})."
                            if run is not None and run["status"] != "finished" else "")
                         + "</p>")
-    title = f"volmap report: {d.machine_name}" if d.machine_name else "volmap report"
-    return (f"<header><h1>{esc(title)}</h1><table>{rows}</table>{verdict_html}</header>")
+    rule = ("<p>Decision rule (ISO/IEC 17025 7.8.6): ISO 14253-1 with "
+            f"{esc(COVERAGE)}, as the verdict section states it; specification: "
+            f"{esc(ident.specification)}.</p>")
+    return (f"<header><h1>{esc(TITLE)}</h1><table>{rows}</table><p>{esc(RELATION)}</p>"
+            f"{verdict_html}{rule}</header>")
 
 
 def run_state(d: _Data) -> dict | None:
@@ -1071,12 +1086,18 @@ def _sec_traceability(d: _Data) -> str:
     return section(d)
 
 
-def session_report(path: str | Path) -> str:
-    """The HTML report of a session file (whatever parts it holds)."""
+def session_report(path: str | Path, fields: dict[str, str] | None = None) -> str:
+    """The HTML report of a session file (whatever parts it holds).
+
+    ``fields``: the report's identification the laboratory gives on the command line
+    (app/report_fields.py, ``volmap report --set``), over the plan's ``[report]``; InputError
+    for a field the session's plan states wrongly or an impossible date of issue."""
     from app.session import read_session
+    from reports.identification import identification
 
     s = read_session(path)
     d = _Data(s)
+    ident = identification(d, dict(fields or {}))
     v = _section(lambda: _verdict(d)) if d.model is not None else None
     failed = v if isinstance(v, str) else ""  # the verdict failed: said in its section
     if failed:
@@ -1098,8 +1119,8 @@ def session_report(path: str | Path) -> str:
         ("air", "Air data", _section(_sec_air, d)),
         ("events", "Events and interruptions", _section(_sec_events, d)),
     ]
-    title = f"volmap report: {d.machine_name}" if d.machine_name else "volmap report"
-    return page(title, _header(d, v), sections)
+    title = f"{ident.report_id}: volmap report of {d.machine_name or 'an unnamed machine'}"
+    return page(title, _header(d, v, ident), sections, report_id=ident.report_id)
 
 
 def write_html(path: str | Path, text: str) -> Path:

@@ -299,6 +299,13 @@ class Page:
         shot = self.call("Page.captureScreenshot", {"format": "png"})
         path.write_bytes(base64.b64decode(shot["data"]))
 
+    def print_pdf(self, timeout: float = 300.0) -> bytes:
+        """The page printed to PDF as the browser's print does (``Page.printToPDF``: print
+        media, the page's own ``@page`` size and margin boxes, backgrounds), as bytes."""
+        printed = self.call("Page.printToPDF", {"printBackground": True,
+                                                "preferCSSPageSize": True}, timeout)
+        return base64.b64decode(printed["data"])
+
     def close(self) -> None:
         self.browser.call("Target.closeTarget", {"targetId": self.target})
         with self.browser._lock:

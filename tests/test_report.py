@@ -28,6 +28,8 @@ EVIL_NOTES = "</script><img src=x onerror=alert(3)> & \"quotes\""
 EVIL_MACHINE = "<b onmouseover=alert(4)>Evil CMM</b>"
 EVIL_STATION = "S&1 <\"o'k\">"   # replaces S1: a station name with & < > " '
 EVIL_POINT = "P<1>&\"a'b\""      # replaces P1-01@T1
+EVIL_REPORT_ID = "R\"1\\</style><script>alert(5)</script>;}"  # ends a CSS string, rule, <style>
+EVIL_CUSTOMER = "<img src=x onerror=alert(6)> Müller & Söhne \"GmbH\""
 ENTITY = re.compile(r"&(?:[a-z]+|#x?[0-9a-f]+);", re.I)
 """An HTML entity left in text a reader sees: escaped twice somewhere."""
 WIDTHS = (1024, 1400, 1920)
@@ -162,11 +164,12 @@ window.addEventListener("load", function () {
 
 
 def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
-           width: int = 1400) -> dict:
+           width: int = 1400, pdf: Path | None = None) -> dict:
     """Load ``page`` (a probe-instrumented copy of it) in Chromium (``chromium``: the fixture of
     tests/conftest.py), in a viewport ``width`` × 3000 px; the probe's findings (``layout``:
     tests/report_layout_probe.js) and ``console``: the console errors and uncaught exceptions
-    the browser reported (tests/browser.py)."""
+    the browser reported (tests/browser.py). With ``pdf``, the page printed to that PDF file
+    once drawn (the browser's print to PDF)."""
     text = page.read_text(encoding="utf-8")
     probed = tmp / f"probe-{width}-{page.name}"
     probed.write_text(text.replace("<head>", "<head>" + PROBE_HEAD, 1)
@@ -180,6 +183,8 @@ def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
         shot = tmp / screenshot if screenshot else None
         if shot:
             tab.screenshot(shot)
+        if pdf is not None:
+            pdf.write_bytes(tab.print_pdf())
         tab.evaluate("0")  # a round trip: the console events sent before it have arrived
         probe["console"] = list(tab.console)
     finally:
@@ -375,25 +380,42 @@ def test_report_states_what_the_exported_tables_leave(demo1, tmp_path) -> None:
 
 
 def test_report_escapes_user_text(chromium, evil_sessions, tmp_path) -> None:
+    """Markup in every user text — the session's names, and the report's identification
+    (--set) that reaches the printed pages' CSS margin boxes — is shown as text, on screen
+    and on every page of the browser's print to PDF (reports/identification.py)."""
+    import pypdf
+
     _bare, full = evil_sessions
     page = tmp_path / "evil.html"
-    code, out = volmap("report", str(full), "-o", str(page))
+    code, out = volmap("report", str(full), "-o", str(page), "--set",
+                       f"report_id={EVIL_REPORT_ID}", "--set", f"customer={EVIL_CUSTOMER}")
     assert code == 0, out
     text = page.read_text(encoding="utf-8")
-    for raw in (EVIL_OPERATOR, "<img src=x", "<b onmouseover", "alert(1)</script>"):
+    for raw in (EVIL_OPERATOR, "<img src=x", "<b onmouseover", "alert(1)</script>",
+                "alert(5)</script>", "</style><script>"):
         assert raw not in text, raw
     assert html.escape(EVIL_OPERATOR) in text
     assert html.escape(EVIL_MACHINE) in text
-    probe = render(chromium, page, tmp_path)
+    pdf = tmp_path / "evil.pdf"
+    probe = render(chromium, page, tmp_path, pdf=pdf)
     assert_clean(probe, FULL_REPORT_PLOTS)  # no entity left in any text a reader sees
     assert probe["alert_scripts"] == 0 and probe["injected"] == 0
-    for raw in (EVIL_OPERATOR, EVIL_MACHINE, EVIL_NOTES, EVIL_STATION):
+    for raw in (EVIL_OPERATOR, EVIL_MACHINE, EVIL_NOTES, EVIL_STATION, EVIL_REPORT_ID,
+                EVIL_CUSTOMER):
         assert raw in probe["body"], raw  # shown as text
     plots = {p["title"].split(" (")[0].split(":")[0]: p for p in probe["layout"]["plots"]}
     # the station's label in the 3D setup plot, and a residual's hover text, literally
     assert EVIL_STATION in plots["Setup"]["labels"], plots["Setup"]["labels"]
     assert f"{EVIL_STATION} → {EVIL_POINT} (distance)" in plots["Normalized residuals"][
         "hover"], plots["Normalized residuals"]["hover"]
+    # printed: the identification, literally, and "page i of n" at the head of every page
+    # (ISO/IEC 17025 7.8.2.1 d); the last page says where the report ends
+    pages = [p.extract_text() for p in pypdf.PdfReader(pdf).pages]
+    assert len(pages) >= 5, len(pages)
+    for i, page_text in enumerate(pages, start=1):
+        head = page_text.splitlines()[0]
+        assert head == f"Report {EVIL_REPORT_ID} page {i} of {len(pages)}", (i, head)
+    assert f"End of report {EVIL_REPORT_ID}." in pages[-1]
 
 
 def test_report_says_what_is_missing(chromium, evil_sessions, tmp_path) -> None:

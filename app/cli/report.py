@@ -33,17 +33,28 @@ def _write(out: Path, text: str) -> None:
               help="The HTML file (default: SESSION's folder / <name>.report.html, where an "
               "earlier report is replaced).")
 @click.option("--force", is_flag=True, help="Replace an existing -o file (never SESSION).")
-def report_command(session: Path, output: Path | None, force: bool) -> None:
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+              help="The report's identification, over the plan's [report] table (repeatable): "
+              "report_id, issue_date (YYYY-MM-DD), laboratory, laboratory_address, place, "
+              "customer, customer_address, method (the laboratory's procedure), approved_by; "
+              "what is not given is shown as 'not stated' (docs/reports.md).")
+def report_command(session: Path, output: Path | None, force: bool,
+                   settings: tuple[str, ...]) -> None:
     """One self-contained HTML report of SESSION: setup, residuals, error map, verdict."""
     from app.paths import check_input, guard_outputs
+    from app.report_fields import parse_set
     from reports.html import session_report
 
+    try:
+        fields = parse_set(settings)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
     if not session.exists():
         raise InputError("session file not found", str(session))
     check_input(session)
     out = output or _default_out(session, "report")
     guard_outputs([("-o", out)], [("SESSION", session)], force=force, replace=output is None)
-    _write(out, session_report(session))
+    _write(out, session_report(session, fields))
     click.echo(f"volmap report: {out}")
 
 
