@@ -44,6 +44,7 @@ or a component changed beyond its tolerance without being significantly smaller;
 
 from __future__ import annotations
 
+import datetime
 import math
 
 import numpy as np
@@ -141,6 +142,67 @@ def check_compatible(a: MapSource, b: MapSource) -> None:
     if ka.basis == "bspline" and ka.spans != kb.spans:
         raise ReportError(f"incompatible error maps: {ka.spans} B-spline spans in {a.path} but "
                           f"{kb.spans} in {b.path}")
+
+
+def check_independent(sources: list[MapSource]) -> None:
+    """Refuse two of ``sources`` that are one measurement: the same error map — its
+    :func:`~app.errormap.memo.fingerprint` (kinematics, parameters, coefficients, covariance,
+    bit for bit: a session and its own model.json, a copied file), or every parameter both
+    maps estimate equal to the bit (one map written again, or re-made with orders that the
+    data fix to zero) — or two sessions holding the same readings (one measurement mapped
+    twice). The tests take the maps as independent measurements (covariance C_A + C_B); one
+    measurement twice would be called unchanged with u_comb = √2·u of nothing (review 2,
+    finding 31). Two independent maps never agree to the bit: their noise differs."""
+    from app.errormap.memo import fingerprint
+
+    marks = [fingerprint(s.model) for s in sources]
+    for j, later in enumerate(sources):
+        for i, earlier in enumerate(sources[:j]):
+            if marks[i] == marks[j] or _same_values(earlier, later):
+                how = (f"fingerprint {marks[j][:12]}" if marks[i] == marks[j] else
+                       "every parameter both estimate identical, bit for bit")
+                raise ReportError(f"{earlier.path} and {later.path} are the same error map "
+                                  f"({how}): a map compared with itself is not two "
+                                  "measurements; give maps of different runs")
+            if later.readings and later.readings == earlier.readings:
+                raise ReportError(f"{earlier.path} and {later.path} are maps of the same "
+                                  "readings (one measurement mapped twice), not independent "
+                                  "measurements as the comparison assumes; give maps of "
+                                  "different runs")
+
+
+def _same_values(a: MapSource, b: MapSource) -> bool:
+    """Whether every parameter both maps estimate (not fixed in either) has the same value."""
+    la, lb = _labels(a.model), _labels(b.model)
+    fixed = set(a.model.fixed) | set(b.model.fixed)
+    common = [lab for lab in la if lab in lb and lab not in fixed]
+    return bool(common) and all(a.model.coef[la[lab]] == b.model.coef[lb[lab]]
+                                for lab in common)
+
+
+def _measured_time(s: MapSource) -> datetime.datetime | None:
+    """When the measurement of ``s`` started (:attr:`MapSource.measured_at`), or None."""
+    try:
+        t = datetime.datetime.fromisoformat(s.measured_at.replace("Z", "+00:00"))
+    except ValueError:
+        return None
+    return t if t.tzinfo is not None else t.replace(tzinfo=datetime.UTC)
+
+
+def order_note(a: MapSource, b: MapSource, order_as_given: bool) -> str:
+    """"" when A was measured before B (or a time is not recorded); else refuse (ReportError),
+    or with ``order_as_given`` the sentence saying so: compare takes A as the earlier map,
+    and its "worse" / "improved" (and exit status 1) read B against A."""
+    ta, tb = _measured_time(a), _measured_time(b)
+    if ta is None or tb is None or ta <= tb:
+        return ""
+    said = (f"A ({a.path}, started {a.measured_at}) was measured after B ({b.path}, started "
+            f"{b.measured_at})")
+    if not order_as_given:
+        raise ReportError(f"{said}: compare takes A as the earlier map, so 'worse' and "
+                          "'improved' would be swapped; give them in time order, or "
+                          "--order-as-given to compare them as given")
+    return said + ": compared as given (--order-as-given), B against A"
 
 
 def state_entry(s: MapSource) -> dict:
@@ -289,7 +351,7 @@ def _skipped(a: MapSource, b: MapSource) -> dict[str, str]:
 
 
 def compare_maps(a: MapSource, b: MapSource, *, alpha: float = ALPHA_DEFAULT,
-                 tolerances: dict | None = None) -> dict:
+                 tolerances: dict | None = None, order_as_given: bool = False) -> dict:
     """The comparison as a JSON-ready dict (see the module docstring).
 
     Parameters
@@ -300,9 +362,20 @@ def compare_maps(a: MapSource, b: MapSource, *, alpha: float = ALPHA_DEFAULT,
         False-alarm rate: P("changed" | the machine did not change) ≤ alpha.
     tolerances : dict, optional
         Machine-file tolerances (µm / µrad); default A's, else B's.
+    order_as_given : bool
+        Compare A and B as given even when A was measured after B (:func:`order_note`).
+
+    Raises
+    ------
+    ReportError
+        Maps of different machines or models (:func:`check_compatible`), thermal bases
+        (:func:`check_states`), one measurement twice (:func:`check_independent`), A measured
+        after B without ``order_as_given``.
     """
     check_compatible(a, b)
     states = check_states(a, b)
+    check_independent([a, b])
+    order = order_note(a, b, order_as_given)
     tol = _tolerances(a, b, tolerances)
     ma, mb = a.model, b.model
     skip = _skipped(a, b)
@@ -392,6 +465,7 @@ def compare_maps(a: MapSource, b: MapSource, *, alpha: float = ALPHA_DEFAULT,
                                 "the components at alpha/2"},
         "a": {"path": a.path, "started": a.started, "kind": a.kind, **states[0]},
         "b": {"path": b.path, "started": b.started, "kind": b.kind, **states[1]},
+        "order": order,
         "machine": a.machine,
         "tolerances": tol,
         "components": components,
@@ -494,7 +568,8 @@ def public(result: dict) -> dict:
     return {k: v for k, v in result.items() if not k.startswith("_")}
 
 
-def compare_paths(path_a, path_b, *, alpha: float = ALPHA_DEFAULT, machine_path=None) -> dict:
+def compare_paths(path_a, path_b, *, alpha: float = ALPHA_DEFAULT, machine_path=None,
+                  order_as_given: bool = False) -> dict:
     a, b = load_map(path_a), load_map(path_b)
     tol = None
     if machine_path is not None:
@@ -503,7 +578,7 @@ def compare_paths(path_a, path_b, *, alpha: float = ALPHA_DEFAULT, machine_path=
         machine = load_machine(machine_path)
         check_machine_file(machine, a)
         tol = machine.tolerances
-    return compare_maps(a, b, alpha=alpha, tolerances=tol)
+    return compare_maps(a, b, alpha=alpha, tolerances=tol, order_as_given=order_as_given)
 
 
 SIZE_WORDS = {"larger": "larger", "smaller": "smaller",
@@ -530,6 +605,8 @@ def headline(result: dict) -> str:
              f"{d['rates']['worse'] * 100:g} % (worse)" + same_temperature_caveat(a, b)
              + fit_caveat(vol))
     text += f"; {state_words(a, b)}"
+    if result.get("order"):
+        text += f"; {result['order']}"
     if result["beyond_tolerance"]:
         text += "; changed beyond tolerance: " + ", ".join(result["beyond_tolerance"])
     return text
@@ -650,6 +727,7 @@ def history(paths) -> dict:
                                                                             machines)))
     for s in sources[1:]:
         check_compatible(sources[0], s)
+    check_independent(sources)  # one measurement twice would be two points of a trend
     sources.sort(key=lambda s: s.started)
     tol = next((s.tolerances for s in reversed(sources) if s.tolerances), {})
     rows = []

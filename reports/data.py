@@ -159,6 +159,13 @@ class MapSource:
     not_determined : dict
         Component -> why, for what the map reports as not determined (model.json
         ``not_determined``, where the map states it).
+    measured_at : str
+        ISO time the measurement started, where the session records it (its metadata's
+        ``started``: the run's start, or an imported table's ``# started:`` line); "" for a
+        bare model.json or a session without it (``started`` is then a file's time).
+    readings : str
+        A digest of a session's readings (station, segment, point, distance of every row):
+        two sessions with equal digests hold one measurement; "" for a bare model.json.
     """
 
     path: str
@@ -172,6 +179,23 @@ class MapSource:
     recorded_machine: str = ""
     serial: str = ""
     not_determined: dict = field(default_factory=dict)
+    measured_at: str = ""
+    readings: str = ""
+
+
+def readings_digest(observations) -> str:
+    """SHA-256 of the readings' station, segment, point and distance (the raw measurement: a
+    map made again from them, with other options or excluded readings, is of the same
+    measurement)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for column in ("station", "segment", "point"):
+        if column in observations.columns:
+            h.update("\x1f".join(observations[column].astype(str)).encode("utf-8"))
+        h.update(b"\x1e")
+    h.update(np.ascontiguousarray(observations["distance"].to_numpy(float)).tobytes())
+    return h.hexdigest()
 
 
 def _map_summary(text) -> dict:
@@ -219,7 +243,8 @@ def load_map(path: str | Path) -> MapSource:
         return MapSource(where, m, data, str(data.get("machine") or s.machine_name),
                          machine_tolerances(session_machine_text(s)), started, summary,
                          "session",
-                         recorded, serial, not_determined_of(data))
+                         recorded, serial, not_determined_of(data),
+                         str(s.metadata.get("started") or ""), readings_digest(s.observations))
     from app.errormap.io import read_model
 
     m, data = read_model(path)

@@ -271,9 +271,9 @@ def test_nothing_in_common_is_refused_naming_both_maps(maps) -> None:
     from app.errormap.model import COMPONENTS, SQUARENESS
     from reports.data import ReportError
 
-    a = maps.draw(ErrorModel.default())
+    a, b = maps.draw(ErrorModel.default()), maps.draw(ErrorModel.default())
     gone = {n: "test" for n in (*COMPONENTS, *SQUARENESS)}
-    sb = dataclasses.replace(source(a, "later.json"), not_determined=gone)
+    sb = dataclasses.replace(source(b, "later.json"), not_determined=gone)
     with pytest.raises(ReportError) as info:
         compare_maps(source(a, "earlier.json"), sb)
     assert str(info.value) == ("nothing to compare: earlier.json and later.json share no "
@@ -379,11 +379,11 @@ def test_squareness_entries_by_hand(maps) -> None:
 
 def test_a_squareness_neither_map_has_has_no_ratio(maps) -> None:
     """A squareness without a parameter in either map (u_comb = 0): no ratio, not comparable."""
-    a = maps.draw(ErrorModel.default())
+    a, b = maps.draw(ErrorModel.default()), maps.draw(ErrorModel.default())
     keep = [k for k, p in enumerate(a.params) if p.name != "EA0Z"]
-    a = dataclasses.replace(a, params=[a.params[k] for k in keep], coef=a.coef[keep],
-                            cov=a.cov[np.ix_(keep, keep)])
-    r = compare_maps(source(a, "A"), source(a, "B"), alpha=ALPHA)
+    a, b = (dataclasses.replace(m, params=[m.params[k] for k in keep], coef=m.coef[keep],
+                                cov=m.cov[np.ix_(keep, keep)]) for m in (a, b))
+    r = compare_maps(source(a, "A"), source(b, "B"), alpha=ALPHA)  # two maps (one is refused)
     e = r["squareness"]["EA0Z"]
     assert e["u_comb"] == 0.0 and e["change"] == 0.0 and e["ratio"] is None
     assert e["comparable"] is False and "EA0Z" in r["not_comparable"]

@@ -625,24 +625,46 @@ def test_compare_names_an_injected_squareness_change(chromium, demo1, demo2, tmp
     assert "CHANGED: larger" in probe["body"] and "changed: worse" in probe["body"]
 
 
-def test_compare_of_one_map_with_itself_is_unchanged(chromium, demo1, demo2, tmp_path) -> None:
+def in_time_order(*folders: Path) -> list[Path]:
+    """The demo folders' sessions, earliest run first (the shared demos are made in the order
+    the tests first ask for them)."""
+    from app.session import read_session
+
+    sessions = [f / "session.h5" for f in folders]
+    return sorted(sessions, key=lambda s: read_session(s).metadata["started"])
+
+
+def test_compare_refuses_one_map_twice_and_a_pair_out_of_time_order(chromium, demo1, demo2,
+                                                                      tmp_path) -> None:
+    """Review 2, finding 31. This test used to expect "unchanged" (χ² = 0) for the demo's
+    session against its own model.json: that is one measurement, not two, and the test's
+    u_comb = √2·u assumes two independent ones; it is now refused (exit 2, one line, nothing
+    written), and so is a pair given later-first, whose "worse" and "improved" (and exit
+    status) would be swapped, unless --order-as-given."""
     page = tmp_path / "same.html"
-    code, out = volmap("compare", str(demo1 / "session.h5"), str(demo1 / "map" / "model.json"),
-                       "--json", "-o", str(page))
+    for b in (demo1 / "map" / "model.json", demo1 / "session.h5"):
+        code, out = volmap("compare", str(demo1 / "session.h5"), str(b), "-o", str(page))
+        _one_line_refusal(code, out, f"{demo1 / 'session.h5'} and {b} are the same error map "
+                          "(fingerprint ", "give maps of different runs")
+        assert not page.exists()
+    earlier, later = in_time_order(demo1, demo2)
+    code, out = volmap("compare", str(later), str(earlier))
+    _one_line_refusal(code, out, f"A ({later}, started ", f") was measured after B ({earlier}, "
+                      "started ", "'worse' and 'improved' would be swapped", "--order-as-given")
+    code, out = volmap("compare", str(later), str(earlier), "--order-as-given", "--json")
     assert code == 0, out
-    result = json.loads(out)
-    assert result["verdict"] == "unchanged" and result["changed"] == []
-    assert result["global_test"]["statistic"] == 0.0 and result["global_test"]["dof"] > 40
-    assert set(result["components"]) >= {"EXX", "EBZ", "ECY"}
-    assert result["tolerances"] == {"volumetric_max_um": 15.0}
+    assert json.loads(out)["order"].endswith(": compared as given (--order-as-given), B "
+                                             "against A")
     # a re-measurement of the same machine (new noise, new dead paths; maps with the points'
     # full weight): unchanged. One fixed pair: at alpha = 1 % it could have been a false alarm
-    # (tests/test_compare_rate.py measures the rate); it is not (global p = 0.15).
-    code, out = volmap("compare", str(demo1 / "session.h5"), str(demo2 / "session.h5"),
-                       "--json")
+    # (tests/test_compare_rate.py measures the rate); it is not (global p = 0.33).
+    code, out = volmap("compare", str(earlier), str(later), "--json", "-o", str(page))
     result = json.loads(out)
     assert code == 0 and result["verdict"] == "unchanged", out
-    assert result["global_test"]["dof"] == result["global_test"]["parameters"]
+    assert result["order"] == "" and result["changed"] == []
+    assert result["global_test"]["dof"] == result["global_test"]["parameters"] > 40
+    assert set(result["components"]) >= {"EXX", "EBZ", "ECY"}
+    assert result["tolerances"] == {"volumetric_max_um": 15.0}
     # the browser last (VOLMAP_NO_CHROMIUM skips only this part)
     probe = render(chromium, page, tmp_path, "compare-unchanged.png")
     assert_clean(probe, 2)
@@ -718,7 +740,8 @@ def _unnamed_import(demo1: Path, tmp_path: Path) -> Path:
     return out
 
 
-def test_compare_and_history_refuse_bad_numbers_and_never_overwrite(demo1, tmp_path) -> None:
+def test_compare_and_history_refuse_bad_numbers_and_never_overwrite(demo1, demo2,
+                                                                    tmp_path) -> None:
     session = demo1 / "session.h5"
     model = demo1 / "map" / "model.json"
     data = json.loads(model.read_text(encoding="utf-8"))
@@ -749,7 +772,8 @@ def test_compare_and_history_refuse_bad_numbers_and_never_overwrite(demo1, tmp_p
     assert session.read_bytes() == before
     existing = tmp_path / "existing.html"
     existing.write_text("keep me", encoding="utf-8")
-    for cmd in (("compare", str(model), str(model)), ("history", str(model))):
+    pair = [str(p) for p in in_time_order(demo1, demo2)]
+    for cmd in (("compare", *pair), ("history", str(model))):
         code, out = volmap(*cmd, "-o", str(existing))
         _one_line_refusal(code, out, "exists", "--force")
         assert existing.read_text(encoding="utf-8") == "keep me"

@@ -101,11 +101,16 @@ def _no_k(ctx, param, value):
               callback=_alpha, help="False-alarm rate of each test: an unchanged machine is "
               "called changed by the chi2 tests with probability alpha, and worse (exit 1) with "
               "probability alpha/2.")
+@click.option("--order-as-given", "order_as_given", is_flag=True,
+              help="Compare A and B as given even when A's run started after B's (refused "
+              "otherwise: A is the earlier map, worse / improved read B against A).")
 @click.option("-k", "--k", "k", type=str, default=None, hidden=True, expose_value=False,
               callback=_no_k)
 def compare_command(a: Path, b: Path, output: Path | None, force: bool, as_json: bool,
-                    machine_path: Path | None, alpha: float) -> None:
-    """Did the machine change between the error maps A and B (sessions or model.json)?
+                    machine_path: Path | None, alpha: float, order_as_given: bool) -> None:
+    """Did the machine change between the error maps A (earlier) and B (later), sessions or
+    model.json? Refused: A and B the same map or the same readings; A measured after B
+    (unless --order-as-given).
 
     Verdict "unchanged", "changed: improved", "changed: worse" or "changed (size not
     significantly different)" (docs/reports.md): worse / improved when the volumetric max or RMS
@@ -118,7 +123,8 @@ def compare_command(a: Path, b: Path, output: Path | None, force: bool, as_json:
     inputs = [a, b] + ([machine_path] if machine_path is not None else [])
     if output is not None:
         check_output(output, inputs, force)
-    result = compare_paths(a, b, alpha=alpha, machine_path=machine_path)
+    result = compare_paths(a, b, alpha=alpha, machine_path=machine_path,
+                           order_as_given=order_as_given)
     if output is not None:
         _write(output, compare_html(result))
     if as_json:
