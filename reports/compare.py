@@ -144,15 +144,17 @@ def check_compatible(a: MapSource, b: MapSource) -> None:
                           f"{kb.spans} in {b.path}")
 
 
-def check_independent(sources: list[MapSource]) -> None:
+def check_independent(sources: list[MapSource], same_readings: bool = True) -> None:
     """Refuse two of ``sources`` that are one measurement: the same error map — its
     :func:`~app.errormap.memo.fingerprint` (kinematics, parameters, coefficients, covariance,
     bit for bit: a session and its own model.json, a copied file), or every parameter both
     maps estimate equal to the bit (one map written again, or re-made with orders that the
-    data fix to zero) — or two sessions holding the same readings (one measurement mapped
-    twice). The tests take the maps as independent measurements (covariance C_A + C_B); one
-    measurement twice would be called unchanged with u_comb = √2·u of nothing (review 2,
-    finding 31). Two independent maps never agree to the bit: their noise differs."""
+    data fix to zero) — or, with ``same_readings``, two sessions holding the same readings
+    (one measurement mapped twice). compare's tests take the maps as independent
+    measurements (covariance C_A + C_B); one measurement twice would be called unchanged
+    with u_comb = √2·u of nothing (review 2, finding 31). Two independent maps never agree
+    to the bit: their noise differs. history refuses one map twice (a duplicate point of
+    its trend); one session's readings mapped two ways are two maps there."""
     from app.errormap.memo import fingerprint
 
     marks = [fingerprint(s.model) for s in sources]
@@ -164,7 +166,7 @@ def check_independent(sources: list[MapSource]) -> None:
                 raise ReportError(f"{earlier.path} and {later.path} are the same error map "
                                   f"({how}): a map compared with itself is not two "
                                   "measurements; give maps of different runs")
-            if later.readings and later.readings == earlier.readings:
+            if same_readings and later.readings and later.readings == earlier.readings:
                 raise ReportError(f"{earlier.path} and {later.path} are maps of the same "
                                   "readings (one measurement mapped twice), not independent "
                                   "measurements as the comparison assumes; give maps of "
@@ -727,7 +729,7 @@ def history(paths) -> dict:
                                                                             machines)))
     for s in sources[1:]:
         check_compatible(sources[0], s)
-    check_independent(sources)  # one measurement twice would be two points of a trend
+    check_independent(sources, same_readings=False)  # one map twice: a duplicate point
     sources.sort(key=lambda s: s.started)
     tol = next((s.tolerances for s in reversed(sources) if s.tolerances), {})
     rows = []

@@ -145,3 +145,19 @@ def write_table(path, net, commanded: np.ndarray, offsets: np.ndarray):
         f.write("# distance: relative\n")
         frame.to_csv(f, index=False, float_format="%.9f")
     return path
+
+
+def second_map(model_json, dst):
+    """A copy of the model.json file ``model_json`` at ``dst`` with one estimated parameter
+    moved by 1e-6 of its value: another map of the same machine, for tests whose subject is
+    not the comparison itself (compare and history refuse one map given twice)."""
+    import json
+    from pathlib import Path
+
+    data = json.loads(Path(model_json).read_text(encoding="utf-8"))
+    fixed = set(data.get("fixed") or ())
+    p = next(p for p in data["parameters"] if p["value"] != 0.0
+             and f"{p['name']}[P{p['order']}]" not in fixed)
+    p["value"] *= 1.0 + 1e-6
+    Path(dst).write_text(json.dumps(data), encoding="utf-8")
+    return Path(dst)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers_maps import second_map
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -505,7 +506,8 @@ def test_read_only_folder_gives_one_line_for_every_writer(tmp_path, capsys,
                       "--allow-undetermined"],  # a thin map: the write is what is tested
                      ["report", session_file, "-o", ro / "r.html"],
                      ["compare", session_file.parent / "s.map" / "model.json",  # names its machine
-                      session_file.parent / "s.map" / "model.json", "-o", ro / "c.html"],
+                      second_map(session_file.parent / "s.map" / "model.json",
+                                 tmp_path / "b.json"), "-o", ro / "c.html"],
                      ["map", session_file, "--machine", session_file.parent / "machine.toml",
                       "--degree", "2", "--out", ro / "m", "--force"],  # it holds a map
                      ["plan", "new", MACHINE, "-o", ro / "p.toml"],

@@ -22,6 +22,7 @@ import pytest
 
 from app.session import read_session
 from app.textcheck import printable
+from tests.helpers_maps import second_map
 from tests.test_adversarial_io import SEED000, one_line_error, seed000_machine, volmap
 from tests.test_run import plan_text, write_plan
 
@@ -210,7 +211,8 @@ def test_a_model_json_with_a_bad_machine_name_is_refused(tmp_path: Path, capsys,
 def test_markup_in_a_model_json_machine_name_stays_text(tmp_path: Path, capsys,
                                                         model_json) -> None:
     a = _model_variant(tmp_path, model_json, "a", "<script>x</script> [bold red]M[/]")
-    b = _model_variant(tmp_path, model_json, "b", "<script>x</script> [bold red]M[/]")
+    b = second_map(_model_variant(tmp_path, model_json, "b", "<script>x</script> [bold red]M[/]"),
+                   tmp_path / "b.json")  # compare refuses one map twice
     for args in (["compare", a, b, "-o", tmp_path / "c.html"],
                  ["history", a, b, "-o", tmp_path / "h.html"]):
         code, out, err = volmap(capsys, *args)
@@ -303,7 +305,6 @@ def test_a_damaged_map_summary_in_a_session_is_no_traceback(tmp_path: Path, caps
     """``/results/map``'s summary_json edited into a list, a string or odd figures: compare
     and history were an AttributeError; now they go on without those figures (the map
     itself is model_json, checked in full), and map still refuses to replace it in one line."""
-    import shutil
 
     import h5py
 
@@ -312,9 +313,19 @@ def test_a_damaged_map_summary_in_a_session_is_no_traceback(tmp_path: Path, caps
     table.write_text("# machine: Bridge CMM 15-12-10\n" + SEED000.read_text(encoding="utf-8"),
                      encoding="utf-8")
     a, b = tmp_path / "a.h5", tmp_path / "b.h5"
-    assert volmap(capsys, "import", table, "-o", a, "--machine", machine)[0] == 0
-    assert volmap(capsys, "map", a, "--degree", "2", "--out", tmp_path / "m")[0] == 0
-    shutil.copyfile(a, b)
+    # b: another measurement (one reading 0.1 µm longer; compare refuses one measurement twice)
+    head, rows = table.read_text(encoding="utf-8").split("\nstation,", 1)
+    lines = ("station," + rows).splitlines()
+    at = lines[0].split(",").index("distance")
+    first = lines[1].split(",")
+    first[at] = repr(float(first[at]) + 1e-4)
+    other = tmp_path / "other.csv"
+    other.write_text("\n".join([head, lines[0], ",".join(first), *lines[2:]]) + "\n",
+                     encoding="utf-8")
+    for session, csv in ((a, table), (b, other)):
+        assert volmap(capsys, "import", csv, "-o", session, "--machine", machine)[0] == 0
+        assert volmap(capsys, "map", session, "--degree", "2", "--out",
+                      tmp_path / f"m-{session.stem}")[0] == 0
     with h5py.File(b, "r+") as f:
         f["results/map"].attrs["summary_json"] = summary
     code, out, err = volmap(capsys, "compare", a, b)

@@ -224,20 +224,26 @@ def test_compare_refuses_maps_on_different_thermal_bases(maps, capsys) -> None:
 
 
 def test_compare_states_both_states(maps, capsys) -> None:
-    code, stdout, err = volmap(capsys, "compare", maps["off"], maps["on"], "--json")
+    # the fixture ran "on" before "warm" (whose readings "off" holds): given in the order of
+    # a re-check after the uncompensated run, --order-as-given (compare refuses it otherwise)
+    code, stdout, err = volmap(capsys, "compare", maps["off"], maps["on"], "--json",
+                               "--order-as-given")
     assert code in (0, 1), err
     result = json.loads(stdout)
     assert result["a"]["compensation"] == "off" and result["b"]["compensation"] == "on"
     assert result["a"]["thermal"]["basis"] == result["b"]["thermal"]["basis"] == "as measured"
-    code, stdout, _ = volmap(capsys, "compare", maps["off"], maps["on"])
+    code, stdout, _ = volmap(capsys, "compare", maps["off"], maps["on"], "--order-as-given")
     line = stdout.splitlines()[0]
     assert "A compensation off, B compensation on (a re-check)" in line
     assert ("(worse) only if both runs were at the same scale temperature (not recorded)"
             in line)
-    # with a recorded temperature the caveat goes and the temperatures are stated
-    code, stdout, _ = volmap(capsys, "compare", maps["recorded"], maps["off"])
+    # with a recorded temperature the caveat goes and the temperatures are stated ("on"
+    # against "recorded": "recorded" and "off" hold the same readings, refused as one
+    # measurement)
+    code, stdout, _ = volmap(capsys, "compare", maps["on"], maps["recorded"])
     line = stdout.splitlines()[0]
-    assert "only if both runs" not in line and "both maps compensation off" in line
+    assert "only if both runs" not in line
+    assert "A compensation on (a re-check), B compensation off" in line
 
 
 def test_the_report_states_a_recorded_machine_temperature(maps, capsys, tmp_path) -> None:
