@@ -217,8 +217,8 @@ def css_string(text: str) -> str:
 def print_css(report_id: str) -> str:
     """Paged-media CSS: the report's identification at the top left of every printed page,
     "page x of y" at the top right (CSS Paged Media page-margin boxes, Chromium ≥ 131), the
-    navigation left out of print."""
-    return ("@page { size: A4; margin: 16mm 12mm 14mm;\n"
+    navigation left out of print; the paper size is the printer's (A4, Letter)."""
+    return ("@page { margin: 16mm 12mm 14mm;\n"
             f"  @top-left {{ content: {css_string('Report ' + report_id)}; font: 9pt sans-serif; "
             "color: #444; }\n"
             '  @top-right { content: "page " counter(page) " of " counter(pages); '
