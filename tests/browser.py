@@ -34,8 +34,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or "/usr/bin/chromium"
-"""The Chromium program (Debian's ``chromium`` package: .ci/run installs it)."""
+HEADLESS_SHELL = "/usr/lib/chromium/chromium-headless-shell"
+"""Debian's ``chromium-headless-shell`` program itself: ``/usr/bin/chromium-headless-shell`` is a
+shell script that runs it as its child (no ``exec``), so that the process started would not be
+the browser (a kill of it would leave the browser running: tests/test_browser.py)."""
+
+CHROMIUM = next((p for p in (HEADLESS_SHELL, shutil.which("chromium-headless-shell"),
+                             shutil.which("chromium"), shutil.which("chromium-browser"))
+                 if p and Path(p).exists()), "/usr/bin/chromium")
+"""The Chromium program: Chromium's own headless build, Debian's ``chromium-headless-shell``
+(the same Blink, V8 and SwiftShader WebGL as the browser, without the desktop browser's UI,
+profile services and extensions; .ci/run installs it), else the full ``chromium``. The same
+page costs the headless shell ~20 % less CPU (bench/browser_cpu.py; docs/testing.md)."""
 
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
@@ -82,7 +92,7 @@ class Chromium:
     Parameters
     ----------
     executable : str
-        The Chromium program (``/usr/bin/chromium``).
+        The Chromium program (:data:`CHROMIUM`).
     user_dir : Path
         An empty folder for the browser's profile; its stderr goes to ``user_dir/stderr.log``.
     timeout : float

@@ -32,11 +32,18 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """The same for a BLAS that a plugin loaded before this file (the variables act at load)."""
+    """The same for a BLAS that a plugin loaded before this file (the variables act at load).
+
+    And pytest-xdist's work units in the order :func:`pytest_collection_modifyitems` gives them:
+    its ``--loadscope-reorder`` (the default) sorts them by their number of tests, so that
+    ``--dist loadgroup`` started the test_budget, test_traceability and test_angles groups
+    (19, 17, 14 tests) before the 9 of test_linuxcnc.py, the critical path."""
     from threadpoolctl import threadpool_limits
 
     config._volmap_blas_limit = threadpool_limits(  # kept: the limit holds for the session
         limits=int(os.environ["OPENBLAS_NUM_THREADS"]), user_api="blas")
+    if hasattr(config.option, "loadscopereorder"):  # pytest-xdist is there
+        config.option.loadscopereorder = False
 
 
 @dataclass(frozen=True)
@@ -128,7 +135,8 @@ def chromium(tmp_path_factory) -> Iterator[Callable[[], Chromium]]:
         if os.environ.get("VOLMAP_NO_CHROMIUM"):
             pytest.skip("VOLMAP_NO_CHROMIUM is set")
         if not Path(CHROMIUM).exists():
-            pytest.fail("headless Chromium is needed: apt-get install -y chromium (.ci/run does)")
+            pytest.fail("headless Chromium is needed: apt-get install -y "
+                        "chromium-headless-shell (.ci/run does; or chromium)")
         if not started or not started[-1].alive:
             started.append(Chromium(CHROMIUM, tmp_path_factory.mktemp("chromium")))
         return started[-1]
@@ -139,15 +147,25 @@ def chromium(tmp_path_factory) -> Iterator[Callable[[], Chromium]]:
 
 
 #: Modules that mostly wait on another program, longest first: they start first, so that under
-#: pytest-xdist (``python3 tasks.py test``: ``-n auto --dist loadgroup``) the CPU-bound tests of
-#: the other workers run while they wait. test_linuxcnc.py is one xdist group (one worker, one
-#: LinuxCNC at a time; the LinuxCNC lock of drivers/linuxcnc_headless.py serializes the rest).
+#: pytest-xdist (``python3 tasks.py test``: ``-n CORES+1 --dist loadgroup``) the CPU-bound tests
+#: of the other workers run while they wait. test_linuxcnc.py is one xdist group (one worker,
+#: one LinuxCNC at a time; the LinuxCNC lock of drivers/linuxcnc_headless.py serializes the
+#: rest): the critical path, started at once.
 FIRST = ("test_linuxcnc.py", "test_report.py", "test_report_layout.py")
 
 
 def pytest_collection_modifyitems(config, items: list[pytest.Item]) -> None:
+    """FIRST's modules first; then the other xdist groups (each one work unit of many tests,
+    its module fixture made once: the longest units start early); then the rest, as collected.
+    The sort is stable: modules stay whole."""
     rank = {name: i for i, name in enumerate(FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(FIRST)))  # stable: modules stay whole
+
+    def key(item: pytest.Item) -> int:
+        if item.path.name in rank:
+            return rank[item.path.name]
+        return len(FIRST) + (item.get_closest_marker("xdist_group") is None)
+
+    items.sort(key=key)
 
 
 @pytest.fixture
