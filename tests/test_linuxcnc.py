@@ -574,8 +574,16 @@ def loop_setup(folder: Path) -> tuple[Path, ErrorModel, HeadlessConfig, dict]:
     machine_path, plan_path = folder / "machine.toml", folder / "plan.toml"
     machine_path.write_text(LOOP_MACHINE)
     text = starter_plan(load_machine(machine_path), machine_path.name)
-    for key, value in QUICK_MEASURE.items():  # the demo plan: 3 × 12 points, 540 stops
+    for key, value in QUICK_MEASURE.items():  # the demo plan: 3 × 12 points, 3 offsets
         text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    # without its fifth station (front middle): 4 stations, 432 stops, not 540 (a stop is
+    # ~40 ms of LinuxCNC, three calibrations). Four stations at four heights still measure
+    # every point with redundancy (4 ranges, 3 coordinates; the network's redundancy 96); on
+    # the simulated world (bench/loop_stations.py, seeds 1-5) the map's u of EXX, EYY, EZZ at
+    # the table nodes grows by 3-12 % and the smallest max |z| before compensation is
+    # 92 (104 with 5 stations), against the 13.5 the closed loop asks for
+    text, dropped = re.subn(r'(?m)^\[\[stations\]\]\nid = "S5"\n.*\n\n?', "", text)
+    assert dropped == 1
     plan_path.write_text(text)
     # the default bridge CMM with ten times its positioning errors (a machine with
     # uncompensated screws: 20–50 µm over the travel), so that the map sees them clearly
@@ -672,7 +680,11 @@ def test_closed_loop_through_linuxcnc(linuxcnc_here, tmp_path: Path, sessions: P
               f"before {r['z_before']:.1f}, after {r['z_after']:.2f}, after vs predicted "
               f"{r['z_vs_prediction']:.2f}")
     for name, r in report.items():
-        assert r["z_before"] > 3 * limit, (name, r)  # the test has power: errors were there
+        # the test has power: errors were there. With u_after ≈ u_before (u = √(u1² + u2²)
+        # ≈ √2 u1), tables that leave a fraction f of the error at the worst node fail
+        # z_after < 4.5 once f > 4.5 √2 / z_before: f > 7 % at the smallest z_before seen on
+        # 432 stops, 92 (bench/loop_stations.py; 6 % at 104 with the 540 stops of 5 stations)
+        assert r["z_before"] > 3 * limit, (name, r)
         assert r["z_after"] < limit, (name, r)  # gone to within the maps' accuracy
         assert r["z_vs_prediction"] < limit, (name, r)  # as the simulated controller predicts
     lsq_closed_loop(first, third, model, comp_lsq, columns)
