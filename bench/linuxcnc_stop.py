@@ -1,4 +1,4 @@
-"""Where a stop's time goes in a 540-stop calibration through the real LinuxCNC 2.9.
+"""Where a stop's time goes in a 432-stop calibration (the closed loop) through LinuxCNC 2.9.
 
 The closed loop of tests/test_linuxcnc.py (its plan, machine errors and LinuxCNC configuration:
 ``loop_setup``) run once with ``volmap run``'s :func:`app.cli.run.execute`, the simulated
