@@ -21,7 +21,6 @@ made in a temporary folder first.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import os
 import resource
@@ -32,8 +31,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from cpu_tree import become_subreaper, run_tree  # bench/, this script's folder
+
 ROOT = Path(__file__).resolve().parents[1]
-PR_SET_CHILD_SUBREAPER = 36
 
 #: The page's plotly set to draw its 3-D scenes at 1 device pixel per CSS pixel (plotly's
 #: ``plotGlPixelRatio``, 2 by default): not the report volmap writes, only to measure what the
@@ -113,29 +113,14 @@ def measure(name: str, page: Path, renders: int) -> dict:
     """One child for configuration ``name``: its figures and the CPU of its whole tree."""
     fd, record = tempfile.mkstemp(suffix=".json")
     os.close(fd)
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
-    pid = os.fork()
-    if pid == 0:
-        try:
-            os.execv(sys.executable, [sys.executable, __file__, "--child", name, "--page",
-                                      str(page), "--renders", str(renders), "--record", record])
-        finally:
-            os._exit(127)
-    status = None
-    while True:  # every descendant, orphaned ones included (we are their subreaper)
-        try:
-            done, code = os.wait()
-        except ChildProcessError:
-            break
-        if done == pid:
-            status = os.waitstatus_to_exitcode(code)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    status, user, system = run_tree([sys.executable, __file__, "--child", name, "--page",
+                                     str(page), "--renders", str(renders), "--record", record])
     out = json.loads(Path(record).read_text() or "{}")
     os.unlink(record)
     if status:
         raise SystemExit(f"{name}: the child failed (exit status {status})")
-    out["tree"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    out["tree"] = user + system
     out["wall"] = time.monotonic() - t0
     return out
 
@@ -153,9 +138,7 @@ def main() -> None:
     if args.child:
         child(args.child, args.page, args.renders, args.record)
         return
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_SET_CHILD_SUBREAPER)")
+    become_subreaper()
     with tempfile.TemporaryDirectory() as tmp:
         page = args.page
         if page is None:

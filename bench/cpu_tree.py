@@ -20,14 +20,17 @@ import time
 PR_SET_CHILD_SUBREAPER = 36
 
 
-def main(argv: list[str]) -> int:
-    if not argv:
-        print(__doc__.strip().splitlines()[2], file=sys.stderr)
-        return 2
+def become_subreaper() -> None:
+    """Make this process the reaper of its orphaned descendants (Linux)."""
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_CHILD_SUBREAPER)")
-    start = time.monotonic()
+
+
+def run_tree(argv: list[str]) -> tuple[int | None, float, float]:
+    """Run ``argv`` and wait until no descendant is left (after :func:`become_subreaper`:
+    orphaned ones included); (its exit status, user s, system s of the whole tree)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     pid = os.fork()
     if pid == 0:
         try:
@@ -43,8 +46,18 @@ def main(argv: list[str]) -> int:
         if done == pid:
             status = os.waitstatus_to_exitcode(code)
     use = resource.getrusage(resource.RUSAGE_CHILDREN)
-    print(f"cpu_tree: user {use.ru_utime:.1f} s, sys {use.ru_stime:.1f} s, "
-          f"total {use.ru_utime + use.ru_stime:.1f} s CPU; wall {time.monotonic() - start:.1f} s; "
+    return status, use.ru_utime - before.ru_utime, use.ru_stime - before.ru_stime
+
+
+def main(argv: list[str]) -> int:
+    if not argv:
+        print(__doc__.strip().splitlines()[2], file=sys.stderr)
+        return 2
+    become_subreaper()
+    start = time.monotonic()
+    status, user, system = run_tree(argv)
+    print(f"cpu_tree: user {user:.1f} s, sys {system:.1f} s, "
+          f"total {user + system:.1f} s CPU; wall {time.monotonic() - start:.1f} s; "
           f"exit status {status}", file=sys.stderr)
     return status if status is not None else 1
 
