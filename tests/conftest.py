@@ -157,7 +157,7 @@ FIRST = ("test_linuxcnc.py", "test_report.py", "test_report_layout.py")
 def pytest_collection_modifyitems(config, items: list[pytest.Item]) -> None:
     """FIRST's modules first; then the other xdist groups (each one work unit of many tests,
     its module fixture made once: the longest units start early); then the rest, as collected.
-    The sort is stable: modules stay whole."""
+    The sort is stable: modules stay whole (tests/test_schedule.py)."""
     rank = {name: i for i, name in enumerate(FIRST)}
 
     def key(item: pytest.Item) -> int:
