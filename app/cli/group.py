@@ -44,12 +44,31 @@ cli.add_command(compare_command)
 cli.add_command(history_command)
 
 
+_BLAS_LIMIT: list = []  # the threadpoolctl limit, kept for the life of the process
+
+
+def _one_blas_thread() -> None:
+    """One BLAS thread for the command, unless OPENBLAS_NUM_THREADS says otherwise. volmap's
+    products are small (a few hundred parameters), and OpenBLAS's threads spin-wait: with its
+    default two threads ``volmap demo`` took 10.4–11.8 s of CPU on busy cores, with one
+    5.8–6.3 s (bench/cpu_tree.py, session 6); the outputs differ in the 12th digit
+    (3e-12 relative: the order of floating-point sums)."""
+    import os
+
+    if "OPENBLAS_NUM_THREADS" in os.environ or _BLAS_LIMIT:
+        return
+    from threadpoolctl import threadpool_limits
+
+    _BLAS_LIMIT.append(threadpool_limits(limits=1, user_api="blas"))
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user errors print one line and exit 2, never a traceback."""
     import os
 
     from app import paths
 
+    _one_blas_thread()
     try:  # a damaged session HDF5 never finishes reading is given up (app.paths)
         paths.READ_TIMEOUT_S = float(os.environ.get("VOLMAP_READ_TIMEOUT", "60"))
     except ValueError:
