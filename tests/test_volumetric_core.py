@@ -24,10 +24,9 @@ import math
 
 import numpy as np
 import pytest
+from helpers_hand_maps import PITCH, TRAVEL, map_of
 from scipy.integrate import quad
 
-from app.errormap.identify import ErrorMap
-from app.errormap.model import Kinematics, parameters
 from app.errormap.volumetric import (
     grid_nodes,
     largest_u,
@@ -36,26 +35,6 @@ from app.errormap.volumetric import (
     travel_axes,
     volumetric_with_u,
 )
-
-TRAVEL = {"X": (0.0, 1500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
-KIN = Kinematics(("X", "Y", "Z"), (), TRAVEL, (0.0, 0.0, 0.0))
-PITCH = {"X": 100.0, "Y": 100.0, "Z": 100.0}
-
-
-def map_of(values: dict[str, float], var: dict[str, float] | None = None,
-           cov: dict[tuple[str, str], float] | None = None, degree: int = 2) -> ErrorMap:
-    """A degree-``degree`` map of KIN whose parameters are 0 ± 0 but ``values`` (label -> mm or
-    rad), with variances ``var`` and covariances ``cov`` between labels."""
-    params = parameters(degree, kin=KIN)
-    at = {p.label: i for i, p in enumerate(params)}
-    coef, C = np.zeros(len(params)), np.zeros((len(params), len(params)))
-    for label, v in values.items():
-        coef[at[label]] = v
-    for label, v in (var or {}).items():
-        C[at[label], at[label]] = v
-    for (p, q), v in (cov or {}).items():
-        C[at[p], at[q]] = C[at[q], at[p]] = v
-    return ErrorMap(KIN, degree, params, coef, C, {}, np.zeros((0, 3)), 0.0, 0)
 
 
 def test_grid_lines_and_nodes_by_hand() -> None:

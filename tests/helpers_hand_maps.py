@@ -1,0 +1,35 @@
+"""Error maps with hand-set parameters, for tests that compute their figures by hand
+(tests/test_volumetric_core.py, tests/test_datum_core.py).
+
+A machine whose tool chain is X, Y, Z (base → X → Y → Z → tool; DESIGN.md's lever arms
+r_X = (0, y, z) + t, r_Y = (0, 0, z) + t, r_Z = t), travel X 0..1500, Y 0..1200, Z −1000..0 mm,
+reference (0, 0, 0), Legendre basis: a component's order-k parameter c contributes
+c (P_k(u) − P_k(u_ref)), u = 2 (q − lo) / (hi − lo) − 1 (app/errormap/model.basis).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.errormap.identify import ErrorMap
+from app.errormap.model import Kinematics, parameters
+
+TRAVEL = {"X": (0.0, 1500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
+KIN = Kinematics(("X", "Y", "Z"), (), TRAVEL, (0.0, 0.0, 0.0))
+PITCH = {"X": 100.0, "Y": 100.0, "Z": 100.0}
+
+
+def map_of(values: dict[str, float], var: dict[str, float] | None = None,
+           cov: dict[tuple[str, str], float] | None = None, degree: int = 2) -> ErrorMap:
+    """A degree-``degree`` map of KIN whose parameters are 0 ± 0 but ``values`` (label -> mm or
+    rad), with variances ``var`` and covariances ``cov`` between labels."""
+    params = parameters(degree, kin=KIN)
+    at = {p.label: i for i, p in enumerate(params)}
+    coef, C = np.zeros(len(params)), np.zeros((len(params), len(params)))
+    for label, v in values.items():
+        coef[at[label]] = v
+    for label, v in (var or {}).items():
+        C[at[label], at[label]] = v
+    for (p, q), v in (cov or {}).items():
+        C[at[p], at[q]] = C[at[q], at[p]] = v
+    return ErrorMap(KIN, degree, params, coef, C, {}, np.zeros((0, 3)), 0.0, 0)

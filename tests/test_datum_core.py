@@ -1,0 +1,189 @@
+"""The datum-free figures, the squareness of reference lines and the reference's share
+(app/errormap/datum.py) against values computed by hand.
+
+Maps with hand-set parameters on a machine whose tool chain is X, Y, Z (base → X → Y → Z →
+tool; by DESIGN.md's rule the lever arms are r_X = (0, y, z) + t, r_Y = (0, 0, z) + t,
+r_Z = t), travel X 0..1500, Y 0..1200, Z −1000..0 mm, reference (0, 0, 0). Over a box with
+centred coordinates d and variances V_x, V_y, V_z (L²/12: the map's composite Gauss quadrature
+is exact for the moments of degree ≤ 3 used here) the least-squares rigid motion of a field
+whose only term is e_i = −s d_j (a shear) is found by hand: minimising E|e − τ − ω × d|² gives
+τ = mean e and ω_k = s V_j / (V_i + V_j) about the axis k normal to i, j, leaving
+
+    e' = −s (V_i d_j e_i + V_j d_i e_j) / (V_i + V_j),
+    max |e'| = |s| √(V_i² (L_j/2)² + V_j² (L_i/2)²) / (V_i + V_j)  (at a corner),
+    RMS(e') = |s| √(V_i V_j / (V_i + V_j)).
+
+- EC0Y = s: e = (−s y, 0, 0), so i = x, j = y, rotation about z of +s V_y/(V_x + V_y);
+- EAZ[P1] = r at t = (0, 0, t_z): e = ε_Z × t = (0, −2 r z t_z / 1000, 0) (EAZ(z) = 2 r z /
+  1000 on Z −1000..0 with the reference at 0): i = y, j = z, s = 2 r t_z / 1000, rotation about
+  x of +s V_z/(V_y + V_z) (ω × d has Δy = −ω_x d_z, as Δx = −ω_z d_y);
+- ECX[P1] = k: the yaw γ(x) = 2 k x / 1500 of X acting on r_X: e = (−γ y, 0, 0), so the
+  least-squares line along Y through a position p has slope −2 k p_x / 1500 in x, along X
+  −2 k p_y / 1500: EC0Y* = −(M_xy + M_yx) = 2 k p_x / 1500 through p (eq. 3), 2 k x̄ / 1500
+  over a region (mean slope over the lines).
+
+Fast, so that mutation testing runs it for every mutant of the module (docs/testing.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from helpers_hand_maps import PITCH, map_of
+
+from app.errormap.datum import (
+    datum_free_with_u,
+    datum_summary,
+    line_squareness,
+    reference_spread,
+    region_squareness,
+)
+
+REGION = {"X": (100.0, 1400.0), "Y": (200.0, 1000.0), "Z": (-900.0, -100.0)}
+L = {a: hi - lo for a, (lo, hi) in REGION.items()}
+V = {a: v**2 / 12.0 for a, v in L.items()}
+CENTRE = [(lo + hi) / 2 for lo, hi in REGION.values()]
+
+
+def shear(s: float, i: str, j: str) -> tuple[float, float, float]:
+    """(max |e'|, RMS e', ω_k / s) of e_i = −s d_j after its rigid motion (module docstring)."""
+    vi, vj = V[i], V[j]
+    mx = abs(s) * math.sqrt(vi**2 * (L[j] / 2) ** 2 + vj**2 * (L[i] / 2) ** 2) / (vi + vj)
+    return mx, abs(s) * math.sqrt(vi * vj / (vi + vj)), vj / (vi + vj)
+
+
+def test_datum_free_figures_of_a_squareness_by_hand() -> None:
+    """EC0Y = 20 µrad ± 0.5 µrad: the datum-free max at a corner, the RMS, both u (linear in
+    s: figure · σ/|s|), the rigid part (translation −s ȳ in x, rotation about z
+    s V_y/(V_x + V_y) through the region's centre) and their u."""
+    s, ss = 20e-6, 0.5e-6
+    m = map_of({"EC0Y": s}, {"EC0Y": ss**2})
+    f = datum_free_with_u(m, PITCH, REGION)
+    mx, rms, w = shear(s, "X", "Y")
+    assert f["max_um"] == pytest.approx(mx * 1e3, rel=1e-9)
+    assert f["u_max_um"] == pytest.approx(mx * 1e3 * ss / s, rel=1e-9)
+    assert f["rms_um"] == pytest.approx(rms * 1e3, rel=1e-9)
+    assert f["u_rms_um"] == pytest.approx(rms * 1e3 * ss / s, rel=1e-9)
+    assert [abs(f["at_mm"][k] - CENTRE[k]) for k in range(2)] == pytest.approx(
+        [L["X"] / 2, L["Y"] / 2], abs=1e-9)  # a corner in x and y
+    rigid = f["rigid"]
+    assert rigid["centre_mm"] == pytest.approx(CENTRE, abs=1e-9)
+    assert rigid["translation_um"] == pytest.approx([-s * CENTRE[1] * 1e3, 0.0, 0.0], abs=1e-9)
+    assert rigid["u_translation_um"] == pytest.approx([ss * CENTRE[1] * 1e3, 0.0, 0.0],
+                                                      abs=1e-9)
+    assert rigid["rotation_urad"] == pytest.approx([0.0, 0.0, s * w * 1e6], abs=1e-9)
+    assert rigid["u_rotation_urad"] == pytest.approx([0.0, 0.0, ss * w * 1e6], abs=1e-9)
+    assert f["region_mm"] == {a: list(r) for a, r in REGION.items()}
+    assert f["tool_offset_mm"] == [0.0, 0.0, 0.0]
+    # at a tool offset the squareness field is the same: the rigid fit about c + t
+    ft = datum_free_with_u(m, PITCH, REGION, t=(10.0, -20.0, -200.0))
+    for key in ("max_um", "u_max_um", "rms_um", "u_rms_um"):
+        assert ft[key] == pytest.approx(f[key], rel=1e-9), key
+    assert ft["rigid"]["centre_mm"] == pytest.approx(
+        [CENTRE[0] + 10.0, CENTRE[1] - 20.0, CENTRE[2] - 200.0], abs=1e-9)
+    assert ft["rigid"]["translation_um"] == pytest.approx(rigid["translation_um"], abs=1e-9)
+    assert ft["tool_offset_mm"] == [10.0, -20.0, -200.0]
+
+
+def test_datum_free_figures_of_a_roll_seen_through_the_tool_offset() -> None:
+    """EAZ[P1] = r at t = (0, 0, −250): e = (0, −2 r z t_z / 1000, 0), the shear of y by z
+    with s = 2 r t_z / 1000 (module docstring); its rotation about x through the region's
+    centre; at t = 0 the same map has no error (figures and u 0)."""
+    r, sr, tz = 8e-6, 1e-6, -250.0
+    m = map_of({"EAZ[P1]": r}, {"EAZ[P1]": sr**2})
+    f = datum_free_with_u(m, PITCH, REGION, t=(0.0, 0.0, tz))
+    s = 2.0 * r * tz / 1000.0
+    mx, rms, w = shear(s, "Y", "Z")
+    assert f["max_um"] == pytest.approx(mx * 1e3, rel=1e-9)
+    assert f["u_max_um"] == pytest.approx(mx * 1e3 * sr / r, rel=1e-9)
+    assert f["rms_um"] == pytest.approx(rms * 1e3, rel=1e-9)
+    assert f["u_rms_um"] == pytest.approx(rms * 1e3 * sr / r, rel=1e-9)
+    # e_y = −s z = −s d_z − s z̄: translation −s z̄ in y, ω_x = s V_z / (V_y + V_z)
+    assert f["rigid"]["translation_um"] == pytest.approx([0.0, -s * CENTRE[2] * 1e3, 0.0],
+                                                         abs=1e-9)
+    assert f["rigid"]["rotation_urad"] == pytest.approx([s * w * 1e6, 0.0, 0.0], abs=1e-9)
+    zero = datum_free_with_u(m, PITCH, REGION)
+    for key in ("max_um", "u_max_um", "rms_um", "u_rms_um"):
+        assert zero[key] == 0.0, key
+
+
+def test_squareness_of_lines_and_of_the_region_from_a_yaw_by_hand() -> None:
+    """ECX[P1] = k: EC0Y* = 2 k p_x / 1500 for the lines through p and 2 k x̄ / 1500 over the
+    region (module docstring), u likewise from σ_k; the other two 0. The model's EC0Y (0) is
+    not that: a yaw with a lever arm tilts the lines."""
+    k, sk = 30e-6, 2e-6
+    m = map_of({"ECX[P1]": k}, {"ECX[P1]": sk**2})
+    for p in ((600.0, 300.0, -400.0), (1500.0, 1200.0, 0.0)):
+        got = line_squareness(m, p)
+        assert got["EC0Y"][0] == pytest.approx(2 * k * p[0] / 1500.0, rel=1e-9)
+        assert got["EC0Y"][1] == pytest.approx(2 * sk * p[0] / 1500.0, rel=1e-9)
+        for s in ("EB0Z", "EA0Z"):
+            assert got[s] == pytest.approx((0.0, 0.0), abs=1e-15)
+    got = region_squareness(m, PITCH, REGION)
+    assert got["EC0Y"][0] == pytest.approx(2 * k * CENTRE[0] / 1500.0, rel=1e-9)
+    assert got["EC0Y"][1] == pytest.approx(2 * sk * CENTRE[0] / 1500.0, rel=1e-9)
+    for s in ("EB0Z", "EA0Z"):
+        assert got[s] == pytest.approx((0.0, 0.0), abs=1e-15)
+
+
+def test_the_reference_moves_a_scale_error_by_hand() -> None:
+    """EXX[P1] = a: e_x = a' (x − r_x) with the reference at r (a' = 2a/1500), so on the
+    region's nodes the reference-based max is a' L_x / 2 with r at the centre and a' L_x with r
+    at a corner (min, max of the 9 references); the datum-free max a' L_x / 2 whatever r."""
+    a = 6e-3
+    m = map_of({"EXX[P1]": a}, {"EXX[P1]": (0.1e-3) ** 2})
+    slope = 2 * a / 1500.0
+    spread = reference_spread(m, PITCH, REGION)
+    assert spread["at_centre_um"] == pytest.approx(slope * L["X"] / 2 * 1e3, rel=1e-9)
+    assert spread["min_um"] == pytest.approx(slope * L["X"] / 2 * 1e3, rel=1e-9)
+    assert spread["max_um"] == pytest.approx(slope * L["X"] * 1e3, rel=1e-9)
+    assert spread["references"] == 9
+    free = datum_free_with_u(m, PITCH, REGION)
+    assert free["max_um"] == pytest.approx(slope * L["X"] / 2 * 1e3, rel=1e-9)
+    assert free["rms_um"] == pytest.approx(slope * math.sqrt(V["X"]) * 1e3, rel=1e-9)
+    # over the travel (no region): the centre 750, the corners 0 and 1500
+    spread = reference_spread(m, PITCH)
+    assert spread["min_um"] == pytest.approx(slope * 750.0 * 1e3, rel=1e-9)
+    assert spread["max_um"] == pytest.approx(slope * 1500.0 * 1e3, rel=1e-9)
+
+
+def test_datum_summary_in_mm_and_rad_by_hand() -> None:
+    """summary.json's ``datum`` of the EC0Y map: the figures of the first test in mm and rad,
+    the reference (0, 0, 0) outside the region (inside the travel), the reference spread (a
+    squareness does not depend on the reference: all 9 give |s| · y_max at y = 1000 mm), the
+    region squareness s and the lines' squareness through the reference s."""
+    s, ss = 20e-6, 0.5e-6
+    m = map_of({"EC0Y": s}, {"EC0Y": ss**2})
+    d = datum_summary(m, PITCH, REGION)
+    mx, rms, w = shear(s, "X", "Y")
+    assert d["reference_mm"] == {"X": 0.0, "Y": 0.0, "Z": 0.0}
+    assert d["reference_inside_measured_region"] is False
+    assert datum_summary(m, PITCH, None)["reference_inside_measured_region"] is True
+    assert d["datum_free_max_mm"] == pytest.approx(mx, rel=1e-9)
+    assert d["datum_free_u_max_mm"] == pytest.approx(mx * ss / s, rel=1e-9)
+    assert d["datum_free_rms_mm"] == pytest.approx(rms, rel=1e-9)
+    assert d["datum_free_u_rms_mm"] == pytest.approx(rms * ss / s, rel=1e-9)
+    assert len(d["datum_free_max_at_mm"]) == 3
+    rigid = d["rigid_part"]
+    assert rigid["centre_mm"] == pytest.approx(CENTRE, abs=1e-9)
+    assert rigid["translation_mm"] == pytest.approx([-s * CENTRE[1], 0.0, 0.0], abs=1e-12)
+    assert rigid["u_translation_mm"] == pytest.approx([ss * CENTRE[1], 0.0, 0.0], abs=1e-12)
+    assert rigid["rotation_rad"] == pytest.approx([0.0, 0.0, s * w], abs=1e-15)
+    assert rigid["u_rotation_rad"] == pytest.approx([0.0, 0.0, ss * w], abs=1e-15)
+    moved = d["reference_based_max_mm_with_reference_in_region"]
+    for key in ("min", "max", "at_centre"):
+        assert moved[key] == pytest.approx(s * 1000.0, rel=1e-9), key
+    assert moved["references"] == "the region's centre and its 8 corners, on the nodes"
+    assert d["squareness_region"] == pytest.approx({"EC0Y": s, "EB0Z": 0.0, "EA0Z": 0.0},
+                                                   abs=1e-15)
+    assert d["squareness_region_u"] == pytest.approx({"EC0Y": ss, "EB0Z": 0.0, "EA0Z": 0.0},
+                                                     abs=1e-15)
+    assert d["squareness_through_reference"] == pytest.approx(
+        {"EC0Y": s, "EB0Z": 0.0, "EA0Z": 0.0}, abs=1e-15)
+    assert d["squareness_through_reference_u"] == pytest.approx(
+        {"EC0Y": ss, "EB0Z": 0.0, "EA0Z": 0.0}, abs=1e-15)
+    assert d["tool_offset_mm"] == [0.0, 0.0, 0.0]
+    assert set(d["squareness_defined"]) == {"squareness", "squareness_through_reference",
+                                            "squareness_region"}
+    assert d["pass_fail"].startswith("the reference-based figure")
