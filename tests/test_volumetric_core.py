@@ -237,3 +237,40 @@ def test_the_refinement_starts_from_every_local_maximum_of_the_nodes() -> None:
     assert got["at"][0] == pytest.approx(best, abs=1e-3)
     assert got["max"] == pytest.approx(float(bumps(np.array([best]))[0]), rel=1e-7)
     assert got["max"] > 1.04
+
+
+def test_largest_u_is_on_the_nodes_of_the_pitch() -> None:
+    """EXX[P2] ± σ: the error's 1σ is 1.5 σ |u² − 1|, largest at x = 750 mm; largest_u takes the
+    nodes only (not refined), so at a 100 mm pitch it is at the node 700 or 800 mm,
+    1.5 σ (1 − 1/225), and at the default 10 steps (150 mm) on the node 750, 1.5 σ."""
+    s = 0.2e-3
+    m = map_of({}, {"EXX[P2]": s**2})
+    u, where = largest_u(m, PITCH)
+    assert u == pytest.approx(1.5 * s * (1.0 - 1.0 / 225.0), rel=1e-12)
+    assert where[0] in (pytest.approx(700.0), pytest.approx(800.0))
+    u, where = largest_u(m)
+    assert u == pytest.approx(1.5 * s, rel=1e-12)
+    assert where[0] == pytest.approx(750.0, abs=1e-9)
+
+
+def test_kept_figures_are_those_of_their_own_tool_offset_pitch_and_region(monkeypatch) -> None:
+    """With the figures kept in the process (app/errormap/memo; on here even where mutation
+    testing switches it off), a second call with another tool offset, region or pitch gets its
+    own figure, by hand as above: the roll EAZ[P1] = r is 0 at t = 0 and 2 r |t_z| at
+    (0, 0, t_z); EXX[P2] = c is 1.5 |c| over the travel and 1.5 |c| 8/9 over X 100..500; its
+    RMS carries the Gauss rule's error term of its own X step (100 or the default 150 mm)."""
+    monkeypatch.delenv("VOLMAP_NO_MEMO", raising=False)
+    r, c = 5e-6, 4e-3
+    m = map_of({"EAZ[P1]": r, "EXX[P2]": c}, {"EAZ[P1]": 1e-12, "EXX[P2]": 1e-8})
+    roll = map_of({"EAZ[P1]": r}, {"EAZ[P1]": 1e-12})
+    for _ in range(2):  # the second round is served from what the first kept
+        assert volumetric_with_u(roll, PITCH)["max_um"] == 0.0
+        assert volumetric_with_u(roll, PITCH, t=(0.0, 0.0, -300.0))["max_um"] == pytest.approx(
+            2 * r * 300.0 * 1e3, rel=1e-12)
+        assert volumetric_with_u(m, PITCH)["max_um"] == pytest.approx(1.5 * c * 1e3, rel=1e-9)
+        region = {"X": (100.0, 500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
+        assert volumetric_with_u(m, PITCH, region)["max_um"] == pytest.approx(
+            1.5 * c * 8.0 / 9.0 * 1e3, rel=1e-9)
+        for pitch, h in ((PITCH, 100.0), (None, 150.0)):
+            assert volumetric_with_u(m, pitch)["rms_um"] == pytest.approx(
+                _rms_by_quad(c, 0.0, 1500.0, h=h) * 1e3, rel=1e-9)
