@@ -63,7 +63,7 @@ def test_three_materials_one_thermometer_by_hand() -> None:
             want = a[i] * a[j] * 0.09
             if i == j:
                 want += ua[i] ** 2 * 1.0 + ua[i] ** 2 * 0.09
-            assert cov[i, j] == pytest.approx(want, rel=1e-12), (i, j)
+            assert cov[i, j] == pytest.approx(want, rel=1e-12, abs=0), (i, j)
     d = s.as_dict()
     assert d["shared_temperature"] is True and d["shared_expansion"] is False
     assert d["correction_ppm"] == pytest.approx({"X": 11.5, "Y": 8.0, "Z": 0.5}, rel=1e-12)
