@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from helpers_hand_maps import PITCH, map_of
 
@@ -187,3 +188,43 @@ def test_datum_summary_in_mm_and_rad_by_hand() -> None:
     assert set(d["squareness_defined"]) == {"squareness", "squareness_through_reference",
                                             "squareness_region"}
     assert d["pass_fail"].startswith("the reference-based figure")
+
+
+def test_rereference_trades_a_yaw_with_the_squareness_by_hand() -> None:
+    """ECX[P1] = k and EC0Y = s, reference moved to r: the yaw zero at r_x is
+    γ' = 2 k (x − r_x) / 1500, so the same field −γ y − s y needs EC0Y' = s + 2 k r_x / 1500
+    (no rigid motion takes an x error growing with y alone); the other parameters keep their
+    values, the frame terms are dropped, and cov' = T C Tᵀ with T's row for EC0Y
+    (1, 2 r_x / 1500) over (EC0Y, ECX[P1])."""
+    from app.errormap.datum import rereference
+
+    k, s, vk, vs, cks = 30e-6, 5e-6, (2e-6) ** 2, (0.5e-6) ** 2, -0.3 * 2e-6 * 0.5e-6
+    m = map_of({"ECX[P1]": k, "EC0Y": s, "EXX[P1]": 2e-3, "TX0": 0.1},
+               {"ECX[P1]": vk, "EC0Y": vs, "EXX[P1]": 1e-8}, {("ECX[P1]", "EC0Y"): cks})
+    ref = (450.0, 300.0, -200.0)
+    r = rereference(m, ref)
+    assert r.kinematics.reference == ref
+    assert [p.name for p in r.params if p.name.startswith(("T", "R"))] == []
+    g = 2 * ref[0] / 1500.0
+    assert r.scalar("EC0Y")[0] == pytest.approx(s + g * k, rel=1e-9, abs=0)
+    assert r.scalar("EC0Y")[1] == pytest.approx(math.sqrt(vs + g * g * vk + 2 * g * cks),
+                                                rel=1e-9, abs=0)
+    labels = [p.label for p in r.params]
+    for label, v in (("ECX[P1]", k), ("EXX[P1]", 2e-3)):
+        assert r.coef[labels.index(label)] == pytest.approx(v, rel=1e-9, abs=0), label
+    others = [j for j, lab in enumerate(labels) if lab not in ("ECX[P1]", "EXX[P1]", "EC0Y")]
+    assert np.abs(r.coef[others]).max() < 1e-12 * k
+
+
+def test_the_reference_is_inside_the_region_up_to_1e_6_mm() -> None:
+    """summary.json's ``reference_inside_measured_region`` for the reference (0, 0, 0): a bound
+    1e-6 mm away still holds it, from either side; 0.5 mm away does not."""
+    m = map_of({"EC0Y": 5e-6}, {"EC0Y": 1e-12})
+    coarse = {"X": 500.0, "Y": 600.0, "Z": 500.0}
+    for x, z, inside in (((1e-6, 1400.0), (-900.0, 0.0), True),
+                         ((0.5, 1400.0), (-900.0, 0.0), False),
+                         ((0.0, 1400.0), (-900.0, -1e-6), True),
+                         ((0.0, 1400.0), (-900.0, -0.5), False)):
+        region = {"X": x, "Y": (0.0, 1000.0), "Z": z}
+        got = datum_summary(m, coarse, region)["reference_inside_measured_region"]
+        assert got is inside, (x, z)
