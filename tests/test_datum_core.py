@@ -228,3 +228,44 @@ def test_the_reference_is_inside_the_region_up_to_1e_6_mm() -> None:
         region = {"X": x, "Y": (0.0, 1000.0), "Z": z}
         got = datum_summary(m, coarse, region)["reference_inside_measured_region"]
         assert got is inside, (x, z)
+
+
+def test_datum_summary_is_of_its_own_pitch_and_tool_offset() -> None:
+    """The pitch EBZ[P1] = b of Z seen at t = (t_x, 0, 0) (lever arm t): Δz = −EBZ(z) t_x =
+    κ z, κ = −2 b t_x / 1000, a stretch of z over the travel, so the datum-free max is
+    |κ| 500 mm (the mean taken off; no rotation fits a stretch) and, re-referenced to r_z (EBZ
+    zero there: the field κ (z − r_z) plus a translation), the reference-based max is |κ| 500
+    with r_z at the centre, |κ| 1000 at the corners; at t = 0 the map has no error. EXX[P2] =
+    c over the travel: with the reference at a corner (x = 0 or 1500, where f = 0) the
+    reference-based max on the nodes is |f| at the node nearest 750 mm, 1.5 |c| (1 − 1/225) at
+    a 100 mm pitch and 1.5 |c| at the default 150 mm (750 a node), the least of the 9; at the
+    centre f − f(750) = 1.5 c u², 1.5 |c| at the ends; the datum-free RMS is the sd of f,
+    1.5 |c| √(4/45), less the Gauss rule's error term of the pitch's step.
+
+    (Not the roll EAZ at t = (0, 0, t_z): its Δy = −EAZ(z) t_z is linear in z like the
+    squareness EA0Z's −EA0Z z, so at one tool offset the two are one column, and how the
+    re-referencing least squares splits them decides the re-referenced figure.)"""
+    b, tx = 8e-6, 300.0
+    m = map_of({"EBZ[P1]": b}, {"EBZ[P1]": 1e-12})
+    d = datum_summary(m, PITCH, None, t=(tx, 0.0, 0.0))
+    kappa = abs(2.0 * b * tx / 1000.0)
+    assert d["datum_free_max_mm"] == pytest.approx(kappa * 500.0, rel=1e-9)
+    assert d["datum_free_rms_mm"] == pytest.approx(kappa * 1000.0 / math.sqrt(12.0), rel=1e-9)
+    assert d["tool_offset_mm"] == [tx, 0.0, 0.0]
+    moved = d["reference_based_max_mm_with_reference_in_region"]
+    assert moved["at_centre"] == pytest.approx(kappa * 500.0, rel=1e-9)
+    assert moved["min"] == pytest.approx(kappa * 500.0, rel=1e-9)
+    assert moved["max"] == pytest.approx(kappa * 1000.0, rel=1e-9)
+    d0 = datum_summary(m, PITCH, None)
+    assert d0["datum_free_max_mm"] == 0.0
+    assert d0["reference_based_max_mm_with_reference_in_region"]["max"] == 0.0
+    c = 4e-3
+    m = map_of({"EXX[P2]": c}, {"EXX[P2]": 1e-8})
+    quartic = (1.5 * c) ** 2 * 24.0 * (2.0 / 1500.0) ** 4 / 4320.0  # × h⁴: the Gauss error
+    for pitch, h, node_max in ((PITCH, 100.0, 1.5 * c * (1 - 1 / 225)), (None, 150.0, 1.5 * c)):
+        d = datum_summary(m, pitch, None)
+        moved = d["reference_based_max_mm_with_reference_in_region"]
+        assert moved["min"] == pytest.approx(node_max, rel=1e-9)  # the corners
+        assert moved["at_centre"] == pytest.approx(1.5 * c, rel=1e-9)  # 1.5 c u², ends nodes
+        assert d["datum_free_rms_mm"] == pytest.approx(
+            math.sqrt((1.5 * c) ** 2 * 4.0 / 45.0 - quartic * h**4), rel=1e-9)
