@@ -269,3 +269,23 @@ def test_datum_summary_is_of_its_own_pitch_and_tool_offset() -> None:
         assert moved["at_centre"] == pytest.approx(1.5 * c, rel=1e-9)  # 1.5 c u², ends nodes
         assert d["datum_free_rms_mm"] == pytest.approx(
             math.sqrt((1.5 * c) ** 2 * 4.0 / 45.0 - quartic * h**4), rel=1e-9)
+
+
+def test_a_map_the_reference_cannot_re_express_keeps_its_datum_free_figures(monkeypatch
+                                                                            ) -> None:
+    """Where re-expressing the map with another reference fails (``_rereference``'s
+    ValueError: the reference would change the model's span), summary.json's spread is None
+    with the reason, and the datum-free figures and squareness are still stated."""
+    import app.errormap.datum as datum
+
+    def refuse(*_args, **_kw):
+        raise ValueError("the reference (750.0, 600.0, -500.0) changes the model's span")
+
+    monkeypatch.setattr(datum, "_rereference", refuse)
+    s = 20e-6
+    d = datum_summary(map_of({"EC0Y": s}, {"EC0Y": 1e-12}), PITCH, REGION)
+    assert d["reference_based_max_mm_with_reference_in_region"] == {
+        "min": None, "max": None, "at_centre": None,
+        "references": "the reference (750.0, 600.0, -500.0) changes the model's span"}
+    assert d["datum_free_max_mm"] == pytest.approx(shear(s, "X", "Y")[0], rel=1e-9)
+    assert d["squareness_region"]["EC0Y"] == pytest.approx(s, rel=1e-9)
