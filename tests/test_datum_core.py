@@ -289,3 +289,33 @@ def test_a_map_the_reference_cannot_re_express_keeps_its_datum_free_figures(monk
         "references": "the reference (750.0, 600.0, -500.0) changes the model's span"}
     assert d["datum_free_max_mm"] == pytest.approx(shear(s, "X", "Y")[0], rel=1e-9)
     assert d["squareness_region"]["EC0Y"] == pytest.approx(s, rel=1e-9)
+
+
+def test_datum_summary_squareness_is_of_its_region_and_pitch() -> None:
+    """summary.json's region squareness over its own region and pitch: the yaw ECX[P1] = k gives
+    2 k x̄ / 1500 (x̄ the region's X centre, 900 mm over X 300..1500, 750 over the travel),
+    and the straightness EYX[P3] = c (Δy = g(x) = c (P3(u) + 1)) adds −M_yx, M_yx its mean
+    least-squares slope E[g d_x] / V_x, whose quartic integrand the composite 2-point Gauss
+    rule misses by D h⁴ / 4320 (D = 24 · c · 5/2 · (2/1500)³; V_x is exact), so a 100 mm
+    and the default 150 mm pitch differ (both leave uniform X steps over 300..1500)."""
+    k, c = 30e-6, 5e-3
+    m = map_of({"ECX[P1]": k, "EYX[P3]": c}, {"ECX[P1]": 1e-12, "EYX[P3]": 1e-10}, degree=3)
+
+    def g(x: np.ndarray) -> np.ndarray:
+        u = 2.0 * x / 1500.0 - 1.0
+        return c * ((5 * u**3 - 3 * u) / 2 + 1.0)
+
+    def ec0y(x0: float, x1: float, h: float) -> float:
+        xm, vx = (x0 + x1) / 2, (x1 - x0) ** 2 / 12
+        t, w = np.polynomial.legendre.leggauss(8)  # one 8-point rule: exact for degree 15
+        x = xm + (x1 - x0) / 2 * t
+        egd = float(w @ (g(x) * (x - xm))) / 2
+        d4 = 24.0 * c * 2.5 * (2.0 / 1500.0) ** 3
+        return 2 * k * xm / 1500.0 - (egd - d4 * h**4 / 4320.0) / vx
+
+    region = {"X": (300.0, 1500.0), "Y": (200.0, 1000.0), "Z": (-900.0, -100.0)}
+    for pitch, h in ((PITCH, 100.0), (None, 150.0)):
+        got = datum_summary(m, pitch, region)["squareness_region"]["EC0Y"]
+        assert got == pytest.approx(ec0y(300.0, 1500.0, h), rel=1e-9, abs=0), pitch
+    got = datum_summary(m, PITCH, None)["squareness_region"]["EC0Y"]
+    assert got == pytest.approx(ec0y(0.0, 1500.0, 100.0), rel=1e-9, abs=0)
