@@ -119,3 +119,22 @@ def test_parameters_only_one_map_has_are_left_out_with_the_reason() -> None:
     # the other way round: A the lower degree
     out = compare_maps(src(hand({}), "A"), src(hand({}, degree=3), "B"))["left_out"]
     assert out == {lab: "not in A (degree 2)" for lab in p3}
+
+
+def test_the_same_temperature_caveat_only_where_neither_map_records_one() -> None:
+    """The verdict's false-alarm rate assumes one scale temperature for both runs: the caveat
+    is said when neither map is corrected to 20 °C nor records its temperature, and not when
+    either one is or does."""
+    from reports.compare import same_temperature_caveat
+
+    def state(basis: str, temperature: dict | None = None) -> dict:
+        thermal = {"basis": basis} | ({"temperature_c": temperature} if temperature else {})
+        return {"thermal": thermal}
+
+    caveat = " only if both runs were at the same scale temperature (not recorded)"
+    bare = state("as measured")
+    assert same_temperature_caveat(bare, bare) == caveat
+    assert same_temperature_caveat(bare, state("as measured", {})) == caveat
+    for other in (state("20 C"), state("as measured", {"X": 21.0, "Y": 21.0, "Z": 21.0})):
+        assert same_temperature_caveat(bare, other) == ""
+        assert same_temperature_caveat(other, bare) == ""
