@@ -172,6 +172,9 @@ def test_datum_summary_in_mm_and_rad_by_hand() -> None:
     assert rigid["u_translation_mm"] == pytest.approx([ss * CENTRE[1], 0.0, 0.0], abs=1e-12)
     assert rigid["rotation_rad"] == pytest.approx([0.0, 0.0, s * w], abs=1e-15)
     assert rigid["u_rotation_rad"] == pytest.approx([0.0, 0.0, ss * w], abs=1e-15)
+    assert rigid["what"] == ("the least-squares rigid motion of the reference-based map over "
+                             "the region (translation at centre_mm, rotation about it): what "
+                             "the reference decides")
     moved = d["reference_based_max_mm_with_reference_in_region"]
     for key in ("min", "max", "at_centre"):
         assert moved[key] == pytest.approx(s * 1000.0, rel=1e-9), key

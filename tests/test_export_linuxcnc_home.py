@@ -74,20 +74,20 @@ BLIND = ("LinuxCNC applies no trim until a joint first moves, so a joint homed w
 
 
 def test_the_trim_at_home_warning_as_written_by_hand() -> None:
-    """Forward trims 1.2, −0.5, 0 µm at home, Y's reverse 2.1 µm: above 1 µm, one warning
+    """Forward trims 12.3, −0.5, 0 µm at home, Y's reverse 21.3 µm: above 1 µm, one warning
     naming the home, each trim to 0.01 µm (the reverse only where it differs), the limit, and
     the way out — for least-squares tables the lines tables, zero at the map's reference."""
     homes = {"X": 100.0, "Y": 600.0, "Z": 0.0}
-    at = {"X": (0.0012, 0.0012), "Y": (-0.0005, 0.0021), "Z": (0.0, 0.0)}
+    at = {"X": (0.0123, 0.0123), "Y": (-0.0005, 0.0213), "Z": (0.0, 0.0)}
     inp = bare({"X": -50.0, "Y": 600.0, "Z": 10.0})
     (w,) = home_trim_warning(inp, homes, at, 0.001, "lsq")
     assert w.text == (
         "warning: the tables' trim at the home position (X 100, Y 600, Z 0 mm) is "
-        "X +1.20 µm, Y -0.50 µm (reverse +2.10 µm), Z +0.00 µm, above 1 µm: " + BLIND
+        "X +12.30 µm, Y -0.50 µm (reverse +21.30 µm), Z +0.00 µm, above 1 µm: " + BLIND
         + "or export --tables lines --extrapolation model (the component values, zero at the "
         "map's reference position X -50, Y 600, Z 10 mm)")
     assert str(w) == w.text
-    assert w.short == ("trim at home (X 100, Y 600, Z 0 mm): X +1.20, Y -0.50, Z +0.00 µm, "
+    assert w.short == ("trim at home (X 100, Y 600, Z 0 mm): X +12.30, Y -0.50, Z +0.00 µm, "
                        "above 1 µm: move each joint once after homing, or --tables lines "
                        "--extrapolation model")
     (w,) = home_trim_warning(bare(None), homes, at, 0.0005, "lines")
