@@ -90,6 +90,11 @@ def test_the_trim_at_home_warning_as_written_by_hand() -> None:
     assert w.short == ("trim at home (X 100, Y 600, Z 0 mm): X +12.30, Y -0.50, Z +0.00 µm, "
                        "above 1 µm: move each joint once after homing, or --tables lines "
                        "--extrapolation model")
+    (w,) = home_trim_warning(bare(None), homes, at, 0.001, "lsq")  # no reference: 0
+    assert w.text.endswith("(the component values, zero at the map's reference position X 0, "
+                           "Y 0, Z 0 mm)")
+    (w,) = home_trim_warning(bare({"Y": 250.0}), homes, at, 0.001, "lsq")
+    assert w.text.endswith("reference position X 0, Y 250, Z 0 mm)")
     (w,) = home_trim_warning(bare(None), homes, at, 0.0005, "lines")
     assert w.text.endswith(", above 0.5 µm: " + BLIND + "or give the home position "
                            "(--set home=X=...,Y=...,Z=...) if it differs")
