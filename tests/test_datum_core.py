@@ -322,3 +322,50 @@ def test_datum_summary_squareness_is_of_its_region_and_pitch() -> None:
         assert got == pytest.approx(ec0y(300.0, 1500.0, h), rel=1e-9, abs=0), pitch
     got = datum_summary(m, PITCH, None)["squareness_region"]["EC0Y"]
     assert got == pytest.approx(ec0y(0.0, 1500.0, 100.0), rel=1e-9, abs=0)
+
+
+def test_all_three_squareness_of_lines_and_region_from_angular_errors_by_hand() -> None:
+    """Yaw ECX[P1] = k, pitch EBX[P1] = b, roll EAX[P1] = a of X (lever arm r_X = (0, y, z)),
+    roll EAY[P1] = a₂ of Y (r_Y = (0, 0, z)) and straightness EYX[P2] = c (Δy = g(x) =
+    1.5 c (u² − 1)): at tool offset 0
+
+        e_x = (2/1500)(−k x y + b x z),  e_y = −(2a/1500) x z − (2a₂/1200) y z + g(x),
+        e_z = (2a/1500) x y,
+
+    so the slopes M_ij = ∂e_i/∂x_j at a position (the lines through it, and over a region its
+    centroid: the fit of a bilinear term is its mean partial) give by eq. 3
+
+        EC0Y = (2/1500)(k x + a z) − g'(x̄),  EB0Z = (2/1500)(b x + a y),  EA0Z = (2a₂/1200) y,
+
+    with g'(x̄) = 6 c u(x̄) / 1500 the least-squares slope of g over X's extent in the region
+    (x̄ its centre), 0 over the whole travel (the lines: Legendre P2 has no slope there). u
+    from the independent σ of each parameter, the figures being linear in them."""
+    vals = {"ECX[P1]": 30e-6, "EBX[P1]": -20e-6, "EAX[P1]": 10e-6, "EAY[P1]": 15e-6,
+            "EYX[P2]": 4e-3}
+    sig = {"ECX[P1]": 2e-6, "EBX[P1]": 1e-6, "EAX[P1]": 3e-6, "EAY[P1]": 0.5e-6,
+           "EYX[P2]": 0.2e-3}
+    k, b, a, a2, c = vals.values()
+    m = map_of(vals, {lab: s**2 for lab, s in sig.items()})
+
+    def hand(x: float, y: float, z: float, gslope: tuple[float, float]) -> dict:
+        """{name: (value, u)} from the rows over (k, b, a, a₂, c) written above."""
+        rows = {"EC0Y": (2 * x / 1500, 0.0, 2 * z / 1500, 0.0, -gslope[1]),
+                "EB0Z": (0.0, 2 * x / 1500, 2 * y / 1500, 0.0, 0.0),
+                "EA0Z": (0.0, 0.0, 0.0, 2 * y / 1200, 0.0)}
+        theta, s = np.array([k, b, a, a2, c]), np.array(list(sig.values()))
+        return {n: (float(np.dot(r, theta)), float(np.sqrt(np.sum((np.array(r) * s) ** 2))))
+                for n, r in rows.items()}
+
+    for p in ((600.0, 300.0, -400.0), (1500.0, 0.0, -1000.0)):
+        got, want = line_squareness(m, p), hand(*p, (0.0, 0.0))
+        for s in ("EC0Y", "EB0Z", "EA0Z"):
+            assert got[s][0] == pytest.approx(want[s][0], rel=1e-9, abs=1e-15), (p, s)
+            assert got[s][1] == pytest.approx(want[s][1], rel=1e-9, abs=1e-15), (p, s)
+    region = {"X": (300.0, 1500.0), "Y": (200.0, 1000.0), "Z": (-900.0, -300.0)}
+    centre = [(lo + hi) / 2 for lo, hi in region.values()]
+    u = 2 * centre[0] / 1500 - 1
+    got = region_squareness(m, PITCH, region)
+    want = hand(*centre, (6 * c * u / 1500, 6 * u / 1500))
+    for s in ("EC0Y", "EB0Z", "EA0Z"):
+        assert got[s][0] == pytest.approx(want[s][0], rel=1e-9, abs=1e-15), s
+        assert got[s][1] == pytest.approx(want[s][1], rel=1e-9, abs=1e-15), s
