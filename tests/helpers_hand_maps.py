@@ -22,7 +22,8 @@ PITCH = {"X": 100.0, "Y": 100.0, "Z": 100.0}
 def map_of(values: dict[str, float], var: dict[str, float] | None = None,
            cov: dict[tuple[str, str], float] | None = None, degree: int = 2) -> ErrorMap:
     """A degree-``degree`` map of KIN whose parameters are 0 ± 0 but ``values`` (label -> mm or
-    rad), with variances ``var`` and covariances ``cov`` between labels."""
+    rad), with variances ``var`` and covariances ``cov`` between labels; its model fit
+    passed."""
     params = parameters(degree, kin=KIN)
     at = {p.label: i for i, p in enumerate(params)}
     coef, C = np.zeros(len(params)), np.zeros((len(params), len(params)))
@@ -32,4 +33,5 @@ def map_of(values: dict[str, float], var: dict[str, float] | None = None,
         C[at[label], at[label]] = v
     for (p, q), v in (cov or {}).items():
         C[at[p], at[q]] = C[at[q], at[p]] = v
-    return ErrorMap(KIN, degree, params, coef, C, {}, np.zeros((0, 3)), 0.0, 0)
+    # a fit whose χ² test passed (χ² 10 for 20 dof): no lack-of-fit term in the volumetric u
+    return ErrorMap(KIN, degree, params, coef, C, {}, np.zeros((0, 3)), 10.0, 20)

@@ -108,6 +108,8 @@ def test_a_maximum_between_the_nodes_is_refined_to_the_peak() -> None:
     assert v["region_mm"] == {a: list(r) for a, r in TRAVEL.items()}
     assert v["measured_region"] is False
     assert v["tool_offset_mm"] == [0.0, 0.0, 0.0]
+    # the fit passed: u is the covariance part alone
+    assert v["lack_of_fit"] == "explained" and v["u_max_cov_um"] == v["u_max_um"]
 
 
 def test_a_region_ending_before_the_peak_has_its_max_on_its_bound() -> None:
