@@ -64,6 +64,10 @@ def src(m, name: str, measured: dict | None = None, **kw) -> MapSource:
     ({"X": [0, 600], "Y": [0, 1200], "Z": [-1000, 0]},
      {"X": [700, 1500], "Y": [100, 1200], "Z": [-1000, 0]},
      {"X": [0, 1500], "Y": [100, 1200], "Z": [-1000, 0]}),
+    # X ranges that touch at one position only: no common range, the travel
+    ({"X": [0, 700], "Y": [0, 1200], "Z": [-1000, 0]},
+     {"X": [700, 1500], "Y": [0, 1200], "Z": [-1000, 0]},
+     {"X": [0, 1500], "Y": [0, 1200], "Z": [-1000, 0]}),
     # ranges as wide as the travel (not narrower: not a measured region) or none: the travel
     ({"X": [0, 1500], "Y": [0, 1200], "Z": [-1000, 0]}, None, TRAVEL),
 ])

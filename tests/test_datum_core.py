@@ -27,6 +27,7 @@ Fast, so that mutation testing runs it for every mutant of the module (docs/test
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -190,7 +191,11 @@ def test_datum_summary_in_mm_and_rad_by_hand() -> None:
     assert d["tool_offset_mm"] == [0.0, 0.0, 0.0]
     assert set(d["squareness_defined"]) == {"squareness", "squareness_through_reference",
                                             "squareness_region"}
-    assert d["pass_fail"].startswith("the reference-based figure")
+    assert d["pass_fail"] == (
+        "the reference-based figure (volumetric_mm.grid_max_measured_region, "
+        "grid_rms_measured_region): the error the compensation tables remove, relative to the "
+        "reference position; the datum-free figure is stated beside it, not judged "
+        "(docs/errormap.md, 'The reference position')")
 
 
 def test_rereference_trades_a_yaw_with_the_squareness_by_hand() -> None:
@@ -369,3 +374,24 @@ def test_all_three_squareness_of_lines_and_region_from_angular_errors_by_hand() 
     for s in ("EC0Y", "EB0Z", "EA0Z"):
         assert got[s][0] == pytest.approx(want[s][0], rel=1e-9, abs=1e-15), s
         assert got[s][1] == pytest.approx(want[s][1], rel=1e-9, abs=1e-15), s
+
+
+def test_a_straightness_has_no_slope_over_the_travel_whatever_the_line() -> None:
+    """DESIGN.md: straightness has no slope of its least-squares line over the travel — with
+    Legendre orders ≥ 2 it is orthogonal to every line there — so the squareness of the lines
+    through any position is 0 for a map of straightness only, here EYX[P3] (odd, cubic: a
+    line sampled over another span or stretched about its middle would see a slope) on a
+    travel X 100..1500 mm that does not start at 0; the position may be given as integers."""
+    from app.errormap.model import Kinematics
+
+    m = map_of({"EYX[P3]": 5e-3}, {"EYX[P3]": 1e-8}, degree=3)
+    travel = {"X": (100.0, 1500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
+    m = dataclasses.replace(m, kinematics=Kinematics(("X", "Y", "Z"), (), travel,
+                                                     (100.0, 0.0, 0.0)))
+    for p in ((600, 300, -400), (1500.0, 1200.0, 0.0)):
+        got = line_squareness(m, p)
+        for s in ("EC0Y", "EB0Z", "EA0Z"):
+            assert got[s] == pytest.approx((0.0, 0.0), abs=1e-12 * 5e-3 / 1400), (p, s)
+    # integers as floats: the same lines (no truncation of the sampled positions)
+    m = map_of({"ECX[P1]": 30e-6, "EYX[P2]": 4e-3}, {"ECX[P1]": 1e-12})
+    assert line_squareness(m, (601, 300, -400)) == line_squareness(m, (601.0, 300.0, -400.0))
