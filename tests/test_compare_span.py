@@ -85,6 +85,20 @@ def test_the_region_both_maps_measured(ra, rb, region) -> None:
         assert [q[0], q[-1]] == pytest.approx(region[axis], abs=1e-12), name
     e = r["components"]["EXX"]
     assert e["range_a"] == pytest.approx(2 * a * (x1 - region["X"][0]) / 1500 * 1e3, rel=1e-9)
+    # the size (RMS over the curve's positions q) and its u through EXX's two parameters
+    # (P1 = 2x/1500, P2 = 1.5 (u² − 1); each ± 1e-6 mm): ∂size/∂θ = mean(b v) / size
+    q = r["_curves"]["EXX"]["q"]
+    b1, b2 = 2 * q / 1500, 1.5 * ((2 * q / 1500 - 1) ** 2 - 1)
+    v = a * b1
+    size = float(np.sqrt(np.mean(v**2)))
+    u = float(np.hypot(np.mean(b1 * v), np.mean(b2 * v))) / size * 1e-6 * 1e3
+    assert e["size_a"] == pytest.approx(size * 1e3, rel=1e-9)
+    assert e["u_size_a"] == pytest.approx(u, rel=1e-9)
+    assert e["u_size_b"] == pytest.approx(u, rel=1e-9)
+    assert e["size_change"] == pytest.approx(0.0, abs=1e-9)
+    assert e["u_size_change"] == pytest.approx(np.sqrt(2) * u, rel=1e-9)
+    assert e["size_z"] == pytest.approx(0.0, abs=1e-6)
+    assert e["size_direction"] == "not significant"
 
 
 def test_components_not_determined_or_not_identified_are_left_out_as_a_whole() -> None:
