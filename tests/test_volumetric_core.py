@@ -66,6 +66,10 @@ def test_region_axes_are_the_grid_lines_inside_plus_the_bounds() -> None:
                                rtol=0, atol=1e-9)
     assert axes[1][-1] == 1200.0 and len(axes[1]) == 11  # 1200 once: the line is the bound
     np.testing.assert_array_equal(axes[2], [-500.0])
+    # a line 0.5 mm inside a bound is a node of its own
+    axes = region_axes_of(TRAVEL, PITCH, {"X": (199.5, 400.5), "Y": (0.0, 1200.0),
+                                          "Z": (-1000.0, 0.0)})
+    np.testing.assert_allclose(axes[0], [199.5, 200.0, 300.0, 400.0, 400.5], rtol=0, atol=1e-12)
     whole = region_axes_of(TRAVEL, PITCH)
     np.testing.assert_allclose(whole[0], np.arange(16) * 100.0, rtol=0, atol=1e-12)
 
@@ -276,3 +280,14 @@ def test_kept_figures_are_those_of_their_own_tool_offset_pitch_and_region(monkey
         for pitch, h in ((PITCH, 100.0), (None, 150.0)):
             assert volumetric_with_u(m, pitch)["rms_um"] == pytest.approx(
                 _rms_by_quad(c, 0.0, 1500.0, h=h) * 1e3, rel=1e-9)
+
+
+def test_a_maximum_between_the_nodes_in_two_axes_at_once() -> None:
+    """EXX[P2] = c₁ and EYY[P2] = c₂: |e| = 1.5 √(c₁² (1 − u²)² + c₂² (1 − v²)²), largest at
+    u = v = 0, (750, 600) mm, 1.5 √(c₁² + c₂²); at a 100 mm X and a 400 mm Y pitch neither is
+    a node line (700/800, 400/800): the refinement moves in x and y together."""
+    c1, c2 = 6e-3, -8e-3
+    m = map_of({"EXX[P2]": c1, "EYY[P2]": c2}, {"EXX[P2]": 1e-8, "EYY[P2]": 1e-8})
+    v = volumetric_with_u(m, {"X": 100.0, "Y": 400.0, "Z": 250.0})
+    assert v["max_um"] == pytest.approx(1.5 * math.hypot(c1, c2) * 1e3, rel=1e-8)  # < 1 nm
+    assert v["at_mm"][:2] == pytest.approx([750.0, 600.0], abs=0.1)
