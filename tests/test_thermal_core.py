@@ -67,6 +67,22 @@ def test_three_materials_one_thermometer_by_hand() -> None:
     d = s.as_dict()
     assert d["shared_temperature"] is True and d["shared_expansion"] is False
     assert d["correction_ppm"] == pytest.approx({"X": 11.5, "Y": 8.0, "Z": 0.5}, rel=1e-12)
+    # the correlation to 6 decimals (here the 7th is not 0, so 6 is what is stated)
+    r = cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1])
+    assert round(r, 6) != round(r, 7)
+    assert d["correlation"][0][1] == round(r, 6) and d["correlation"][0][0] == 1.0
+
+
+def test_an_axis_without_uncertainty_has_no_correlation() -> None:
+    """X at exactly 20 °C with u(T) = 0: k_x = 0 ± 0 (every term of eq. 3 vanishes), so its
+    correlation row is 0, not NaN (0/0), the other axes' as before."""
+    s = ScaleExpansion((20.0, 21.0, 21.0), (0.0, 0.1, 0.1), (0, 1, 1),
+                       (11.5, 11.5, 11.5), (1.0, 1.0, 1.0), (0, 0, 0))
+    assert s.cov_k()[0].tolist() == [0.0, 0.0, 0.0]
+    d = s.as_dict()
+    assert d["u_ppm"]["X"] == 0.0
+    assert d["correlation"][0] == [0.0, 0.0, 0.0]
+    assert d["correlation"][1] == [0.0, 1.0, 1.0]
 
 
 def test_the_expansion_shift_is_k_times_the_distance_from_the_reference() -> None:
