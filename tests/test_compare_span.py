@@ -33,6 +33,7 @@ TRAVEL = {a: list(v) for a, v in KIN.travel.items()}
 
 
 def hand(values: dict[str, float], degree: int = 2):
+    """Every parameter ± 1e-6 (mm or rad)."""
     labels = [p.label for p in parameters(degree, kin=KIN)]
     return map_of(values, {lab: 1e-12 for lab in labels}, degree=degree)
 
@@ -73,7 +74,10 @@ def src(m, name: str, measured: dict | None = None, **kw) -> MapSource:
 ])
 def test_the_region_both_maps_measured(ra, rb, region) -> None:
     a = 4e-3
-    r = compare_maps(src(hand({"EXX[P1]": a}), "A", ra), src(hand({"EXX[P1]": a}), "B", rb))
+    r = compare_maps(src(hand({"EXX[P1]": a}), "A", ra),
+                     # B another map (compare refuses a map compared with itself): a roll of
+                     # the last axis, which has no lever arm at tool offset 0
+                     src(hand({"EXX[P1]": a, "EAZ[P1]": 1e-7}), "B", rb))
     vol = r["volumetric"]
     assert vol["region_mm"] == {k: [float(v) for v in region[k]] for k in "XYZ"}
     x1 = region["X"][1]
@@ -127,7 +131,7 @@ def test_parameters_only_one_map_has_are_left_out_with_the_reason() -> None:
     fixed_a = {"EXX[P2]": "merged into EYX[P2]", "EYY[P2]": "weak", "EZZ[P2]": "weak"}
     fixed_b = {"EYY[P2]": "weak", "EZZ[P2]": "below the noise"}
     a = src(without(hand({}, degree=3), fixed_a), "A")
-    b = src(without(hand({}), fixed_b), "B")
+    b = src(without(hand({"EAZ[P1]": 1e-7}), fixed_b), "B")  # another map than A
     out = compare_maps(a, b)["left_out"]
     p3 = [p.label for p in parameters(3, kin=KIN) if p.order == 3]
     want = {lab: "not in B (degree 2)" for lab in p3}
@@ -135,7 +139,8 @@ def test_parameters_only_one_map_has_are_left_out_with_the_reason() -> None:
              "EZZ[P2]": "fixed in A: weak; fixed in B: below the noise"}
     assert out == want
     # the other way round: A the lower degree
-    out = compare_maps(src(hand({}), "A"), src(hand({}, degree=3), "B"))["left_out"]
+    out = compare_maps(src(hand({}), "A"), src(hand({"EAZ[P1]": 1e-7}, degree=3), "B")
+                       )["left_out"]
     assert out == {lab: "not in A (degree 2)" for lab in p3}
 
 
