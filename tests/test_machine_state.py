@@ -283,3 +283,23 @@ def test_history_names_each_maps_state(maps, capsys, tmp_path) -> None:
                     str(maps["on"]): ("on", "as measured"), str(maps["warm"]): ("off", "20 C")}
     text = html.unescape(page.read_text(encoding="utf-8"))
     assert "thermal basis" in text and "the machine at 20 C (ISO 1)" in text
+
+
+def test_linuxcnc_increments_carry_no_backlash(maps, capsys, tmp_path) -> None:
+    """Review 3, finding 3: the tables active during a re-check carry the backlash already
+    (±b/2), so increments added to them carry none: every line forward = reverse, whatever the
+    machine file states; an explicit non-zero backlash with --increment is refused."""
+    out = tmp_path / "inc"
+    code, stdout, err = volmap(capsys, "export", maps["on"], "--format", "linuxcnc", "-o", out,
+                               "--kinematics", "volmapkins", "--increment",
+                               "--allow-undetermined")
+    assert code == 0, err
+    assert "backlash 0 (--increment: the backlash stays in the tables" in stdout + err
+    for axis in "xyz":
+        rows = [line.split() for line in (out / f"{axis}-comp.txt").read_text().splitlines()]
+        assert rows and all(len(r) == 3 and float(r[1]) == float(r[2]) for r in rows), axis
+    code, stdout, err = volmap(capsys, "export", maps["on"], "--format", "linuxcnc", "-o",
+                               tmp_path / "refused", "--kinematics", "volmapkins", "--increment",
+                               "--allow-undetermined", "--set", "backlash=0.01")
+    assert code == 2 and err.count("\n") == 1 and "--increment with --set backlash" in err
+    assert not (tmp_path / "refused").exists()

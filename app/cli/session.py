@@ -300,6 +300,14 @@ BACKLASH_REFUSAL = (
     "[compensation.linuxcnc]; nothing written")
 
 
+#: Why ``--increment --set backlash=b`` (b ≠ 0) is refused (review 3, finding 3).
+INCREMENT_BACKLASH_REFUSAL = (
+    "--increment with --set backlash: the increments are added to the tables active during "
+    "the re-check, which already carry the backlash (forward = trim + b/2, reverse = trim - "
+    "b/2), so they carry none (the sum would reverse by 2b): leave out backlash, or give "
+    "backlash=0; nothing written")
+
+
 def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                          given: dict[str, tuple[object, str]],
                          machine_path: Path | None = None,
@@ -360,6 +368,17 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
         vol = given["volume"][0]
         _check_volume(vol, inp.travel, "--volume " + ",".join(
             f"{a}={lo:g}..{hi:g}" for a, (lo, hi) in vol.items()))
+    if fmt == "linuxcnc" and increment:  # review 3, finding 3
+        # the tables active during the re-check are volmap's own and carry the backlash
+        # (±b/2; LinuxCNC ignored BACKLASH then): increments added to them carry none, else
+        # the sum would reverse by 2b
+        b = given.get("backlash", (None, ""))[0]
+        if b is not None and any(float(v) != 0.0 for v in (
+                b.values() if isinstance(b, dict) else [b])):
+            raise InputError(INCREMENT_BACKLASH_REFUSAL, str(source))
+        options["backlash"] = 0.0
+        report.append("backlash 0 (--increment: the backlash stays in the tables the "
+                      "increments are added to)")
     if fmt == "linuxcnc" and "backlash" not in options:  # after the map and its checks
         raise InputError(BACKLASH_REFUSAL, str(source))
     said = {"lines": [], "warnings": []}
