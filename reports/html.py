@@ -307,7 +307,7 @@ def _header(d: _Data, v: dict | None, ident) -> str:
         from reports.decision import gaps_text
 
         open_ = [c["name"] for c in v["checks"] if c["decision"] == "undecided"
-                 and not c.get("incomplete")]
+                 and not c.get("incomplete") and not c.get("undetermined")]
         short = [c["name"] for c in v["checks"] if c.get("incomplete")]
         from reports.decision import undetermined_text
 

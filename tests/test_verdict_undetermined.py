@@ -95,3 +95,32 @@ def test_only_a_truncation_bias_undecides() -> None:
     assert sorted(undetermined_of(summary)) == ["EC0Y", "EXX", "EZZ"]
     assert sorted(undetermined_of({"not_determined": ["EAX"]})) == ["EAX"]
     assert undetermined_of({}) == {} and undetermined_of(None) == {}
+
+
+def test_an_order_the_positions_resolve_fixed_as_a_merge_marks_its_partner() -> None:
+    """Review 3, finding 5: with 3 distinct Z positions the orders P1, P2 along Z are resolved
+    (n − 1 of them); on a 2-offset plan the rank analysis fixes EAZ[P2] because it is not
+    separable from EYZ. That is a merge, not a lower degree: EYZ carries EAZ's quadratic and
+    is not determined (before: EAZ[P2] was counted as beyond the plan's resolution, k >= n − 1,
+    and EYZ was 'determined')."""
+    from helpers_maps import TRAVEL, _kin
+
+    from app.errormap.assess import resolution
+
+    truth = ErrorModel.default()
+    axes = [np.linspace(lo + 50, hi - 50, k) for (lo, hi), k in zip(TRAVEL.values(), (5, 5, 3),
+                                                                     strict=True)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    offsets = [(0.0, 0.0, -100.0), (100.0, 0.0, -100.0)]
+    p = np.concatenate([grid] * 2)
+    t = np.concatenate([np.tile(o, (len(grid), 1)) for o in offsets])
+    d = np.concatenate([truth.error(grid, np.array(o)) for o in offsets])
+    m = identify(_kin(truth), p, t, d, np.tile(np.eye(3) * SIGMA**2, (len(p), 1, 1)), 4)
+    res = resolution(m, p)
+    assert res["positions"]["Z"] == 3
+    assert m.fixed["EAZ[P2]"].startswith("not separable from EYZ")
+    assert "EAZ[P2]" not in res["fixed"]
+    assert {"EZZ[P3]", "EZZ[P4]"} <= set(res["fixed"])  # beyond: k >= 3 with 3 positions
+    claims = assess(m, p, t, d, SIGMA, PITCH)
+    assert not claims.components["EYZ"]["determined"]
+    assert "merges into it" in claims.components["EYZ"]["reason"]

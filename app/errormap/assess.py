@@ -107,12 +107,16 @@ def inside(rng: dict[str, tuple[float, float]], p: np.ndarray, tol: float = 1e-6
 
 def resolution(m: ErrorMap, commanded: np.ndarray) -> dict:
     """Orders the plan cannot resolve: with n distinct positions along an axis a function of
-    that axis has at most n − 1 orders besides its value at the reference, so Legendre orders
-    k >= n − 1 that the rank analysis fixed are a lower degree along that axis, not a merge
-    into other components. Returns {"positions": {axis: n}, "fixed": [labels], "gap_mm":
-    {axis: largest distance between neighbouring measured positions, mm (0 for one)}}: between
-    measured positions a component is the model's interpolation, and an error of a shorter
-    wavelength than about twice that gap is not seen by the data (nor in u)."""
+    that axis has at most n − 1 orders besides its value at the reference (P1 … P(n−1)), so
+    Legendre orders k >= n that the rank analysis fixed are a lower degree along that axis,
+    not a merge into other components; an order k <= n − 1 it fixed is a merge (review 3,
+    finding 5: EAZ[P2], not separable from EYZ on a 2-offset plan with 3 Z positions, was
+    counted as beyond resolution, and EYZ was not marked).
+
+    Returns {"positions": {axis: n}, "fixed": [labels], "gap_mm": {axis: largest distance
+    between neighbouring measured positions, mm (0 for one)}}: between measured positions a
+    component is the model's interpolation, and an error of a shorter wavelength than about
+    twice that gap is not seen by the data (nor in u)."""
     distinct = [np.unique(np.round(commanded[:, i], 3)) for i in range(len(AXES))]
     positions = {a: len(v) for a, v in zip(AXES, distinct, strict=True)}
     gap_mm = {a: float(np.diff(v).max()) if v.size > 1 else 0.0
@@ -121,7 +125,7 @@ def resolution(m: ErrorMap, commanded: np.ndarray) -> dict:
     if m.kinematics.basis == "legendre":
         for label in m.fixed:
             name, _, order = label.partition("[P")
-            if name in COMPONENTS and order and int(order.rstrip("]")) >= positions[name[2]] - 1:
+            if name in COMPONENTS and order and int(order.rstrip("]")) >= positions[name[2]]:
                 fixed.append(label)
     return {"positions": positions, "fixed": fixed, "gap_mm": gap_mm}
 
