@@ -131,7 +131,7 @@ def verdict_badge(verdict: str) -> str:
 
 
 def page(title: str, header_html: str, sections: list[tuple[str, str, str]],
-         report_id: str | None = None) -> str:
+         report_id: str | None = None, draft: bool = False) -> str:
     """A complete HTML document. ``sections``: (anchor id, heading, body HTML). With
     ``report_id`` (a session report) every printed page carries it and "page x of y"
     (reports/identification.py), and the page ends with "End of report …"."""
@@ -141,7 +141,7 @@ def page(title: str, header_html: str, sections: list[tuple[str, str, str]],
     body = "\n".join(f'<section id="{esc(a)}"><h2>{esc(h)}</h2>\n{b}\n</section>'
                      for a, h, b in sections)
     made = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
-    paged = print_css(report_id) if report_id is not None else ""
+    paged = print_css(report_id, draft) if report_id is not None else ""
     end = (f'<p class="end">End of report {esc(report_id)}.</p>\n'
            if report_id is not None else "")
     return (
@@ -283,7 +283,7 @@ def _header(d: _Data, v: dict | None, ident) -> str:
     """The report's head: title, identification (``ident``: reports/identification.py), the
     run, the relation statement, the verdict and the decision rule."""
     from reports.decision import COVERAGE
-    from reports.identification import RELATION, TITLE
+    from reports.identification import RELATION, title_of
 
     s = d.s
     meta = d.meta
@@ -333,7 +333,7 @@ def _header(d: _Data, v: dict | None, ident) -> str:
     rule = ("<p>Decision rule (ISO/IEC 17025 7.8.6): ISO 14253-1 with "
             f"{esc(COVERAGE)}, as the verdict section states it; specification: "
             f"{esc(ident.specification)}.</p>")
-    return (f"<header><h1>{esc(TITLE)}</h1><table>{rows}</table><p>{esc(RELATION)}</p>"
+    return (f"<header><h1>{esc(title_of(ident))}</h1><table>{rows}</table><p>{esc(RELATION)}</p>"
             f"{verdict_html}{rule}</header>")
 
 
@@ -1135,7 +1135,8 @@ def session_report(path: str | Path, fields: dict[str, str] | None = None) -> st
         ("events", "Events and interruptions", _section(_sec_events, d)),
     ]
     title = f"{ident.report_id}: volmap report of {d.machine_name or 'an unnamed machine'}"
-    return page(title, _header(d, v, ident), sections, report_id=ident.report_id)
+    return page(title, _header(d, v, ident), sections, report_id=ident.report_id,
+                draft=bool(ident.missing))
 
 
 def write_html(path: str | Path, text: str) -> Path:

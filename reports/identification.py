@@ -33,6 +33,20 @@ from app.report_fields import FIELDS, NOT_STATED, check_fields
 TITLE = "Calibration report: volumetric error map (ISO 230-1)"
 """The report's title (7.8.2.1 a)."""
 
+LAB_FIELDS = ("laboratory", "laboratory_address", "place", "customer", "method", "approved_by")
+"""The fields only the laboratory can give (7.8.2.1 b, c, e, o, p); while any is not stated the
+page is a draft, and says so in its title and on every printed page (review 3, finding 17)."""
+
+
+def title_of(ident: Identification) -> str:
+    """The page's title: :data:`TITLE`, or "Draft, not a complete calibration report (not
+    stated: …)" while a laboratory field is missing."""
+    if not ident.missing:
+        return TITLE
+    return ("Draft, not a complete calibration report (not stated: "
+            + ", ".join(FIELDS[k].label.lower() for k in ident.missing) + "): " + TITLE)
+
+
 RELATION = ("The results relate only to the item calibrated, as it was at the dates of "
             "calibration stated above.")
 """7.8.2.1 l), on the page as is."""
@@ -59,6 +73,8 @@ class Identification:
     report_id: str
     rows: list[tuple[str, str]]
     specification: str
+    missing: tuple[str, ...] = ()
+    """The :data:`LAB_FIELDS` not stated (a draft while any is)."""
 
 
 def plan_fields(plan_text: str, where: str) -> dict[str, str]:
@@ -203,7 +219,8 @@ def identification(d, given: dict[str, str]) -> Identification:
              ("Date(s) of calibration", calibration_dates(d)),
              ("Method", method_text(d)), (FIELDS["method"].label, given_or("method")),
              (FIELDS["approved_by"].label, given_or("approved_by"))]
-    return Identification(report_id, rows, specification_text(d))
+    missing = tuple(k for k in LAB_FIELDS if k not in fields)
+    return Identification(report_id, rows, specification_text(d), missing)
 
 
 def css_string(text: str) -> str:
@@ -214,12 +231,13 @@ def css_string(text: str) -> str:
     return '"' + "".join(c if c in safe else f"\\{ord(c):06x}" for c in text) + '"'
 
 
-def print_css(report_id: str) -> str:
+def print_css(report_id: str, draft: bool = False) -> str:
     """Paged-media CSS: the report's identification at the top left of every printed page,
     "page x of y" at the top right (CSS Paged Media page-margin boxes, Chromium ≥ 131), the
     navigation left out of print; the paper size is the printer's (A4, Letter)."""
+    head = ("DRAFT, " if draft else "") + "Report " + report_id
     return ("@page { margin: 16mm 12mm 14mm;\n"
-            f"  @top-left {{ content: {css_string('Report ' + report_id)}; font: 9pt sans-serif; "
+            f"  @top-left {{ content: {css_string(head)}; font: 9pt sans-serif; "
             "color: #444; }\n"
             '  @top-right { content: "page " counter(page) " of " counter(pages); '
             "font: 9pt sans-serif; color: #444; } }\n"

@@ -113,6 +113,9 @@ def test_report_states_the_plans_fields_and_set_over_them(demo1, tmp_path) -> No
     title = re.search(r"<title>(.*?)</title>", text).group(1)
     assert html.unescape(title).startswith("KLN-2026-0042: volmap report of ")
     assert '@top-left { content: "Report KLN-2026-0042";' in text
+    # every laboratory field given: the full title, no draft mark (review 3, finding 17)
+    assert "<h1>Calibration report: volumetric error map (ISO 230-1)</h1>" in text
+    assert "Draft" not in text and "DRAFT" not in text
     assert text.rstrip().endswith("<p class=\"end\">End of report KLN-2026-0042.</p>\n"
                                   "</body></html>")
 
@@ -132,6 +135,14 @@ def test_report_without_fields_says_not_stated_and_what_the_session_holds(demo1,
     issue, note = fields["Date of issue"].split(" ", 1)
     assert issue in today() and note == "(the date this file was made)"
     assert "The results relate only to the item calibrated" in pages[0].read_text("utf-8")
+    # review 3, finding 17: without the laboratory's fields the page says it is a draft, in
+    # its title and on every printed page
+    head = re.search(r"<h1>(.*?)</h1>", pages[0].read_text("utf-8")).group(1)
+    assert html.unescape(head) == (
+        "Draft, not a complete calibration report (not stated: laboratory, laboratory "
+        "address, place of calibration, customer, procedure, authorised by): Calibration "
+        "report: volumetric error map (ISO 230-1)")
+    assert '@top-left { content: "DRAFT, Report ' in pages[0].read_text("utf-8")
     # a derived identification: the same session and fields give the same, another field
     # another one; never presented as the laboratory's number
     derived = fields["Report identification"]
