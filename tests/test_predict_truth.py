@@ -149,3 +149,31 @@ def test_predict_u_is_the_spread_of_repeated_maps(tmp_path, capsys) -> None:
     assert (u > 2e-5).all()  # a real u, 0.02 µm or more: the rounding is under 2.5 %
     assert (n * s2 / (u + 0.5e-6) ** 2 <= hi).all() and (n * s2 / (u - 0.5e-6) ** 2 >= lo).all(), \
         np.sqrt(s2) / u
+
+
+def test_predict_refuses_a_map_that_does_not_determine_its_components(tmp_path, capsys
+                                                                      ) -> None:
+    """Review 3, finding 6: the predicted error rests on every component, so a map that does
+    not determine one (model.json ``not_determined``, what export refuses to write) is refused
+    in one line, exit 2, nothing written; --allow-undetermined predicts the same numbers and
+    the CSV header names the terms."""
+    plain, model = predict(tmp_path, capsys, 0)
+    doc = json.loads(model.read_text())
+    doc["not_determined"] = {"EAZ": "not identified: not separable from EA0Z: fixed to 0"}
+    bad = tmp_path / "undetermined.json"
+    bad.write_text(json.dumps(doc))
+    at, out = tmp_path / "at.csv", tmp_path / "p.csv"
+    with pytest.raises(SystemExit) as info:
+        main(["predict", str(bad), "--at", str(at), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and err.count("\n") == 1 and not out.exists()
+    assert "would rest on EAZ, which the error map does not determine" in err
+    assert "--allow-undetermined" in err
+    with pytest.raises(SystemExit) as info:
+        main(["predict", str(bad), "--at", str(at), "--out", str(out), "--allow-undetermined"])
+    assert info.value.code == 0
+    text = out.read_text()
+    assert "# PREDICTED WITH --allow-undetermined: NOT DETERMINED BY THE ERROR MAP, GIVEN " \
+           "ANYWAY: EAZ" in text
+    allowed = pd.read_csv(io.StringIO(text), comment="#")
+    pd.testing.assert_frame_equal(allowed, plain)

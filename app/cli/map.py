@@ -822,11 +822,16 @@ PREDICT_COMMENTS = (
 @click.option("--extrapolate", is_flag=True,
               help="Allow positions outside the measured range (marked extrapolated=1).")
 @click.option("--force", is_flag=True, help="Replace an existing --out file (never an input).")
+@click.option("--allow-undetermined", "allow_undetermined", is_flag=True,
+              help="Predict from a map with components it does not determine (the CSV's "
+              "header then names them); refused otherwise, as export refuses.")
 def predict_command(model_path: Path, at: Path, out: Path | None, extrapolate: bool,
-                    force: bool) -> None:
+                    force: bool, allow_undetermined: bool = False) -> None:
     """The modelled error (actual - nominal, mm) and its 1-sigma at commanded positions.
 
     Positions outside the range the map was measured over are refused unless --extrapolate.
+    A map that does not determine some of its components is refused unless
+    --allow-undetermined.
     """
     import io
 
@@ -837,6 +842,16 @@ def predict_command(model_path: Path, at: Path, out: Path | None, extrapolate: b
 
     guard_outputs([("--out", out)], [("MODEL", model_path), ("--at", at)], force=force)
     m, data = load_map(model_path)  # a model.json, or the map a session holds (like export)
+    from app.export_claims import OVERRIDE_FLAG, OVERRIDE_NOTE, undetermined
+
+    # review 3, finding 6: the predicted error rests on every component, as a grid export's
+    bad = undetermined(data, "grid", {})
+    if bad and not allow_undetermined:
+        first = next(iter(bad))
+        raise InputError(f"the predicted error would rest on {', '.join(bad)}, which the error "
+                         f"map does not determine ({first}: {bad[first]}); nothing written. "
+                         f"Measure what determines them, or predict anyway with {OVERRIDE_FLAG} "
+                         "(the CSV's header then says so)", str(model_path))
     frame = read_positions(check_input(at, "--at"))
     values = {c: frame[c].to_numpy(float) for c in ("x", "y", "z", "tx", "ty", "tz")}
     lines = frame["line"].to_numpy(int)
@@ -865,6 +880,9 @@ def predict_command(model_path: Path, at: Path, out: Path | None, extrapolate: b
             *[(c, u[:, i], PREDICT_FORMAT) for i, c in enumerate(("ux", "uy", "uz"))],
             ("extrapolated", beyond.astype(int), "%d")]
     comments = with_u_note(PREDICT_COMMENTS, m)
+    if bad:  # --allow-undetermined
+        comments = (*comments, OVERRIDE_NOTE.format(names=", ".join(bad)).replace(
+            "EXPORTED", "PREDICTED").replace("WRITTEN", "GIVEN"))
     if out is None:
         buf = io.StringIO()
         write_csv(buf, cols, comments)
