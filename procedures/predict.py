@@ -145,6 +145,10 @@ class MapPrediction:
         The same from the instrument noise alone (the stated σ), mm; ``verdict_u_mm`` and the
         other u hold the stated Type B terms too
         (:class:`procedures.predict_type_b.TypeB`).
+    undetermined : tuple of str
+        Components and squareness terms the map of this plan will not determine (a truncation
+        bias no u covers: :func:`app.errormap.assess.not_determined_terms`); the verdict on
+        every figure resting on them is undecided (reports.data.undetermined_of).
     """
 
     method: str
@@ -156,13 +160,15 @@ class MapPrediction:
     verdict_u_mm: float | None = None
     verdict_u_at_mm: list | None = None
     verdict_u_noise_mm: float | None = None
+    undetermined: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"method": self.method, "solvable": self.solvable, "message": self.message,
                 "volumetric_u_max_mm": self.volumetric_u_max_mm,
                 "verdict_u_mm": self.verdict_u_mm, "verdict_u_at_mm": self.verdict_u_at_mm,
                 "verdict_u_noise_mm": self.verdict_u_noise_mm,
-                "squareness_u_rad": self.squareness_u_rad, "fixed": self.fixed}
+                "squareness_u_rad": self.squareness_u_rad, "fixed": self.fixed,
+                "undetermined": list(self.undetermined)}
 
 
 @dataclass
@@ -397,8 +403,11 @@ def predict_map(plan: Plan, degree: int = MAP_DEGREE,
         u = float(np.linalg.norm(m.error_u(commanded, offset), axis=1).max())
         worst, at = verdict_u(m, commanded, dict(machine.pitch))
         alone = verdict_u(noise, commanded, dict(machine.pitch))[0]
+        from app.errormap.assess import not_determined_terms
+
         return MapPrediction(method, True, "", u, {q: m.scalar(q)[1] for q in SQUARENESS},
-                             len(m.fixed), worst, at, alone)
+                             len(m.fixed), worst, at, alone,
+                             tuple(not_determined_terms(m, commanded)))
 
     out = []
     for method in ("two-step", "direct"):
@@ -602,6 +611,16 @@ def decidable(plan: Plan, m: MapPrediction, type_b: list[str] | tuple = ()
         if t is not None:
             checks.append((f"{name} u", u * 1e6, "µrad", t, key, t / (2.0 * TUR),
                            f"{key} / {2 * TUR:g} (U = 2u <= tolerance / {TUR:g})"))
+    if m.undetermined:  # review 3, finding 7: the verdict on what rests on them is undecided
+        judged = ([k for k in ("volumetric_max_um", "volumetric_rms_um")
+                   if isinstance(tol.get(k), int | float)]
+                  + [n for n in m.undetermined if _squareness_tolerance(n, tol)[0] is not None])
+        if judged:
+            problems.append(
+                f"the {deg} will not determine {', '.join(m.undetermined)} (orders the data "
+                "cannot separate, fixed to 0: a truncation bias no U covers), so its verdict on "
+                f"{', '.join(judged)} will be undecided whatever the machine; add a reflector "
+                "offset not in line with the others, or more positions along the axes named")
     for what, u, unit, t, key, warn, why in checks:
         if t is not None and 2.0 * u > t:
             problems.append(f"predicted {what} = {u:.3g} {unit}: U = 2u = {2 * u:.3g} {unit} "

@@ -508,8 +508,11 @@ def test_plan_check_direct_map_of_a_two_offset_plan(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit) as info:
         main(["plan", "check", str(plan), "--json"])
     r = json.loads(capsys.readouterr().out)
-    assert info.value.code == 0, r
     two, direct = r["predicted_map"]["methods"]
     assert two["solvable"] and direct["solvable"], direct
     assert two["fixed"] == direct["fixed"]
+    # 2 offsets on 2 planes: both maps leave the same terms undetermined, so plan check says
+    # the volumetric verdict will be undecided (exit 1; review 3, finding 7)
+    assert two["undetermined"] == direct["undetermined"] and "EA0Z" in two["undetermined"]
+    assert info.value.code == 1 and any("will not determine" in p for p in r["problems"]), r
     assert direct["volumetric_u_max_mm"] == pytest.approx(two["volumetric_u_max_mm"], rel=1e-4)

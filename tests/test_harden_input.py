@@ -240,7 +240,9 @@ def test_predict_positions_are_refused_at_their_line(tmp_path, capsys, session_f
                                                       phrase) -> None:
     at = tmp_path / "at.csv"
     at.write_bytes(text.encode("latin-1"))  # ASCII, and the HDF5 signature byte 0x89
-    code, out, err = volmap(capsys, "predict", session_file, "--at", at)
+    # the session's map (one reflector offset) does not determine every component: predict
+    # refuses it without --allow-undetermined (review 3, finding 6); here the --at file is read
+    code, out, err = volmap(capsys, "predict", session_file, "--at", at, "--allow-undetermined")
     one_line_error(code, err, phrase)
     assert out == ""
 
@@ -249,9 +251,10 @@ def test_predict_into_a_missing_folder_is_one_line(tmp_path, capsys, session_fil
     at = tmp_path / "at.csv"
     at.write_text("x,y,z\n700,600,-600\n", encoding="utf-8")
     code, _, err = volmap(capsys, "predict", session_file, "--at", at, "--out",
-                          tmp_path / "no" / "p.csv")
+                          tmp_path / "no" / "p.csv", "--allow-undetermined")  # one offset
     one_line_error(code, err, "p.csv: cannot write the file (No such file or directory)")
-    code, _, err = volmap(capsys, "predict", session_file, "--at", at, "--out", tmp_path / "p.csv")
+    code, _, err = volmap(capsys, "predict", session_file, "--at", at, "--out", tmp_path / "p.csv",
+                          "--allow-undetermined")
     assert code == 0, err
     text = (tmp_path / "p.csv").read_text(encoding="utf-8")
     assert text.startswith("# units: ") and "\nx,y,z,tx,ty,tz,dx" in text  # # lines, header

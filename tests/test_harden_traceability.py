@@ -111,11 +111,12 @@ def test_plain_tracker_tables_are_taken(tmp_path: Path, capsys, table: str) -> N
     plan = write_plan(tmp_path)
     plan.write_text(plan_text() + table, encoding="utf-8")
     code, _, err = volmap(capsys, "plan", "check", plan)
-    if "scale_u_ppm = 100" in table:  # taken, and then in the prediction: 100 ppm is U ≈ 385 µm
-        assert code == 1 and "plan is not usable: predicted volumetric u" in err, err
-        assert "tracker scale 100 ppm" in err
-        return
-    assert code == 0, err
+    # taken: no error at a line of the plan. The plan (one reflector offset) is then not
+    # usable for what it predicts (its map will not determine the angular errors; with 100 ppm
+    # the U ≈ 385 µm exceeds the tolerance), which is plan check's verdict on it, not a refusal
+    assert "plan.toml, line" not in err, err
+    assert code == 1 and "plan is not usable: " in err, err
+    assert "will not determine" in err or "tracker scale 100 ppm" in err, err
 
 
 def _data(**meta):

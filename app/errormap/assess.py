@@ -130,6 +130,32 @@ def resolution(m: ErrorMap, commanded: np.ndarray) -> dict:
     return {"positions": positions, "fixed": fixed, "gap_mm": gap_mm}
 
 
+def truncated(m: ErrorMap, res: dict) -> tuple[set[str], set[str]]:
+    """The terms of map ``m`` that carry a truncation bias no u covers, given its
+    :func:`resolution` ``res``: (those with an order fixed to 0 that the positions resolve,
+    those such a fixed parameter merges into). Fixed orders beyond the resolution are a lower
+    degree along that axis: no component carries them."""
+    merged, fixed_own = set(), set()
+    for label, why in m.fixed.items():
+        name = label.split("[")[0]
+        if label in res["fixed"]:
+            continue  # like a lower --degree along that axis: no component carries it
+        fixed_own.add(name)
+        merged |= {n for n in partners(why, name) if n not in FRAME}
+    return fixed_own, merged
+
+
+def not_determined_terms(m: ErrorMap, commanded: np.ndarray) -> list[str]:
+    """The components and squareness terms of ``m`` (identified from points at ``commanded``)
+    that the data do not determine for a reason no u covers: not identified, an order fixed,
+    or a fixed parameter merged into them (what reports.data.undetermined_of reads from a
+    map's summary); in ISO 230-1 order. ``volmap plan check`` predicts them (review 3,
+    finding 7)."""
+    fixed_own, merged = truncated(m, resolution(m, commanded))
+    return [n for n in (*COMPONENTS, *SQUARENESS)
+            if not m._index(n) or n in fixed_own or n in merged]
+
+
 def _rigid_basis(points: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """d(rigid motion)/d(translation, rotation) at points, (n, 3, 6)."""
     r = points - centre
@@ -172,13 +198,7 @@ def assess(m: ErrorMap, commanded: np.ndarray, offset: np.ndarray, correction: n
 
     use = [j for j, p in enumerate(m.params) if p.name not in FRAME]
     out.resolution = resolution(m, commanded)
-    merged, fixed_own = set(), set()
-    for label, why in m.fixed.items():
-        name = label.split("[")[0]
-        if label in out.resolution["fixed"]:
-            continue  # like a lower --degree along that axis: no component carries it
-        fixed_own.add(name)
-        merged |= {n for n in partners(why, name) if n not in FRAME}
+    fixed_own, merged = truncated(m, out.resolution)
     unidentified = m.unidentified()
     for name in (*COMPONENTS, *SQUARENESS):
         idx = m._index(name)
