@@ -333,6 +333,9 @@ def test_demo_states_the_assumed_sign_and_every_folder_has_its_readme(demo_run, 
             r"would leave RMS ([0-9.]+) µm, max ([0-9.]+) µm \(instead of RMS ([0-9.]+) µm, "
             r"max ([0-9.]+) µm\)", err).groups()
         assert f"| {row} | {rms} / {peak} µm | {opp_rms} / {opp_max} µm |" in docs, (fmt, err)
+    import hashlib
+
+    map_sha = hashlib.sha256((demo.out / "map" / "model.json").read_bytes()).hexdigest()
     for folder in sorted((demo.out / "compensation").iterdir()):
         readme = (folder / "README.txt").read_text(encoding="utf-8")
         assert f"--format {folder.name}, machine volmap demo CMM (simulated)" in readme
@@ -340,6 +343,9 @@ def test_demo_states_the_assumed_sign_and_every_folder_has_its_readme(demo_run, 
         assert "COMPENSATION STATE: the map was measured with the controller's compensation " \
                "off (recorded)" in readme
         assert "One-node test" in readme
+        # review 3, finding 16: the SHA-256 of the session's map is sha256sum of the map
+        # folder's model.json (the two are one text, byte for byte)
+        assert f"its model.json SHA-256 {map_sha}" in readme, readme
     header = (demo.out / "compensation" / "sinumerik" / "AX_EEC.INI").read_text()
     (basis,) = re.findall(r"^; (THERMAL BASIS: .*)$", header, re.M)  # the header states it too
     assert f"\n{basis}\n" in (demo.out / "compensation" / "sinumerik" / "README.txt").read_text()

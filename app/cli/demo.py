@@ -223,7 +223,7 @@ def _solve(session: Path, solve_dir: Path, plan) -> dict:
 
 def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
     """The error map of the solved network and the compensation tables, into out_dir."""
-    from app.cli.map import make_map
+    from app.cli.map import make_map, model_text
     from app.cli.map_budget import Budget
     from app.compensation import compensation_input, provenance_of, write_export
     from app.errormap.io import read_model
@@ -240,7 +240,7 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                               scale_u_ppm=plan.tracker.scale_u_ppm,
                               budget=Budget.of(plan.path.read_text(encoding="utf-8"),
                                                plan.machine, str(session), table.metadata))
-    write_results(session, "map", {"model_json": json.dumps(model)},
+    write_results(session, "map", {"model_json": model_text(model)},
                   attrs={"summary_json": json.dumps(summary)})
     m, data = read_model(out_dir / "map" / "model.json")
     inp = compensation_input(m, data, dict(plan.machine.pitch))

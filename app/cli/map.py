@@ -24,6 +24,14 @@ from app.paths import (
     remove_stale,
 )
 
+
+def model_text(model: dict) -> str:
+    """model.json as written into the map folder and stored in the session, byte for byte
+    the same, so the SHA-256 an export's README.txt gives of a session's map is
+    ``sha256sum`` of the folder's model.json (review 3, finding 16)."""
+    return json.dumps(model, indent=1) + "\n"
+
+
 MAP_FILES = ("components.csv", "model.json", "volumetric.csv", "summary.json")
 DIRECT_FILES = ("stations.csv", "residuals.csv")
 """What ``volmap map --direct`` writes into --out beside MAP_FILES."""
@@ -325,7 +333,7 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
         compensation_of(table.metadata.get("compensation")),
         thermal_of(budget.expansion, recorded_temperature(table.frame)
                    or budget.recorded_mean())).as_dict()
-    (out_dir / "model.json").write_text(json.dumps(model, indent=1) + "\n", encoding="utf-8")
+    (out_dir / "model.json").write_text(model_text(model), encoding="utf-8")
     frame_free = (correction - (m.error(commanded, offsets, frame=True)
                                 - m.error(commanded, offsets)))[seen]
     before = np.linalg.norm(frame_free, axis=1)
@@ -705,7 +713,7 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
         # one (imported from a table) shows its name and checks its tolerances
         machine_text = (machine_path.read_text(encoding="utf-8") if machine_path is not None
                         else "")
-        write_results(input, "map", {"model_json": json.dumps(model),
+        write_results(input, "map", {"model_json": model_text(model),
                                      **({"machine_toml": machine_text} if machine_text else {})},
                       attrs={"summary_json": json.dumps(summary)})
     if as_json:
