@@ -168,17 +168,26 @@ with the machine file's ``[thermal]`` coefficient, and the tracker's scale u sta
 def u_gaps(summary: dict | None) -> list[str]:
     """What the map's U lacks of :data:`LENGTH_SCALE_TERMS`, in the verdict's words ([] when
     both are included). ``summary``: the map's summary.json (``uncertainty_contents``,
-    ``thermal``); a summary without ``uncertainty_contents`` (an older volmap) lacks both."""
+    ``thermal``); a summary without ``uncertainty_contents`` (an older volmap) lacks both. A
+    machine temperature the map found doubtful (``thermal.doubtful``: it disagrees with the air
+    or the plan, app/temperature_doubt.py) is a gap even when its u is in U: that u does not
+    cover a wrongly decoded sensor."""
     summary = summary or {}
     contents = summary.get("uncertainty_contents") or {}
     included = {str(r.get("name")) for r in contents.get("included") or ()
                 if isinstance(r, dict)}
+    thermal = summary.get("thermal")
+    doubtful = [str(d) for d in (thermal.get("doubtful") or ())] \
+        if isinstance(thermal, dict) else []
     gaps = []
     for name, missing in LENGTH_SCALE_TERMS:
+        if name == "machine temperature" and doubtful:
+            gaps.extend(doubtful)  # included or not: its value disagrees with the air / plan
+            continue
         if name in included:
             continue
         if name == "machine temperature":
-            missing = _temperature_gap(summary.get("thermal"))
+            missing = _temperature_gap(thermal)
         gaps.append(missing)
     return gaps
 

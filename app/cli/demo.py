@@ -239,7 +239,8 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                                                  sigma_ppm=plan.measure.sigma_ppm),
                               scale_u_ppm=plan.tracker.scale_u_ppm,
                               budget=Budget.of(plan.path.read_text(encoding="utf-8"),
-                                               plan.machine, str(session), table.metadata))
+                                               plan.machine, str(session), table.metadata,
+                                               table.frame))
     write_results(session, "map", {"model_json": json.dumps(model)},
                   attrs={"summary_json": json.dumps(summary)})
     m, data = read_model(out_dir / "map" / "model.json")

@@ -334,7 +334,7 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
     region_vol = volumetric_with_u(m, dict(machine.pitch), claims.measured_range, t_vol)
     not_determined = {k: v["reason"] for k, v in claims.components.items()
                       if not v["determined"]}
-    warnings = []
+    warnings = list(budget.warnings)  # the recorded machine temperature's (review 3, 2 / 4)
     if node_outside.any():
         extrapolated_axes = [a for a in AXES if claims.measured_range[a][0] > travel[a][0] + 1e-6
                              or claims.measured_range[a][1] < travel[a][1] - 1e-6]
@@ -694,7 +694,8 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                               basis_kind, spans, direct_options=options if direct else None,
                               reject=reject, sigma=options,
                               scale_u_ppm=_scale_u_ppm(plan_text),
-                              budget=Budget.of(plan_text, machine, str(input), table.metadata))
+                              budget=Budget.of(plan_text, machine, str(input), table.metadata,
+                                               table.frame))
     out_dir = Path(summary["files"][0]).parent
     remove_stale(out_dir, earlier, summary["files"])
     m_fit = summary["fit"]
@@ -738,7 +739,8 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                    f"measurement uncertainty (chi2 {m_fit['chi2']:.1f} / dof {m_fit['dof']}, "
                    f"p = {m_fit['p_value']:.2g})")
         for w in summary["warnings"]:
-            if w.startswith(("extrapolated", "orders beyond")):
+            if w.startswith(("extrapolated", "orders beyond", "machine temperature",
+                             "one machine temperature")):
                 click.echo(f"  warning: {w}")
         if is_session:
             click.echo(f"  stored in {input} (/results/map" + (f", replacing the earlier map: "

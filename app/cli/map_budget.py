@@ -44,6 +44,12 @@ class Budget:
         Reflector offset t (mm, rounded to 1 µm) -> centring 1σ, µm per coordinate.
     mpe_um, mpe_ppm : float or None
         The tracker's MPE = mpe_um + mpe_ppm · L.
+    warnings : tuple of str
+        The map's warnings about the recorded machine temperature (app/temperature_doubt.py):
+        doubtful beside the air or the plan, a single reading.
+    doubtful : tuple of str
+        The length checks' U gaps of a doubtful machine temperature (summary.json
+        ``thermal.doubtful``, reports/decision.py ``u_gaps``).
     """
 
     expansion: ScaleExpansion | None = None
@@ -52,6 +58,8 @@ class Budget:
     centring_um: dict = dataclasses.field(default_factory=dict)
     mpe_um: float | None = None
     mpe_ppm: float | None = None
+    warnings: tuple[str, ...] = ()
+    doubtful: tuple[str, ...] = ()
 
     def shift(self, commanded: np.ndarray, kin, k: np.ndarray | None = None
               ) -> np.ndarray | None:
@@ -87,6 +95,8 @@ class Budget:
             thermal = self.expansion.as_dict()
             thermal["temperature_source"] = dict(self.temperature_source)
             thermal["propagated"] = thermal_g is not None
+            if self.doubtful:
+                thermal["doubtful"] = list(self.doubtful)
             thermal["method"] = ("measured errors corrected by -k_a (q_a - q_ref,a) per axis "
                                  "before the fit (app/errormap/thermal.py eq. 2); C_B = G "
                                  "cov(k) G^T with G from re-solving the map with each axis' "
@@ -100,7 +110,8 @@ class Budget:
         elif self.expansion_note:
             out["thermal"] = {"corrected": False, "note": self.expansion_note,
                               **({"temperature_source": dict(self.temperature_source)}
-                                 if self.temperature_source else {})}
+                                 if self.temperature_source else {}),
+                              **({"doubtful": list(self.doubtful)} if self.doubtful else {})}
         if self.centring_um:
             out["centring"] = {"u_um_by_offset_mm": [
                 {"t": list(k), "u_um": v} for k, v in self.centring_um.items()],
@@ -123,9 +134,11 @@ class Budget:
         return out
 
     @classmethod
-    def of(cls, plan_text: str, machine, where: str, metadata=None) -> Budget:
+    def of(cls, plan_text: str, machine, where: str, metadata=None, frame=None) -> Budget:
         """The budget a session's plan text, the machine file and the session's ``metadata``
-        (the machine temperatures its run recorded: app/machine_state.py) state."""
+        (the machine temperatures its run recorded: app/machine_state.py) state; the recorded
+        machine temperature held against the air of the readings ``frame`` (its
+        ``temperature`` column) and the plan's ``[conditions]`` (app/temperature_doubt.py)."""
         from app.machine_state import recorded_of
 
         recorded = recorded_of(metadata or {})
@@ -160,7 +173,35 @@ class Budget:
             note = (f"the {'run recorded' if source['kind'] == 'recorded' else 'plan states'} "
                     "the machine temperature but the machine file gives no [thermal] "
                     "expansion_ppm_per_k: not corrected")
-        return cls(expansion, note, source, centring, *mpe)
+        warnings, doubtful = _checked(recorded, source, conditions, thermometer_u, frame,
+                                      expansion, note)
+        return cls(expansion, note, source, centring, *mpe, warnings, doubtful)
+
+
+def _checked(recorded, source: dict, conditions, thermometer_u: float | None, frame,
+             expansion, note: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(warnings, U gaps) of the recorded machine temperature: doubtful beside the air of the
+    readings or the plan's ``[conditions]``, one reading only (app/temperature_doubt.py). The
+    map keeps the correction with the value as recorded and says so."""
+    from app.temperature_doubt import air_mean_c, doubts, single_reading
+
+    if recorded is None:
+        return (), ()
+    if expansion is not None:
+        action = (f"the map is corrected with it as recorded "
+                  f"({expansion.as_dict()['correction_ppm']['X']:+.1f} ppm)")
+    else:
+        action = "the map is not corrected with it (" + (note or "no expansion stated") + ")"
+    where = (f"{recorded.source or 'source not recorded'}, {recorded.readings} reading"
+             f"{'' if recorded.readings == 1 else 's'} in the session's machine temperature "
+             "record")
+    found = doubts(recorded.mean_c, where, air_mean_c(frame),
+                   recorded.u_mean_k(thermometer_u), conditions, action)
+    one = single_reading(recorded.readings)
+    if one is not None:
+        source["drift"] = "not observed: one reading (no drift term in u(T))"
+    return (tuple(d.warning for d in found) + ((one,) if one else ()),
+            tuple(d.gap for d in found))
 
 
 def _scale_temperature(recorded, conditions, thermometer_u: float | None):
