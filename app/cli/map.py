@@ -457,7 +457,9 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
     gaps = u_gaps(summary)  # review 2, finding 1: what a decision on a length may claim
     summary["decision_rule"] = {
         "rule": "ISO 14253-1, U = 2u; a check of a length (volumetric, EXX, EYY, EZZ) is "
-                "proven only when U contains " + " and ".join(n for n, _ in LENGTH_SCALE_TERMS),
+                "proven only when U contains " + " and ".join(n for n, _ in LENGTH_SCALE_TERMS)
+                + ", and the recorded machine temperature agrees with the readings' air and the "
+                "plan's [conditions] (app/temperature_doubt.py)",
         "u_complete_for_lengths": not gaps, "missing": gaps,
         "lengths": "decidable" if not gaps else "undecided: " + gaps_text(gaps)}
     summary = json_safe(summary)
