@@ -258,7 +258,9 @@ def completed_keys(records: list[dict], *, include_skipped: bool = True) -> set[
 
     The keys of all ``reading`` records and, with ``include_skipped``, of ``event`` records of
     kind ``skip`` (a technician's skip is final, as in an uninterrupted run) that no later
-    ``reopen`` event took back (:func:`unconfirmed_skips`). ``defer`` events (the unattended
+    ``reopen`` event took back (:func:`unconfirmed_skips`); always those of ``not_remeasured``
+    events (a damaged line's stop at a station the run had left: dropped, not measured again;
+    app/cli/damaged.py::drop_finished). ``defer`` events (the unattended
     policy passed a stop over after its retries) are not done: a resumed run measures those
     stops.
     """
@@ -268,7 +270,7 @@ def completed_keys(records: list[dict], *, include_skipped: bool = True) -> set[
         t, key = r.get("type"), r.get("key")
         if not isinstance(key, str):
             continue
-        if t == "reading":
+        if t == "reading" or (t == "event" and r.get("kind") == "not_remeasured"):
             keys.add(key)
         elif t == "event" and r.get("kind") == "skip":
             skipped.add(key)
@@ -336,7 +338,8 @@ def _home_number(station: str, segment: str) -> int:
 _KEY = re.compile(rb'"key":"([^"\\]{1,200})"')
 _TYPE = re.compile(rb'"type":"([a-z_]{1,40})"')
 _KIND = re.compile(rb'"kind":"([a-z_]{1,40})"')
-KEYED_EVENTS = ("interruption", "choice", "skip", "defer", "reopen", "remeasure", "redo")
+KEYED_EVENTS = ("interruption", "choice", "skip", "defer", "reopen", "remeasure", "redo",
+                "not_remeasured")
 """Event kinds the engine journals with a stop's ``key``; the other records never carry one."""
 
 

@@ -103,21 +103,32 @@ def test_a_damaged_journal_resumes_with_drop_damaged_to_the_truth(tmp_path: Path
     stored = read_session(session)
     obs = stored.observations
     keys = planned_keys(plan)
-    assert sorted(obs["key"]) == sorted(keys)  # every stop once in the session
+    # S1 and S2 are finished (the run was at S3): their lost stops are dropped, not measured
+    # again from a new placement journaled as the old station (review 3, finding 1)
+    gone = {lost_keys[n] for n in (s1, s2, s2 + 1)}
+    assert sorted(obs["key"]) == sorted(set(keys) - gone)  # every other stop once
     assert [d["keys_from"] for d in dropped] == ["legible", "keyless", "legible", "keyless",
                                                  "neighbours"]
+    said = {e["key"]: e["message"] for e in records if e.get("kind") == "not_remeasured"}
+    assert set(said) == gone, said
+    assert "station S1 is finished (its station_end is journaled; 23 of its readings kept)" \
+        in said[lost_keys[s1]], said
+    assert "station S2 is finished" in said[lost_keys[s2]] and "22 of its readings" \
+        in said[lost_keys[s2]], said
+    for message in said.values():
+        assert message in out
+    resumed = [r for r in records if r["seq"] > dropped[0]["seq"]]
+    assert [r["station"] for r in resumed if r["type"] == "station_begin"] == ["S3", "S4", "S5"]
     again = {e["key"]: e["message"] for e in records if e.get("kind") == "remeasure"}
     p = lost_keys[s3].split("-")[0]  # S3's illegible stop: both its neighbours again
-    assert set(again) == {"S1/P1-07:1", f"{p}-02:1", f"{p}-04:1"}, again
-    assert "the only stop left at station S1" in again["S1/P1-07:1"]
-    new = [r for r in records if r.get("type") == "reading" and r["seq"] > dropped[0]["seq"]]
-    for key in lost_keys.values():  # each lost reading measured in the resumed run
-        assert any(r["key"] == key for r in new), key
+    assert set(again) == {f"{p}-02:1", f"{p}-04:1"}, again
+    new = [r for r in resumed if r.get("type") == "reading"]
+    assert lost_keys[s3] in {r["key"] for r in new}  # the station the run was at: measured
     sizes = obs.groupby(["station", "segment"]).size()
-    assert sizes.min() >= 2, sizes[sizes < 2]  # S1's one lost stop is measured with a partner
-    # the resumed segments are new ones: S2's lost home did not give its name out again
+    assert sizes.min() >= 2, sizes[sizes < 2]
+    # the resumed segment is a new one: no segment of S1 or S2 was opened again
     segments = Counter(obs["segment"])
-    assert {"S1.2", "S2.2", "S3.2"} <= set(segments), segments
+    assert "S3.2" in segments and not {"S1.2", "S2.2"} & set(segments), segments
     by_segment = obs.groupby("segment")["station"].nunique()
     assert by_segment.max() == 1
 

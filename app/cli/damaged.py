@@ -5,7 +5,71 @@ them; docs/session-format.md, "Damage")."""
 from __future__ import annotations
 
 
-def measure_damaged(plan, ids, records: list[dict], completed: set[str]) -> dict[str, str]:
+def finished_stations(records: list[dict]) -> dict[str, str]:
+    """Stations the run has left: station -> why (review 3, finding 1).
+
+    A station is finished when its ``station_end`` is journaled after its last
+    ``station_begin``, or when a record of another station (its ``station_begin``,
+    ``station_end`` or a reading) follows its last one: the tracker was moved on. Judged on the
+    intact records, so a damaged ``station_begin`` or ``station_end`` line still leaves the
+    readings to tell. The station of the journal's last record is the one the run is still at
+    (unless its ``station_end`` is journaled)."""
+    last: dict[str, int] = {}
+    began: dict[str, int] = {}
+    ended: dict[str, int] = {}
+    for r in records:
+        station = r.get("station")
+        if not isinstance(station, str) or not isinstance(r.get("seq"), int) or r.get(
+                "type") not in ("station_begin", "station_end", "reading"):
+            continue
+        last[station] = r["seq"]
+        if r.get("type") == "station_begin":
+            began[station] = r["seq"]
+        elif r.get("type") == "station_end":
+            ended[station] = r["seq"]
+    out: dict[str, str] = {}
+    for station, seq in last.items():
+        later = [s for s, q in last.items() if q > seq]
+        if ended.get(station, -1) > began.get(station, -1):
+            out[station] = "its station_end is journaled"
+        elif later:
+            out[station] = f"the run went on to station {max(later, key=last.__getitem__)}"
+    return out
+
+
+def drop_finished(plan, ids, records: list[dict], completed: set[str],
+                  finished: dict[str, str]) -> dict[str, str]:
+    """Stops of damaged journal lines at a finished station that are not measured again:
+    key -> the message of their ``not_remeasured`` event, in plan order.
+
+    Measuring them again would send the technician back to a station the tracker has left; the
+    new placement would be journaled as that station, one position unknown for two placements
+    (review 3, finding 1). A stop of a finished station with no reading and no skip left is one
+    whose reading a damaged line held (a ``defer``'s stop, passed over by the unattended policy,
+    is left to the resume as before); it is dropped, the station keeps its other readings."""
+    from procedures.calibration import calibration
+
+    if not any(r.get("type") == "event" and r.get("kind") == "damaged" for r in records):
+        return {}
+    deferred = {r.get("key") for r in records if r.get("kind") == "defer"}
+    kept: dict[str, int] = {}
+    for r in records:
+        if r.get("type") == "reading" and isinstance(r.get("key"), str):
+            kept[r["key"].split("/", 1)[0]] = kept.get(r["key"].split("/", 1)[0], 0) + 1
+    out: dict[str, str] = {}
+    for m in calibration(plan, ids):
+        if m.command != "measure" or m.key in completed or m.key in deferred:
+            continue
+        station = m.key.split("/", 1)[0]
+        if station in finished:
+            out[m.key] = (f"{m.key} not measured again: station {station} is finished "
+                          f"({finished[station]}; {kept.get(station, 0)} of its readings "
+                          "kept): its reading was in a damaged journal line")
+    return out
+
+
+def measure_damaged(plan, ids, records: list[dict], completed: set[str],
+                    finished: dict[str, str] | None = None) -> dict[str, str]:
     """Stops a resume measures again because of damaged journal lines dropped: key -> why.
 
     A stop whose reading was in a damaged line has none left and is measured like any stop
@@ -15,7 +79,9 @@ def measure_damaged(plan, ids, records: list[dict], completed: set[str]) -> dict
     may have been a second reading, a ``redo``'s), and a stop ``redo`` asked to measure again
     whose new reading is missing. With relative distances a station left with a single stop
     would measure it alone in a new dead-path segment, where it carries nothing: the next stop
-    of that station in the plan (else the previous) is measured again with it."""
+    of that station in the plan (else the previous) is measured again with it. Stops of a
+    ``finished`` station (:func:`finished_stations`) are never measured again: their readings
+    are kept (review 3, finding 1)."""
     from procedures.calibration import calibration
 
     dropped = [r for r in records if r.get("type") == "event" and r.get("kind") == "damaged"]
@@ -38,7 +104,9 @@ def measure_damaged(plan, ids, records: list[dict], completed: set[str]) -> dict
         key = r.get("key")
         if r.get("kind") == "redo" and isinstance(key, str) and read.get(key, -1) < r["seq"]:
             why.setdefault(key, "redone, but the new reading is in a damaged journal line")
-    out = {k: why[k] for k in planned if k in why and k in read and k in completed}
+    finished = finished or {}
+    out = {k: why[k] for k in planned if k in why and k in read and k in completed
+           and k.split("/", 1)[0] not in finished}
     if plan.measure.distance != "relative":
         return out
     station = {k: k.split("/", 1)[0] for k in planned}
@@ -47,7 +115,7 @@ def measure_damaged(plan, ids, records: list[dict], completed: set[str]) -> dict
         if k not in completed or k in out:
             left.setdefault(station[k], []).append(k)
     for sid, keys in left.items():
-        if len(keys) != 1:
+        if len(keys) != 1 or sid in finished:
             continue
         mine = [k for k in planned if station[k] == sid]
         i = mine.index(keys[0])
@@ -59,12 +127,19 @@ def measure_damaged(plan, ids, records: list[dict], completed: set[str]) -> dict
     return {k: out[k] for k in planned if k in out}
 
 
-def journal_damaged(journal, lost: dict[str, str], console) -> None:
-    """Journal and show what a resume that dropped damaged lines does about them."""
+def journal_damaged(journal, lost: dict[str, str], console,
+                    dropped: dict[str, str] | None = None) -> None:
+    """Journal and show what a resume that dropped damaged lines does about them: the stops
+    ``lost`` measured again (``remeasure`` events), the stops ``dropped`` at finished stations
+    (``not_remeasured`` events, :func:`drop_finished`)."""
     for event in journal.dropped:
         console.print(f"dropped damaged journal line {event['line']} ({event['bytes']} bytes, "
                       f"sha256 {event['sha256'][:16]}…): its bytes stay in the journal, a copy "
                       f"in {event['copy']}", markup=False, highlight=False)
+    for key, message in (dropped or {}).items():
+        journal.append({"type": "event", "kind": "not_remeasured", "key": key,
+                        "message": message})
+        console.print(message, markup=False, highlight=False)
     for key, why in lost.items():
         journal.append({"type": "event", "kind": "remeasure", "key": key,
                         "message": f"stop {key} measured again: {why}"})

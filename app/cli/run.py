@@ -359,7 +359,12 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from app import __version__
-    from app.cli.damaged import journal_damaged, measure_damaged
+    from app.cli.damaged import (
+        drop_finished,
+        finished_stations,
+        journal_damaged,
+        measure_damaged,
+    )
     from app.journal import Journal, completed_keys, read_journal, used_segments
     from app.session import build_session
     from procedures.clock import SimulatorClock, run_clock
@@ -418,9 +423,13 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
             raise
         records = read_journal(journal_path)
         completed = completed_keys(records)
+        # never back to a station the run has left (review 3, finding 1)
+        finished = finished_stations(records)
+        dropped = drop_finished(plan, ids, records, completed, finished)
+        completed |= set(dropped)
         again = measure_again(plan, ids, records, completed)
         completed -= set(again)
-        lost = measure_damaged(plan, ids, records, completed)
+        lost = measure_damaged(plan, ids, records, completed, finished)
         completed -= set(lost)
         journal.append({"type": "event", "kind": "resume", "attended": not yes,
                         "message": f"resumed with {len(completed)} stops done"
@@ -436,7 +445,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
             console.print(f"measuring again {_plural(len(again), 'stop')} alone in its "
                           "dead-path segment (a reading alone there carries nothing): "
                           + ", ".join(again), markup=False, highlight=False)
-        journal_damaged(journal, lost, console)
+        journal_damaged(journal, lost, console, dropped)
     else:
         if force:
             session.unlink(missing_ok=True)
@@ -737,7 +746,10 @@ def measure_again(plan, ids, records: list[dict], completed: set[str]) -> dict[s
     segment, or a fault's re-home right after it, leaves one (review 2, finding 34). Such a
     stop is measured again when its station still has other stops to measure, so that the new
     reading shares the resumed run's segment with them; the earlier reading stays in the
-    journal and the new one replaces it in the session."""
+    journal and the new one replaces it in the session. It never sends the run back to a station
+    by itself: "left" counts the stops the resume measures anyway, and the stops of damaged
+    lines at stations the run has left are in ``completed`` (dropped,
+    :func:`app.cli.damaged.drop_finished`; review 3, finding 1)."""
     from procedures.calibration import calibration
 
     if plan.measure.distance != "relative":
