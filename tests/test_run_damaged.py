@@ -189,5 +189,64 @@ def test_which_stops_are_measured_again(tmp_path: Path) -> None:
     add(type="reading", key=s1[2], station="S1", segment="S1.2")
     again = measure_damaged(plan, None, records, done)
     assert list(again) == [s1[5], s1[6]] and "the only stop left" in again[s1[6]], again
+    # S1 finished (the run went on): neither the stop nor a partner is measured again there
+    assert measure_damaged(plan, None, records, done, {"S1": "its station_end is journaled"}) \
+        == {}
     add(type="reading", key=s1[5], station="S1", segment="S1.2")
     assert measure_damaged(plan, None, records, done) == {}
+
+
+def test_a_damaged_line_of_a_finished_run_is_dropped_not_measured_again(tmp_path: Path, capsys,
+                                                                      make_world) -> None:
+    """Review 3, finding 1: a finished run, one reading of station S1 damaged (one bit of its
+    distance). The resume does not send the tracker back to S1 (a new placement the network
+    would take for the original station): the stop is dropped and the event says why, S1's
+    other readings stay in the session as they were (none re-measured as a partner), the run
+    finishes, and the session solves to the simulator's truth. A second resume changes
+    nothing."""
+    plan = write_plan(tmp_path)  # 5 stations × 24 stops
+    session = tmp_path / "session.h5"
+    world = make_world(seed=6)
+    assert volmap(*run_args(world, plan, session)) == 0
+    journal = Journal.journal_path(session)
+    lines = journal.read_bytes().splitlines(keepends=True)
+    session.unlink()
+    hit = line_of(lines, lambda r: r["type"] == "reading" and r["key"] == "S1/P1-05:1")
+    flip(lines, hit, b'"distance":', 1)
+    journal.write_bytes(b"".join(lines))
+    intact = [json.loads(x)["record"] for i, x in enumerate(lines) if i != hit]
+    before = {r["key"]: (r["time"], r["distance"]) for r in intact if r["type"] == "reading"}
+
+    capsys.readouterr()
+    assert volmap(*run_args(world, plan, session, "--resume", "--drop-damaged")) == 0
+    out = " ".join(capsys.readouterr().err.split())
+    assert "all 120 stops are done already" in out, out
+    records = read_journal(journal)
+    damaged = next(r for r in records if r.get("kind") == "damaged")
+    resumed = [r for r in records if r["seq"] > damaged["seq"]]
+    assert not [r for r in resumed if r["type"] in ("station_begin", "reading")], resumed
+    assert not [r for r in records if r.get("kind") == "remeasure"]
+    said = [r for r in records if r.get("kind") == "not_remeasured"]
+    assert [r["key"] for r in said] == ["S1/P1-05:1"]
+    assert said[0]["message"].startswith("S1/P1-05:1 not measured again: station S1 is "
+                                         "finished (its station_end is journaled; 23 of its "
+                                         "readings kept)"), said
+    assert said[0]["message"] in out
+    assert records[-1]["type"] == "stop" and records[-1]["status"] == "finished"
+
+    obs = read_session(session).observations
+    assert sorted(obs["key"]) == sorted(set(planned_keys(plan)) - {"S1/P1-05:1"})
+    taken = zip(obs["key"], zip(obs["time"], obs["distance"], strict=True), strict=True)
+    assert dict(taken) == before  # the intact readings, as taken (none re-measured)
+    found = solve(session, capsys)
+    by_id = {p.id: p for p in load_plan(plan).points()}
+    commanded = np.array([by_id[p].commanded for p in found["point"]])
+    t = np.array([by_id[p].t for p in found["point"]])
+    truth = np.array([world.model.error(c, tt)[0] for c, tt in zip(commanded, t, strict=True)])
+    found_is_truth_within_the_full_covariance(load_plan(plan), session, found, truth)
+
+    n = len(read_journal(journal))
+    assert volmap(*run_args(world, plan, session, "--resume", "--drop-damaged")) == 0
+    again = read_journal(journal)[n:]
+    assert not [r for r in again if r.get("kind") in ("not_remeasured", "remeasure")
+                or r["type"] in ("station_begin", "reading")], again

@@ -115,7 +115,7 @@ def measure_damaged(plan, ids, records: list[dict], completed: set[str],
         if k not in completed or k in out:
             left.setdefault(station[k], []).append(k)
     for sid, keys in left.items():
-        if len(keys) != 1 or sid in finished:
+        if len(keys) != 1:
             continue
         mine = [k for k in planned if station[k] == sid]
         i = mine.index(keys[0])
