@@ -47,7 +47,8 @@ RECORD_TYPES = ("journal", "start", "station_begin", "station_end", "reading", "
 
 
 DROP_HINT = ("`volmap run ... --resume --drop-damaged` keeps every intact record, copies this "
-             "line's bytes aside and measures its stop again")
+             "line's bytes aside and measures its stop again if the run is still at its "
+             "station (a station it has left keeps its other readings)")
 """The way out named by the error on a damaged line (docs/session-format.md, "Damage")."""
 
 

@@ -43,8 +43,8 @@ nav a { margin-right: 1em; } pre { white-space: pre-wrap; background: #f7f7f7; p
 
 HEADER_KEYS = {"machine", "started", "operator", "notes", "plan", "software", "compensation"}
 """Session metadata the report's header shows (not repeated below it)."""
-INTERRUPTIONS = {"interruption", "choice", "skip", "remeasure", "resume", "fault", "abort",
-                 "beam_break", "pause"}
+INTERRUPTIONS = {"interruption", "choice", "skip", "remeasure", "not_remeasured", "resume",
+                 "fault", "abort", "beam_break", "pause"}
 
 
 def esc(text) -> str:
