@@ -219,8 +219,11 @@ def test_a_damaged_line_of_a_finished_run_is_dropped_not_measured_again(tmp_path
 
     capsys.readouterr()
     assert volmap(*run_args(world, plan, session, "--resume", "--drop-damaged")) == 0
-    out = " ".join(capsys.readouterr().err.split())
+    shown = capsys.readouterr()
+    out = " ".join((shown.err + shown.out).split())
     assert "all 120 stops are done already" in out, out
+    assert "finished: 119 readings (0 stops skipped, 1 damaged stop of finished stations " \
+        "dropped)" in out, out
     records = read_journal(journal)
     damaged = next(r for r in records if r.get("kind") == "damaged")
     resumed = [r for r in records if r["seq"] > damaged["seq"]]

@@ -582,6 +582,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                           overwrite=True, source=journal_path)
     return {"status": status, "reason": reason, "readings": readings, "session": str(session),
             "lone_segments": single,
+            "not_remeasured": sum(r.get("kind") == "not_remeasured" for r in records),
             "journal": str(journal_path),
             "skipped": len(completed_keys(records) - completed_keys(records,
                                                                     include_skipped=False)),
@@ -691,6 +692,9 @@ def finished_text(summary: dict) -> str:
     parts = [_plural(summary["skipped"], "stop") + " skipped"]
     if summary.get("recovered"):
         parts.append(_plural(summary["recovered"], "fault") + " recovered")
+    if summary.get("not_remeasured"):  # review 3, finding 1
+        parts.append(_plural(summary["not_remeasured"], "damaged stop") + " of finished "
+                     "stations dropped")
     if summary.get("lone_segments"):
         parts.append(_plural(summary["lone_segments"], "segment") + " of a single reading, "
                      "not usable")
