@@ -49,14 +49,29 @@ def flip(lines: list[bytes], i: int, at: bytes | int, bit: int = 0) -> None:
     lines[i] = bytes(line)
 
 
-def test_a_damaged_journal_resumes_with_drop_damaged_to_the_truth(tmp_path: Path, capsys,
-                                                                  make_world) -> None:
-    plan = write_plan(tmp_path)  # 5 stations × 24 stops
-    session = tmp_path / "session.h5"
-    world = make_world(seed=4)
+def a_run(folder: Path, world) -> tuple[Path, Path, object, Path, list[bytes]]:
+    """A finished run of the 5-station plan (24 stops each) on ``world``: plan, session,
+    world, journal and the journal's lines."""
+    plan = write_plan(folder)
+    session = folder / "session.h5"
     assert volmap(*run_args(world, plan, session)) == 0
     journal = Journal.journal_path(session)
-    lines = journal.read_bytes().splitlines(keepends=True)
+    return plan, session, world, journal, journal.read_bytes().splitlines(keepends=True)
+
+
+def solves_to_the_truth(plan: Path, session: Path, world, capsys) -> None:
+    """``volmap solve`` of the session finds the World's errors within the full covariance."""
+    found = solve(session, capsys)
+    by_id = {p.id: p for p in load_plan(plan).points()}
+    commanded = np.array([by_id[p].commanded for p in found["point"]])
+    t = np.array([by_id[p].t for p in found["point"]])
+    truth = np.array([world.model.error(c, tt)[0] for c, tt in zip(commanded, t, strict=True)])
+    found_is_truth_within_the_full_covariance(load_plan(plan), session, found, truth)
+
+
+def test_a_damaged_journal_resumes_with_drop_damaged_to_the_truth(tmp_path: Path, capsys,
+                                                                  make_world) -> None:
+    plan, session, world, journal, lines = a_run(tmp_path, make_world(seed=4))
 
     def reading(station: str, n: int):
         return lambda r: r["type"] == "reading" and r["key"] == f"{station}/P1-{n + 1:02d}:1"
@@ -132,12 +147,7 @@ def test_a_damaged_journal_resumes_with_drop_damaged_to_the_truth(tmp_path: Path
     by_segment = obs.groupby("segment")["station"].nunique()
     assert by_segment.max() == 1
 
-    found = solve(session, capsys)
-    by_id = {p.id: p for p in load_plan(plan).points()}
-    commanded = np.array([by_id[p].commanded for p in found["point"]])
-    t = np.array([by_id[p].t for p in found["point"]])
-    truth = np.array([world.model.error(c, tt)[0] for c, tt in zip(commanded, t, strict=True)])
-    found_is_truth_within_the_full_covariance(load_plan(plan), session, found, truth)
+    solves_to_the_truth(plan, session, world, capsys)
 
 
 def test_a_lost_start_record_is_refused_and_nothing_written(tmp_path: Path, capsys,
@@ -204,12 +214,7 @@ def test_a_damaged_line_of_a_finished_run_is_dropped_not_measured_again(tmp_path
     other readings stay in the session as they were (none re-measured as a partner), the run
     finishes, and the session solves to the simulator's truth. A second resume changes
     nothing."""
-    plan = write_plan(tmp_path)  # 5 stations × 24 stops
-    session = tmp_path / "session.h5"
-    world = make_world(seed=6)
-    assert volmap(*run_args(world, plan, session)) == 0
-    journal = Journal.journal_path(session)
-    lines = journal.read_bytes().splitlines(keepends=True)
+    plan, session, world, journal, lines = a_run(tmp_path, make_world(seed=6))
     session.unlink()
     hit = line_of(lines, lambda r: r["type"] == "reading" and r["key"] == "S1/P1-05:1")
     flip(lines, hit, b'"distance":', 1)
@@ -241,12 +246,7 @@ def test_a_damaged_line_of_a_finished_run_is_dropped_not_measured_again(tmp_path
     assert sorted(obs["key"]) == sorted(set(planned_keys(plan)) - {"S1/P1-05:1"})
     taken = zip(obs["key"], zip(obs["time"], obs["distance"], strict=True), strict=True)
     assert dict(taken) == before  # the intact readings, as taken (none re-measured)
-    found = solve(session, capsys)
-    by_id = {p.id: p for p in load_plan(plan).points()}
-    commanded = np.array([by_id[p].commanded for p in found["point"]])
-    t = np.array([by_id[p].t for p in found["point"]])
-    truth = np.array([world.model.error(c, tt)[0] for c, tt in zip(commanded, t, strict=True)])
-    found_is_truth_within_the_full_covariance(load_plan(plan), session, found, truth)
+    solves_to_the_truth(plan, session, world, capsys)
 
     n = len(read_journal(journal))
     assert volmap(*run_args(world, plan, session, "--resume", "--drop-damaged")) == 0
