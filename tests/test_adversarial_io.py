@@ -512,7 +512,7 @@ def test_read_only_folder_gives_one_line_for_every_writer(tmp_path, capsys,
                       "--degree", "2", "--out", ro / "m", "--force"],  # it holds a map
                      ["plan", "new", MACHINE, "-o", ro / "p.toml"],
                      ["predict", session_file.parent / "s.map" / "model.json", "--at",
-                      SEED000, "--out", ro / "pred.csv"],
+                      SEED000, "--out", ro / "pred.csv", "--allow-undetermined"],  # thin map
                      ["solve", SEED000, "--out", ro / "sv"],
                      ["demo", "--out", ro / "d"]):
             code, _, err = volmap(capsys, *args)

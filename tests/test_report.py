@@ -420,7 +420,8 @@ def test_report_escapes_user_text(chromium, evil_sessions, tmp_path) -> None:
     assert len(pages) >= 5, len(pages)
     for i, page_text in enumerate(pages, start=1):
         head = page_text.splitlines()[0]
-        assert head == f"Report {EVIL_REPORT_ID} page {i} of {len(pages)}", (i, head)
+        # no laboratory fields given: every page is marked a draft (review 3, finding 17)
+        assert head == f"DRAFT, Report {EVIL_REPORT_ID} page {i} of {len(pages)}", (i, head)
     assert f"End of report {EVIL_REPORT_ID}." in pages[-1]
 
 
