@@ -662,7 +662,12 @@ def test_sigkill_at_several_moments_then_resume(tmp_path: Path, capsys, referenc
         records = read_journal(journal)
         snapshots.append(journal.read_bytes()[: records.good_bytes])
         keyed = [r["key"] for r in records if r["type"] == "reading"]
-        assert len(keyed) == len(set(keyed))  # nothing measured twice, even so far
+        # nothing measured twice, even so far, but a stop alone in its dead-path segment (a
+        # kill just after a segment's first reading) that a resume announced it measures
+        # again (a ``remeasure`` event; review 2, finding 34): once more, no more
+        again = {r["key"] for r in records if r.get("kind") == "remeasure"}
+        twice = {k for k in keyed if keyed.count(k) > 1}
+        assert twice <= again and all(keyed.count(k) == 2 for k in twice), (twice, again)
         assert not session.exists()  # the session is built when the run ends
 
     try:
