@@ -39,7 +39,51 @@ th { background: #f3f3f3; } td.num { text-align: right; font-variant-numeric: ta
            padding: .5em 1em; }
 .note { color: #555; font-size: 13px; }
 nav a { margin-right: 1em; } pre { white-space: pre-wrap; background: #f7f7f7; padding: .5em; }
+img.print-still { display: none; }
+@media print { canvas.has-print-still { display: none; } img.print-still { display: block; } }
 """
+
+PRINT_STILLS = """<script type="text/javascript">
+// A WebGL 3-D scene prints blank (plotly keeps no drawing buffer on a desktop browser): over the
+// canvas of each drawn scene lies a still of its current view (the scene's own toImage: one
+// redraw read back), shown only in print; the scene's titles and labels are SVG and print.
+(function () {
+  function still(gd) {
+    var full = gd._fullLayout, ids = full && full._subplots && full._subplots.gl3d;
+    (ids || []).forEach(function (id) {
+      var scene = full[id] && full[id]._scene, canvas = scene && scene.glplot
+        && scene.glplot.canvas;
+      if (!canvas) return;
+      var img = scene.container.querySelector("img.print-still");
+      if (!img) {
+        img = document.createElement("img");
+        img.className = "print-still";
+        img.alt = "the 3-D scene, as printed";
+        scene.container.appendChild(img);
+      }
+      img.src = scene.toImage("png");
+      img.style.cssText = "position: absolute; left: " + canvas.offsetLeft + "px; top: "
+        + canvas.offsetTop + "px; width: " + canvas.clientWidth + "px; height: "
+        + canvas.clientHeight + "px;";
+      canvas.classList.add("has-print-still");
+    });
+  }
+  function watch(gd) {
+    var timer = null;
+    function later() { clearTimeout(timer); timer = setTimeout(function () { still(gd); }, 200); }
+    gd.on("plotly_afterplot", later);
+    gd.on("plotly_relayout", later);
+    later();
+  }
+  window.addEventListener("load", function () {
+    Array.prototype.forEach.call(document.querySelectorAll(".plotly-graph-div"), function (gd) {
+      if (gd.on) watch(gd);
+    });
+  });
+})();
+</script>
+"""
+"""Print stand-ins for the WebGL scenes (Chromium prints their canvas as one blank colour)."""
 
 HEADER_KEYS = {"machine", "started", "operator", "notes", "plan", "software", "compensation"}
 """Session metadata the report's header shows (not repeated below it)."""
@@ -153,7 +197,7 @@ def page(title: str, header_html: str, sections: list[tuple[str, str, str]],
         f"{header_html}\n<nav>{nav}</nav>\n{body}\n"
         f'<p class="note">Made by volmap {esc(__version__)} on {esc(made)}. Self-contained: '
         "plotly.js is embedded; this file makes no network requests.</p>\n"
-        f"{end}</body></html>\n"
+        f"{end}{PRINT_STILLS}</body></html>\n"
     )
 
 

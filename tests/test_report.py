@@ -184,6 +184,8 @@ def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
         if shot:
             tab.screenshot(shot)
         if pdf is not None:
+            # printed once every 3-D scene has its print still (reports/html.py PRINT_STILLS)
+            probe["scenes_3d"] = tab.evaluate(STILLS_DRAWN)
             pdf.write_bytes(tab.print_pdf())
         tab.evaluate("0")  # a round trip: the console events sent before it have arrived
         probe["console"] = list(tab.console)
@@ -194,6 +196,34 @@ def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
         ARTIFACTS.mkdir(exist_ok=True)
         shutil.copy(shot, ARTIFACTS / screenshot)
     return probe
+
+
+STILLS_DRAWN = """new Promise(function (done) { (function look() {
+  var want = 0, have = document.querySelectorAll("img.print-still[src^='data:image/png']").length;
+  document.querySelectorAll(".plotly-graph-div").forEach(function (gd) {
+    var s = gd._fullLayout && gd._fullLayout._subplots; want += s && s.gl3d ? s.gl3d.length : 0;
+  });
+  if (have >= want) done(want); else setTimeout(look, 20); })(); })"""
+"""The number of 3-D scenes in the page, once each has its print still (polled every 20 ms)."""
+
+
+def printed_colours(pdf: Path) -> list[list[int]]:
+    """For each page of ``pdf``, the number of distinct byte values in each image drawn on it
+    (its decoded samples, PDF 32000-1 8.9.5): a canvas printed blank is one colour, 1."""
+    import pypdf
+
+    def images(xobjects) -> list[int]:
+        found = []
+        for ref in (xobjects or {}).values():
+            obj = ref.get_object()
+            if obj.get("/Subtype") == "/Image":
+                found.append(len(np.unique(np.frombuffer(obj.get_data(), np.uint8))))
+            elif obj.get("/Subtype") == "/Form":
+                found += images((obj.get("/Resources") or {}).get("/XObject"))
+        return found
+
+    return [images((p.get("/Resources") or {}).get("/XObject"))
+            for p in pypdf.PdfReader(pdf).pages]
 
 
 def assert_clean(probe: dict, plots: int) -> None:
@@ -423,6 +453,13 @@ def test_report_escapes_user_text(chromium, evil_sessions, tmp_path) -> None:
         # no laboratory fields given: every page is marked a draft (review 3, finding 17)
         assert head == f"DRAFT, Report {EVIL_REPORT_ID} page {i} of {len(pages)}", (i, head)
     assert f"End of report {EVIL_REPORT_ID}." in pages[-1]
+    # the 3-D scenes print (WebGL canvases print as one colour: their stills stand in)
+    assert probe["scenes_3d"] == 2
+    colours = printed_colours(pdf)
+    for title in ("Setup: tracker stations", "Error vectors at the measured points"):
+        on = [i for i, t in enumerate(pages) if title in t]
+        assert len(on) == 1, (title, on)
+        assert max(colours[on[0]], default=0) > 16, (title, colours[on[0]])
 
 
 def test_report_says_what_is_missing(chromium, evil_sessions, tmp_path) -> None:
