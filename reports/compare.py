@@ -144,7 +144,36 @@ def check_compatible(a: MapSource, b: MapSource) -> None:
                           f"{kb.spans} in {b.path}")
 
 
-def check_independent(sources: list[MapSource], same_readings: bool = True) -> None:
+SHARED_READINGS_LIMIT = 0.01
+"""The largest share of the smaller session's readings two maps compared may hold in common
+without ``--allow-shared-readings`` (review 3, finding 14). Maps sharing a fraction f of their
+readings (one plan) are correlated, Cov(A, B) ≈ f·C, so the difference's variance is about
+2(1 − f)·u² where the tests take 2u²: up to 1 % the stated u_comb is at most 0.5 % too large
+(1/√(1 − f)) and the false-alarm rates a little conservative; beyond it the tests describe
+maps that are not the ones compared."""
+
+
+def shared_readings(a: MapSource, b: MapSource) -> dict | None:
+    """How many readings A and B share (:func:`reports.data.reading_keys`), or None when one
+    of them records no readings (a bare model.json): ``shared``, ``readings_a``,
+    ``readings_b``, ``fraction`` (of the smaller)."""
+    ka, kb = a.reading_keys, b.reading_keys
+    if not ka or not kb:
+        return None
+    n = len(ka & kb)
+    return {"shared": n, "readings_a": len(ka), "readings_b": len(kb),
+            "fraction": n / min(len(ka), len(kb))}
+
+
+def shared_text(overlap: dict) -> str:
+    """``A and B share 538 of their 540 and 540 readings (99.6 % of the smaller; …)``."""
+    return (f"share {overlap['shared']} of their {overlap['readings_a']} and "
+            f"{overlap['readings_b']} readings ({overlap['fraction'] * 100:.3g} % of the "
+            "smaller; station, segment, point, distance and time equal)")
+
+
+def check_independent(sources: list[MapSource], same_readings: bool = True,
+                      allow_shared: bool = False) -> None:
     """Refuse two of ``sources`` that are one measurement: the same error map — its
     :func:`~app.errormap.memo.fingerprint` (kinematics, parameters, coefficients, covariance,
     bit for bit: a session and its own model.json, a copied file), or every parameter both
@@ -152,9 +181,12 @@ def check_independent(sources: list[MapSource], same_readings: bool = True) -> N
     data fix to zero) — or, with ``same_readings``, two sessions holding the same readings
     (one measurement mapped twice). compare's tests take the maps as independent
     measurements (covariance C_A + C_B); one measurement twice would be called unchanged
-    with u_comb = √2·u of nothing (review 2, finding 31). Two independent maps never agree
-    to the bit: their noise differs. history refuses one map twice (a duplicate point of
-    its trend); one session's readings mapped two ways are two maps there."""
+    with u_comb = √2·u of nothing (review 2, finding 31). Two sessions sharing more than
+    :data:`SHARED_READINGS_LIMIT` of their readings (a session resumed or copied and partly
+    measured again) are refused too unless ``allow_shared`` (review 3, finding 14). Two
+    independent maps never agree to the bit: their noise differs. history refuses one map
+    twice (a duplicate point of its trend); one session's readings mapped two ways are two
+    maps there."""
     from app.errormap.memo import fingerprint
 
     marks = [fingerprint(s.model) for s in sources]
@@ -171,6 +203,15 @@ def check_independent(sources: list[MapSource], same_readings: bool = True) -> N
                                   "readings (one measurement mapped twice), not independent "
                                   "measurements as the comparison assumes; give maps of "
                                   "different runs")
+            overlap = shared_readings(earlier, later) if same_readings else None
+            if (overlap is not None and overlap["fraction"] > SHARED_READINGS_LIMIT
+                    and not allow_shared):
+                raise ReportError(
+                    f"{earlier.path} and {later.path} {shared_text(overlap)}: the comparison "
+                    "takes them as independent measurements (u_comb = sqrt(u_A^2 + u_B^2)), "
+                    f"which maps sharing more than {SHARED_READINGS_LIMIT:.0%} of their "
+                    "readings are not; give maps of different runs, or "
+                    "--allow-shared-readings to compare them as if independent")
 
 
 def _same_values(a: MapSource, b: MapSource) -> bool:
@@ -353,7 +394,8 @@ def _skipped(a: MapSource, b: MapSource) -> dict[str, str]:
 
 
 def compare_maps(a: MapSource, b: MapSource, *, alpha: float = ALPHA_DEFAULT,
-                 tolerances: dict | None = None, order_as_given: bool = False) -> dict:
+                 tolerances: dict | None = None, order_as_given: bool = False,
+                 allow_shared_readings: bool = False) -> dict:
     """The comparison as a JSON-ready dict (see the module docstring).
 
     Parameters
@@ -366,6 +408,9 @@ def compare_maps(a: MapSource, b: MapSource, *, alpha: float = ALPHA_DEFAULT,
         Machine-file tolerances (µm / µrad); default A's, else B's.
     order_as_given : bool
         Compare A and B as given even when A was measured after B (:func:`order_note`).
+    allow_shared_readings : bool
+        Compare sessions sharing more than :data:`SHARED_READINGS_LIMIT` of their readings
+        (refused otherwise); the result's ``shared_readings`` says what they share.
 
     Raises
     ------
@@ -376,7 +421,8 @@ def compare_maps(a: MapSource, b: MapSource, *, alpha: float = ALPHA_DEFAULT,
     """
     check_compatible(a, b)
     states = check_states(a, b)
-    check_independent([a, b])
+    check_independent([a, b], allow_shared=allow_shared_readings)
+    overlap = shared_readings(a, b)
     order = order_note(a, b, order_as_given)
     tol = _tolerances(a, b, tolerances)
     ma, mb = a.model, b.model
@@ -468,6 +514,10 @@ def compare_maps(a: MapSource, b: MapSource, *, alpha: float = ALPHA_DEFAULT,
         "a": {"path": a.path, "started": a.started, "kind": a.kind, **states[0]},
         "b": {"path": b.path, "started": b.started, "kind": b.kind, **states[1]},
         "order": order,
+        "shared_readings": None if overlap is None else {
+            **overlap, "statement": f"A and B {shared_text(overlap)}: the tests take them as "
+            "independent, so u_comb is overstated by about 1/sqrt(1 - f) and the false-alarm "
+            "rates are upper bounds" if overlap["shared"] else ""},
         "machine": a.machine,
         "tolerances": tol,
         "components": components,
@@ -571,7 +621,7 @@ def public(result: dict) -> dict:
 
 
 def compare_paths(path_a, path_b, *, alpha: float = ALPHA_DEFAULT, machine_path=None,
-                  order_as_given: bool = False) -> dict:
+                  order_as_given: bool = False, allow_shared_readings: bool = False) -> dict:
     a, b = load_map(path_a), load_map(path_b)
     tol = None
     if machine_path is not None:
@@ -580,7 +630,8 @@ def compare_paths(path_a, path_b, *, alpha: float = ALPHA_DEFAULT, machine_path=
         machine = load_machine(machine_path)
         check_machine_file(machine, a)
         tol = machine.tolerances
-    return compare_maps(a, b, alpha=alpha, tolerances=tol, order_as_given=order_as_given)
+    return compare_maps(a, b, alpha=alpha, tolerances=tol, order_as_given=order_as_given,
+                        allow_shared_readings=allow_shared_readings)
 
 
 SIZE_WORDS = {"larger": "larger", "smaller": "smaller",
@@ -609,6 +660,8 @@ def headline(result: dict) -> str:
     text += f"; {state_words(a, b)}"
     if result.get("order"):
         text += f"; {result['order']}"
+    if (result.get("shared_readings") or {}).get("statement"):
+        text += f"; {result['shared_readings']['statement']}"
     if result["beyond_tolerance"]:
         text += "; changed beyond tolerance: " + ", ".join(result["beyond_tolerance"])
     return text

@@ -166,6 +166,10 @@ class MapSource:
     readings : str
         A digest of a session's readings (station, segment, point, distance of every row):
         two sessions with equal digests hold one measurement; "" for a bare model.json.
+    reading_keys : frozenset of str
+        One key per reading (:func:`reading_keys`: station, segment, point, distance and,
+        where recorded, time): how many readings two sessions share; empty for a bare
+        model.json.
     """
 
     path: str
@@ -181,6 +185,7 @@ class MapSource:
     not_determined: dict = field(default_factory=dict)
     measured_at: str = ""
     readings: str = ""
+    reading_keys: frozenset = field(default_factory=frozenset)
 
 
 def readings_digest(observations) -> str:
@@ -196,6 +201,21 @@ def readings_digest(observations) -> str:
         h.update(b"\x1e")
     h.update(np.ascontiguousarray(observations["distance"].to_numpy(float)).tobytes())
     return h.hexdigest()
+
+
+def reading_keys(observations) -> frozenset:
+    """One key per reading: its station, segment, point, distance (every bit of the float)
+    and, where the table records it, its time (s since 1970). Two sessions of different runs
+    share none (another tracker placement and time for every reading); a session resumed or
+    copied and partly re-measured shares most of them with its original (review 3, finding
+    14). Rows with equal keys count once."""
+    n = len(observations)
+    parts = [observations[c].astype(str).to_numpy() if c in observations.columns
+             else np.full(n, "") for c in ("station", "segment", "point")]
+    parts.append(np.array([float(v).hex() for v in observations["distance"].to_numpy(float)]))
+    if "time" in observations.columns:
+        parts.append(np.array([float(v).hex() for v in observations["time"].to_numpy(float)]))
+    return frozenset("\x1f".join(row) for row in zip(*parts, strict=True))
 
 
 def _map_summary(text) -> dict:
@@ -244,7 +264,8 @@ def load_map(path: str | Path) -> MapSource:
                          machine_tolerances(session_machine_text(s)), started, summary,
                          "session",
                          recorded, serial, not_determined_of(data),
-                         str(s.metadata.get("started") or ""), readings_digest(s.observations))
+                         str(s.metadata.get("started") or ""), readings_digest(s.observations),
+                         reading_keys(s.observations))
     from app.errormap.io import read_model
 
     m, data = read_model(path)

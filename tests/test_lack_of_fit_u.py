@@ -54,35 +54,48 @@ def _plan(p: np.ndarray) -> str:
             f"{offsets}\n[measure]\nsigma_offset_mm = 0.0001\nsigma_ppm = 0.15\n")
 
 
-def _session(folder: Path, seed: int, started: float) -> Path:
-    """A session of the waved machine (journal records of simulated readings), solved and
-    mapped at degree 2."""
-    from app.session import build_session
-    from tests.test_run import volmap
-
+def records(seed: int, started: float, wave: bool = True) -> list[dict]:
+    """Journal records (a start record, then one per reading) of simulated readings of the
+    machine :data:`TRUTH`, with the X wave or without it."""
     rng = np.random.default_rng(seed)
     p, t = _geometry()
     g = len(p) // len(OFFSETS)
     actual = np.concatenate([TRUTH.actual(p[j * g:(j + 1) * g], o)
                              for j, o in enumerate(OFFSETS)])
-    actual[:, 0] += WAVE_MM * np.sin(2 * np.pi * p[:, 0] / WAVELENGTH_MM)
+    if wave:
+        actual[:, 0] += WAVE_MM * np.sin(2 * np.pi * p[:, 0] / WAVELENGTH_MM)
     ids = [f"P{i:03d}@T{i // g + 1}" for i in range(len(p))]
     sim = _build("lack-of-fit", {**SIGMA, "relative": True, "noise": 1.0}, ids,
                  np.zeros(len(p), int), p, p + t, actual, STATIONS,
                  rng.uniform(150.0, 450.0, len(STATIONS)), rng)
-    records = [{"type": "start", "distance": "relative", "machine": "VMC 850", "time": started}]
+    out = [{"type": "start", "distance": "relative", "machine": "VMC 850", "time": started}]
     for j, (i, s) in enumerate(zip(sim.obs_point, sim.obs_segment, strict=True)):
         station = sim.station_ids[sim.segment_station[s]]
-        records.append({"type": "reading", "key": f"{station}:{ids[i]}", "station": station,
-                        "segment": sim.segment_ids[s], "point": ids[i],
-                        **dict(zip("xyz", p[i].tolist(), strict=True)),
-                        **dict(zip(("tx", "ty", "tz"), t[i].tolist(), strict=True)),
-                        "distance": float(sim.distance[j])})
-    session = folder / f"s{seed}.h5"
-    build_session(records, session, MACHINE_TOML, _plan(p))
+        out.append({"type": "reading", "key": f"{station}:{ids[i]}", "station": station,
+                    "segment": sim.segment_ids[s], "point": ids[i],
+                    **dict(zip("xyz", p[i].tolist(), strict=True)),
+                    **dict(zip(("tx", "ty", "tz"), t[i].tolist(), strict=True)),
+                    "distance": float(sim.distance[j])})
+    return out
+
+
+def solved_and_mapped(session: Path, readings: list[dict]) -> Path:
+    """``session`` built from the journal records ``readings``, solved and mapped at degree
+    2 (into ``session``'s folder, STEM.map)."""
+    from app.session import build_session
+    from tests.test_run import volmap
+
+    build_session(readings, session, MACHINE_TOML, _plan(_geometry()[0]))
     assert volmap("solve", session) == 0
-    assert volmap("map", session, "--degree", "2", "--out", folder / f"s{seed}.map") == 0
+    assert volmap("map", session, "--degree", "2", "--out",
+                  session.with_suffix(".map")) == 0
     return session
+
+
+def _session(folder: Path, seed: int, started: float) -> Path:
+    """A session of the waved machine (journal records of simulated readings), solved and
+    mapped at degree 2."""
+    return solved_and_mapped(folder / f"s{seed}.h5", records(seed, started))
 
 
 @pytest.fixture(scope="module")

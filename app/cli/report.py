@@ -104,13 +104,19 @@ def _no_k(ctx, param, value):
 @click.option("--order-as-given", "order_as_given", is_flag=True,
               help="Compare A and B as given even when A's run started after B's (refused "
               "otherwise: A is the earlier map, worse / improved read B against A).")
+@click.option("--allow-shared-readings", "allow_shared_readings", is_flag=True,
+              help="Compare sessions that share more than 1 % of their readings (a session "
+              "resumed or copied and partly measured again; refused otherwise: the tests take "
+              "A and B as independent), stating what they share.")
 @click.option("-k", "--k", "k", type=str, default=None, hidden=True, expose_value=False,
               callback=_no_k)
 def compare_command(a: Path, b: Path, output: Path | None, force: bool, as_json: bool,
-                    machine_path: Path | None, alpha: float, order_as_given: bool) -> None:
+                    machine_path: Path | None, alpha: float, order_as_given: bool,
+                    allow_shared_readings: bool) -> None:
     """Did the machine change between the error maps A (earlier) and B (later), sessions or
-    model.json? Refused: A and B the same map or the same readings; A measured after B
-    (unless --order-as-given).
+    model.json? Refused: A and B the same map or the same readings, or sessions sharing more
+    than 1 % of their readings (unless --allow-shared-readings); A measured after B (unless
+    --order-as-given).
 
     Verdict "unchanged", "changed: improved", "changed: worse" or "changed (size not
     significantly different)" (docs/reports.md): worse / improved when the volumetric max or RMS
@@ -124,7 +130,8 @@ def compare_command(a: Path, b: Path, output: Path | None, force: bool, as_json:
     if output is not None:
         check_output(output, inputs, force)
     result = compare_paths(a, b, alpha=alpha, machine_path=machine_path,
-                           order_as_given=order_as_given)
+                           order_as_given=order_as_given,
+                           allow_shared_readings=allow_shared_readings)
     if output is not None:
         _write(output, compare_html(result))
     if as_json:
