@@ -141,7 +141,12 @@ def uncertainty_contents(sigma_offset_mm: float | None, sigma_ppm: float | None,
             included.append({"name": "Birge scaling", "what": (
                 f"scaled by the model fit's Birge ratio sqrt(χ²/dof) = {birge:.3f} (its χ² test "
                 f"rejected at {100 * FIT_TEST_ALPHA:g} %: from these data's residuals, Type A, "
-                "GUM 4.2)")})
+                "GUM 4.2)" + ("; in the components', squareness' and per-position u only: the "
+                              "volumetric max and RMS take the lack of fit (next row) instead, "
+                              "on the covariance without this factor, so that the residuals "
+                              "count once" if fit.get("residuals_explained") is False
+                              and all(isinstance(fit.get(k), int | float) for k in
+                                      ("residual_max_mm", "residual_rms_mm")) else ""))})
         if fit.get("residuals_explained") is False:
             r_max, r_rms = fit.get("residual_max_mm"), fit.get("residual_rms_mm")
             known = lack_of_fit = all(isinstance(v, int | float) for v in (r_max, r_rms))
@@ -150,7 +155,9 @@ def uncertainty_contents(sigma_offset_mm: float | None, sigma_ppm: float | None,
                 "summary.json's grid_u_*, compare, history, export) only, not in the "
                 "per-position u of the CSV files: the error field the model cannot represent, "
                 "rectangular within ± the residuals at the measured points "
-                f"(max {r_max * 1e3:.2f} µm, RMS {r_rms * 1e3:.2f} µm, / √3)" if known else
+                f"(max {r_max * 1e3:.2f} µm, RMS {r_rms * 1e3:.2f} µm, / √3), in quadrature "
+                "with the covariance part without the Birge factor (the residuals counted "
+                "once)" if known else
                 "not known (the model.json does not record the residuals): the volumetric "
                 "checks are undecided")})
     excluded = [{"name": n, "what": w} for n, w in NOT_INCLUDED]

@@ -412,7 +412,8 @@ def test_a_rejected_fit_scales_u_by_the_birge_ratio_and_says_so() -> None:
         assert not m.residuals_explained  # χ²/dof ≈ 4: rejected in every draw
         assert m.cov_scale == pytest.approx(m.chi2 / m.dof)
         assert m.u_statement.startswith(
-            f"u scaled by sqrt(chi2/dof) = {np.sqrt(m.chi2 / m.dof):.3f}")
+            "the components' and squareness' u scaled by sqrt(chi2/dof) = "
+            f"{np.sqrt(m.chi2 / m.dof):.3f}")
         j = [q.label for q in m.params].index("EXX[P1]")
         draws.append(m.coef[j])
         u.append(np.sqrt(m.cov[j, j]))
@@ -474,12 +475,15 @@ def test_a_rejected_fit_adds_its_lack_of_fit_to_the_verdicts_u() -> None:
     checks = verdict(m, {}, tol, {"X": 100.0, "Y": 100.0, "Z": 100.0}, region)["checks"]
     for c in checks:
         miss = abs(c["value"] - truth[c["name"]])
-        u_birge = np.sqrt(c["u"] ** 2 - c["u_lack_of_fit"] ** 2)
+        # the covariance part of u is unscaled (review 3, finding 15): Birge-scaled, it is
+        # the u of the Birge factor alone
+        u_birge = np.sqrt((c["u"] ** 2 - c["u_lack_of_fit"] ** 2) * m.cov_scale)
         print(f"\n{c['name']}: map {c['value']:.2f}, truth {truth[c['name']]:.2f} µm; "
               f"U {c['U']:.2f} (Birge alone {2 * u_birge:.2f}) µm")
         assert miss > 2 * u_birge  # the Birge factor alone does not cover the bias
         assert miss < c["U"]  # the lack-of-fit term does
-    assert "lack of fit added to the volumetric u" in m.u_statement
+    assert ("the volumetric u instead: the covariance without that factor and the lack of "
+            "fit") in m.u_statement
     # the term travels with model.json; an older model.json without the residuals: no decision
     import tempfile
 

@@ -13,6 +13,7 @@ export stated the covariance part only (0.60 against 1.72 µm in the finding).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -182,16 +183,23 @@ def test_every_output_states_the_one_u_of_a_rejected_fit(rejected, capsys) -> No
 
 
 def test_the_thermal_share_and_the_passed_fit_leave_u_alone(rejected) -> None:
-    """``lack_of_fit=False`` gives the covariance part (a Type B share is stated without the
-    term), and a map whose fit passes has no term: u is the covariance's."""
-    from app.errormap.volumetric import volumetric_with_u
+    """``lack_of_fit=False`` gives the covariance part of the covariance given (a Type B
+    share is stated without the term); with the term, the covariance part is the one without
+    the Birge factor (review 3, finding 15: this session holds no Type B term, so it is the
+    Birge-scaled part / sqrt(chi2/dof)); and a map whose fit passes has no term: u is the
+    covariance's."""
+    from app.errormap.volumetric import figure_model, volumetric_with_u
     from reports.data import load_map, measured_region
 
     s = load_map(rejected["b"])
     pitch, region = s.data["kinematics"]["pitch"], measured_region(s.model, s.data)
-    alone = volumetric_with_u(s.model, pitch, region, lack_of_fit=False)
+    alone = volumetric_with_u(figure_model(s.model), pitch, region, lack_of_fit=False)
     whole = volumetric_with_u(s.model, pitch, region)
     assert alone["u_max_um"] == pytest.approx(whole["u_max_cov_um"])
+    scaled = volumetric_with_u(s.model, pitch, region, lack_of_fit=False)
+    assert s.model.cov_type_b is None and s.model.cov_scale > 1.0
+    assert scaled["u_max_um"] == pytest.approx(whole["u_max_cov_um"] * np.sqrt(
+        s.model.cov_scale), rel=1e-9)
     assert alone["u_max_um"] < whole["u_max_um"] and "lack_of_fit" not in alone
     import dataclasses
 
@@ -235,3 +243,122 @@ def test_what_u_contains_says_the_data_scaled_it_and_the_lack_of_fit(rejected) -
     assert csv_note({"covariance_scale": 1.0, "residuals_explained": True},
                     {"sigma0": 2.5, "covariance_scale": 6.25, "dof": 192}).startswith(
         "u here: scaled by the network's sigma0 = 2.500")
+
+
+#: Repeated measurements of the Monte Carlo below: the sample sd of 60 normal draws has
+#: sd/σ in [0.71, 1.31] (χ²(59), two-sided 0.1 %), which a Birge factor of 3 is far outside.
+DRAWS = 60
+
+
+def test_the_volumetric_u_of_a_rejected_fit_is_the_spread_and_the_bias(capsys) -> None:
+    """Review 3, finding 15: a rejected fit's volumetric u holds its residuals once — the
+    covariance without the Birge factor for the noise, the lack of fit (max residual / √3)
+    for the error field the model cannot represent — against repeated simulated measurements
+    of a bridge CMM (tests/helpers_maps.py: 500 points, σ 0.46 µm per coordinate) whose Y
+    carries a wave along X (3 µm, 600 mm) that the degree-3 model cannot represent: every fit
+    is rejected, Birge ratio ≈ 3.
+
+    Truth: the machine's own volumetric max over the measured region (the same nodes and
+    refinement, of the true field). Held: (1) the covariance part of u is the spread of the
+    found max over the draws (sd / u within the χ²(DRAWS − 1) limits of 0.1 % two-sided) —
+    the Birge-scaled covariance (before the fix: both counted) gives sd / u ≈ 0.3;
+    (2) u covers the error: mean((found − true)²) / mean(u²) ≤ χ²_{0.999}(DRAWS) / DRAWS
+    (one-sided 0.1 %; for a given mean square the central case is the widest) — the Birge
+    factor alone, without the lack of fit, gives ≈ 3 (the bias, 1.1 µm, is no noise).
+    Planted both ways by hand: with_lack_of_fit on the Birge-scaled figure fails (1); the
+    Birge-scaled covariance without the term fails (2)."""
+    import dataclasses
+
+    from scipy.special import chdtrc
+    from scipy.stats import chi2
+
+    from app.errormap.identify import FIT_TEST_ALPHA, identify
+    from app.errormap.model import design
+    from app.errormap.volumetric import max_and_rms, region_axes, volumetric_with_u
+    from drivers.sim.machine_model import ErrorModel as Truth
+    from tests.helpers_maps import OFFSETS4, SIGMA, _geometry, _kin
+
+    truth = Truth.default()
+    grid, p, t = _geometry()
+    kin = _kin(truth)
+
+    def wave(q: np.ndarray) -> np.ndarray:  # mm: Y's error along X, not a polynomial
+        out = np.zeros((len(q), 3))
+        out[:, 1] = 3e-3 * np.sin(2 * np.pi * q[:, 0] / 600.0)
+        return out
+
+    error = np.concatenate([truth.error(grid, np.array(o)) for o in OFFSETS4]) + wave(p)
+    rng = np.random.default_rng(20261222)
+    cov = np.tile(np.eye(3) * SIGMA**2, (len(p), 1, 1))
+    region = {"X": (50.0, 1450.0), "Y": (50.0, 1150.0), "Z": (-950.0, -50.0)}
+    pitch = {"X": 100.0, "Y": 100.0, "Z": 50.0}
+    d0 = error + SIGMA * rng.standard_normal(error.shape)
+    first = identify(kin, p, t, d0, cov, 3)
+    # the later draws by the first's linear estimator (the design does not depend on the
+    # noise) with identify's own Birge rule; the first draw made so equals identify's map
+    A = design(kin, first.params, p, t).reshape(-1, len(first.params))
+    estimator, cov0 = np.linalg.solve(A.T @ A, A.T), first.cov / first.cov_scale
+
+    def drawn(d: np.ndarray):
+        coef = estimator @ d.ravel()
+        r = d - (A @ coef).reshape(-1, 3)
+        chi = float(np.sum(r**2) / SIGMA**2)
+        s = chi / first.dof if (chdtrc(first.dof, chi) <= FIT_TEST_ALPHA
+                                and chi > first.dof) else 1.0
+        return dataclasses.replace(first, coef=coef, cov=cov0 * s, residual=r, chi2=chi,
+                                   cov_scale=s, residual_max_mm=None, residual_rms_mm=None)
+
+    again = drawn(d0)
+    assert np.allclose(again.coef, first.coef, rtol=0, atol=1e-12)
+    assert again.cov_scale == pytest.approx(first.cov_scale, rel=1e-9)
+    assert again.residual_max_mm == pytest.approx(first.residual_max_mm, rel=1e-9)
+    true_max = max_and_rms(lambda q: truth.error(q, np.zeros(3)) + wave(q),
+                           region_axes(first, pitch, region))["max"] * 1e3
+    found, u, u_cov, birge = [], [], [], []
+    for j in range(DRAWS):
+        m = again if j == 0 else drawn(error + SIGMA * rng.standard_normal(error.shape))
+        f = volumetric_with_u(m, pitch, region)
+        assert f["lack_of_fit"] == "included"  # every fit rejected
+        found.append(f["max_um"])
+        u.append(f["u_max_um"])
+        u_cov.append(f["u_max_cov_um"])
+        birge.append(np.sqrt(m.cov_scale))
+    found, u, u_cov = np.array(found), np.array(u), np.array(u_cov)
+    err = found - true_max
+    ratio = float(np.std(found, ddof=1) / np.sqrt(np.mean(u_cov**2)))
+    lo, hi = (float(np.sqrt(chi2.ppf(q, DRAWS - 1) / (DRAWS - 1))) for q in (5e-4, 1 - 5e-4))
+    covered = float(np.mean(err**2) / np.mean(u**2))
+    limit = float(chi2.isf(1e-3, DRAWS) / DRAWS)
+    with capsys.disabled():
+        print(f"\n{DRAWS} draws: true max {true_max:.2f} µm, found − true {err.mean():+.2f} "
+              f"± {err.std(ddof=1):.3f} µm (mean ± sd); u_cov {np.mean(u_cov):.3f} µm "
+              f"(sd / u_cov {ratio:.3f} in [{lo:.2f}, {hi:.2f}]), u {np.mean(u):.2f} µm "
+              f"(mean square error / u² {covered:.3f} ≤ {limit:.2f}); Birge ratio "
+              f"{np.mean(birge):.2f}")
+    assert lo < ratio < hi
+    assert covered <= limit
+
+
+def test_the_birge_factor_comes_out_of_the_fit_not_out_of_a_type_b_term(rejected,
+                                                                        tmp_path) -> None:
+    """figure_model takes the Birge factor out of the fit's own covariance only: a Type B
+    term added after the fit (app/errormap/scale.py with_type_b: the tracker scale, the
+    scales' expansion) stays whole, also after model.json is written and read again."""
+    from app.errormap.io import read_model, write_model
+    from app.errormap.scale import with_type_b
+    from app.errormap.volumetric import figure_model
+    from reports.data import load_map
+
+    m = load_map(rejected["b"]).model
+    rng = np.random.default_rng(3)
+    G = rng.normal(0.0, 1e-3, (len(m.coef), 2))
+    cx = np.array([[2.0, 0.5], [0.5, 1.0]]) * 1e-2
+    with_b = with_type_b(m, G, cx)
+    expected = m.cov / m.cov_scale + G @ cx @ G.T
+    assert np.allclose(figure_model(with_b).cov, expected, rtol=1e-10, atol=1e-24)
+    write_model(with_b, "VMC 850", tmp_path / "model.json")
+    back, _ = read_model(tmp_path / "model.json")
+    assert np.allclose(figure_model(back).cov, expected, rtol=1e-10, atol=1e-24)
+    # a fit that passed: no factor taken out
+    passed = dataclasses.replace(with_b, chi2=float(m.dof), cov_scale=1.0)
+    assert figure_model(passed) is passed

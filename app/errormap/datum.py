@@ -62,6 +62,7 @@ from .model import AXES, FRAME, SQUARENESS, design
 from .volumetric import (
     _gauss_legendre,
     _machine_design,
+    figure_model,
     max_and_rms,
     region_axes,
     with_lack_of_fit,
@@ -227,7 +228,8 @@ def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
     """
     t3 = np.broadcast_to(np.asarray(t, float), 3)
     rf = RigidFree(model, axes, t3)
-    coef, C = model.coef[rf.use], model.cov[np.ix_(rf.use, rf.use)]
+    # the Birge factor out where the lack of fit goes in (figure_model; finding 15)
+    coef, C = model.coef[rf.use], figure_model(model).cov[np.ix_(rf.use, rf.use)]
 
     def field(p: np.ndarray) -> np.ndarray:
         return _machine_design(model, p, t3)[0] @ coef - np.asarray(other(p), float)
@@ -342,9 +344,12 @@ def rereference(model, reference, t=(0.0, 0.0, 0.0)):
     too, and the rigid motion is already spent), so the result is for ``t`` only. Raises
     ValueError when the fit leaves more than 1e-9 of the field."""
     kin, use, T, _ = _rereference(model, reference, t)
+    factor = getattr(model, "cov_type_b", None)
     return dataclasses.replace(model, kinematics=kin, params=[model.params[j] for j in use],
                                coef=T @ model.coef[use],
-                               cov=T @ model.cov[np.ix_(use, use)] @ T.T)
+                               cov=T @ model.cov[np.ix_(use, use)] @ T.T,
+                               **({} if factor is None else
+                                  {"cov_type_b": T @ np.asarray(factor, float)[use]}))
 
 
 def reference_spread(model, pitch: dict | None = None, region: dict | None = None,
@@ -401,7 +406,7 @@ def datum_summary(model, pitch: dict | None, region: dict | None, t=(0.0, 0.0, 0
                                                                            strict=True))
     # a rejected fit's lack of fit bounds the datum-free figures too (its residuals are free
     # of the frame's rigid motion): one u with the reference-based figures (finding 11)
-    free = with_lack_of_fit(datum_free_with_u(model, pitch, region, t), model)
+    free = with_lack_of_fit(datum_free_with_u(figure_model(model), pitch, region, t), model)
     try:
         spread = reference_spread(model, pitch, region, t)
         moved = {"min": spread["min_um"] * 1e-3, "max": spread["max_um"] * 1e-3,

@@ -118,6 +118,11 @@ class ErrorMap:
     model.json of an older volmap). The lack-of-fit term of :meth:`lack_of_fit_u`."""
     residual_rms_mm: float | None = None
     """RMS of |d − model| over the measured points, mm (None: not known)."""
+    cov_type_b: np.ndarray | None = field(default=None, repr=False)
+    """A factor F (P, K) of the Type B covariance F Fᵀ that ``cov`` holds beside the fit's
+    own (the tracker scale, the scales' expansion: :func:`app.errormap.scale.with_type_b`),
+    not Birge-scaled; None when none was added. :func:`app.errormap.volumetric.figure_model`
+    takes the Birge factor out of the rest of ``cov`` for the volumetric figures."""
 
     def __post_init__(self) -> None:
         if self.residual_max_mm is None and self.residual is not None and len(self.residual):
@@ -134,7 +139,12 @@ class ErrorMap:
         model cannot represent (a bias, the same in every repetition). Such a field b is
         bounded at the measured points by the residual there, so it is taken as rectangular
         within ±max|r| for the max and ±RMS|r| for the RMS (GUM 4.3.7: u = a/√3). The
-        residuals contain the noise too, so this is conservative."""
+        residuals contain the noise too, so this is conservative. Where this term is added
+        (the volumetric figures), their covariance part is the fit's covariance *without*
+        the Birge factor (:func:`app.errormap.volumetric.figure_model`): the factor exists
+        because of the same residuals, and counting them twice is what review 3 (finding 15)
+        found; the components' and squareness' u keep the Birge-scaled covariance (no
+        lack-of-fit term there)."""
         if self.residuals_explained:
             return 0.0, 0.0
         if self.residual_max_mm is None or self.residual_rms_mm is None:
@@ -151,9 +161,11 @@ class ErrorMap:
         lof = self.lack_of_fit_u()
         if lof is None:
             return said + "; the model's lack of fit is not in u (residuals not recorded)"
-        return (said + f"; lack of fit added to the volumetric u: max residual "
+        return ("the components' and squareness' " + said + "; the volumetric u instead: "
+                f"the covariance without that factor and the lack of fit (max residual "
                 f"{self.residual_max_mm * 1e3:.2f} µm / sqrt(3), RMS residual "
-                f"{self.residual_rms_mm * 1e3:.2f} µm / sqrt(3)")
+                f"{self.residual_rms_mm * 1e3:.2f} µm / sqrt(3)) in quadrature, the residuals "
+                "counted once")
 
     @property
     def p_value(self) -> float:

@@ -69,7 +69,9 @@ def to_json(m: ErrorMap, machine_name: str, pitch: dict[str, float] | None = Non
                 "p_value": p_value if np.isfinite(p_value) else None,
                 "residuals_explained": m.residuals_explained,
                 "covariance_scale": float(m.cov_scale),
-                "residual_max_mm": m.residual_max_mm, "residual_rms_mm": m.residual_rms_mm},
+                "residual_max_mm": m.residual_max_mm, "residual_rms_mm": m.residual_rms_mm,
+                **({} if m.cov_type_b is None else
+                   {"type_b_factor": np.asarray(m.cov_type_b, float).tolist()})},
     }
     if claims is not None:
         out["measured_range_mm"] = {a: list(v) for a, v in claims.measured_range.items()}
@@ -142,6 +144,28 @@ def _first_bad(node, key: str = "") -> tuple[str, str] | None:
         if found:
             return found
     return None
+
+
+MAX_TYPE_B_COLUMNS = 16
+"""Most columns of ``fit.type_b_factor`` (one per Type B input: the tracker scale, three
+axes' expansion coefficients)."""
+
+
+def _type_b_factor(value, n: int) -> np.ndarray | None:
+    """``fit.type_b_factor`` (optional; an older volmap did not write it): n rows of K ≤
+    MAX_TYPE_B_COLUMNS finite numbers, the factor F of the Type B covariance F Fᵀ the
+    covariance holds (ErrorMap.cov_type_b); raises _Bad."""
+    if value is None:
+        return None
+    key = "fit.type_b_factor"
+    if not isinstance(value, list) or len(value) != n:
+        raise _Bad(key, f"must be a list of {n} rows (one per parameter)")
+    widths = {len(row) if isinstance(row, list) else -1 for row in value}
+    if len(widths) != 1 or not 0 < next(iter(widths)) <= MAX_TYPE_B_COLUMNS:
+        raise _Bad(key, f"every row must be a list of the same 1 to {MAX_TYPE_B_COLUMNS} "
+                   "numbers")
+    return np.array([[_number(v, key, -MAX_VALUE, MAX_VALUE) for v in row] for row in value],
+                    float)
 
 
 def validate(data) -> tuple[Kinematics, int, list[Parameter], np.ndarray, np.ndarray,
@@ -325,10 +349,11 @@ def read_model(path: str | Path) -> tuple[ErrorMap, dict]:
     try:  # optional (an older volmap did not write them): the lack-of-fit term
         sizes = [_number(fit[k], f"fit.{k}", 0.0, MAX_VALUE) if fit.get(k) is not None
                  else None for k in ("residual_max_mm", "residual_rms_mm")]
+        factor = _type_b_factor(fit.get("type_b_factor"), len(coef))
     except _Bad as exc:
         key, what = exc.args
         raise InputError(f"{key}: {what}", path=where) from None
     m = ErrorMap(kin, degree, params, coef, cov, fixed, np.zeros((0, 3)), float(fit["chi2"]),
                  int(fit["dof"]), cov_scale=scale, residual_max_mm=sizes[0],
-                 residual_rms_mm=sizes[1])
+                 residual_rms_mm=sizes[1], cov_type_b=factor)
     return m, data

@@ -96,8 +96,17 @@ def with_type_b(m, G: np.ndarray, cov_inputs: np.ndarray):
         Covariance of the input quantities, in their units squared.
     """
     G = np.asarray(G, float).reshape(len(m.coef), -1)
-    added = G @ np.asarray(cov_inputs, float).reshape(G.shape[1], G.shape[1]) @ G.T
-    return dataclasses.replace(m, cov=np.asarray(m.cov, float) + (added + added.T) / 2)
+    cx = np.asarray(cov_inputs, float).reshape(G.shape[1], G.shape[1])
+    added = G @ cx @ G.T
+    # a factor F of what is added (F Fᵀ = G C_x Gᵀ), kept beside it: the volumetric figures
+    # take the Birge factor out of the fit's own covariance, never out of this
+    lam, vec = np.linalg.eigh((cx + cx.T) / 2)
+    factor = G @ (vec * np.sqrt(np.clip(lam, 0.0, None)))
+    before = getattr(m, "cov_type_b", None)
+    if before is not None:
+        factor = np.hstack([np.asarray(before, float), factor])
+    return dataclasses.replace(m, cov=np.asarray(m.cov, float) + (added + added.T) / 2,
+                               cov_type_b=factor)
 
 
 def with_scale_uncertainty(m, g: np.ndarray, u_scale: float):

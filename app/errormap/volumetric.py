@@ -153,12 +153,16 @@ def volumetric_with_u(model, pitch: dict | None = None, region: dict | None = No
     the model's lack of fit (``u_lof_max_um``, ``u_lof_rms_um``: max and RMS residual / √3,
     :meth:`app.errormap.identify.ErrorMap.lack_of_fit_u`) in quadrature:
 
-        u² = g C gᵀ + u_lof²
+        u² = g C' gᵀ + u_lof²
+
+    with C' the covariance without the fit's Birge factor when the lack of fit is added
+    (:func:`figure_model`: the residuals counted once, review 3 finding 15), else C.
 
     ``lack_of_fit`` is ``"explained"`` (the fit passed: no term), ``"included"``, or
     ``"unknown"`` (rejected, but the map does not record its residuals: u is the covariance
     part only and no decision may be made on it — the verdict says undecided). With
-    ``lack_of_fit=False`` the covariance part alone (a share of u, e.g. one Type B term's).
+    ``lack_of_fit=False`` the part propagated from ``model.cov`` as it stands (a share of u,
+    e.g. one Type B term's covariance alone; no Birge factor taken out).
 
     Where: every error component is a polynomial (or cubic spline) of degree ≤ d in its own
     axis and its lever arms are linear in the others, so along every axis line |error| is the
@@ -186,6 +190,9 @@ def volumetric_with_u(model, pitch: dict | None = None, region: dict | None = No
     Computed once per map (:func:`app.errormap.memo.fingerprint`), pitch, region and t in a
     process: ``volmap map``, the report's verdict and the demo ask for the same figure.
     """
+    own = model
+    if lack_of_fit:
+        model = figure_model(model)  # the Birge factor out where the lack of fit goes in
     try:
         t3 = tuple(float(v) for v in np.broadcast_to(np.asarray(t, float), 3))
         key = (fingerprint(model), items(pitch), items(region), t3, REFINE_STARTS,
@@ -194,7 +201,30 @@ def volumetric_with_u(model, pitch: dict | None = None, region: dict | None = No
         found = _volumetric_with_u(model, pitch, region, t)
     else:
         found = _FIGURES.get(key, lambda: _volumetric_with_u(model, pitch, region, t))
-    return with_lack_of_fit(found, model) if lack_of_fit else dict(found)
+    return with_lack_of_fit(found, own) if lack_of_fit else dict(found)
+
+
+def figure_model(model):
+    """The map whose covariance the volumetric figures propagate (review 3, finding 15).
+
+    When the model fit's χ² test rejected and its residuals are known, the figures add the
+    lack of fit as its own Type B term (:meth:`app.errormap.identify.ErrorMap.lack_of_fit_u`),
+    so their covariance part is the fit's covariance without the Birge factor s² =
+    ``cov_scale`` (which the same residuals set): C' = (C − C_B) / s² + C_B, C_B = F Fᵀ the
+    Type B covariance added after the fit (``cov_type_b``: tracker scale, scales'
+    expansion), which no Birge factor touched. u² = g C' gᵀ + u_lof². Otherwise (the fit
+    passed; or rejected without recorded residuals, where no lack-of-fit term is added) the
+    map itself. tests/test_lack_of_fit_u.py holds the result against repeated simulated
+    measurements of a machine with an error field the model cannot represent."""
+    s = float(getattr(model, "cov_scale", 1.0))
+    lof = model.lack_of_fit_u() if hasattr(model, "lack_of_fit_u") else None
+    if s == 1.0 or lof is None or not any(lof):
+        return model
+    import dataclasses
+
+    factor = getattr(model, "cov_type_b", None)
+    added = 0.0 if factor is None else np.asarray(factor, float) @ np.asarray(factor, float).T
+    return dataclasses.replace(model, cov=(np.asarray(model.cov, float) - added) / s + added)
 
 
 def with_lack_of_fit(found: dict, model) -> dict:
@@ -265,5 +295,5 @@ def largest_u(model, pitch: dict | None = None, region: dict | None = None,
     return float(np.sqrt(max(lam[k], 0.0))), [float(v) for v in nodes[k]]
 
 
-__all__ = ["grid_nodes", "largest_u", "max_and_rms", "region_axes", "region_axes_of",
-           "volumetric_with_u", "with_lack_of_fit"]
+__all__ = ["figure_model", "grid_nodes", "largest_u", "max_and_rms", "region_axes",
+           "region_axes_of", "volumetric_with_u", "with_lack_of_fit"]
