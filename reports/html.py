@@ -836,9 +836,9 @@ def _datum_note(d: _Data, z: dict) -> str:
                f"{fmt(spread['max'] * 1e3)} µm" if spread.get("min") is not None else "")
             + ". With the best-fit rigid motion over the measured "
             "region removed, which no choice of reference changes: max "
-            f"{fmt(z['datum_free_max_mm'] * 1e3)} ± {fmt(z['datum_free_u_max_mm'] * 1e3)} µm "
-            f"(1σ) at {esc(at)} mm, RMS {fmt(z['datum_free_rms_mm'] * 1e3)} ± "
-            f"{fmt(z['datum_free_u_rms_mm'] * 1e3)} µm. The pass/fail is decided on the "
+            f"{fmt(z['datum_free_max_mm'] * 1e3)} ± {fmt(2 * z['datum_free_u_max_mm'] * 1e3)} "
+            f"µm (U, k = 2) at {esc(at)} mm, RMS {fmt(z['datum_free_rms_mm'] * 1e3)} ± "
+            f"{fmt(2 * z['datum_free_u_rms_mm'] * 1e3)} µm (U). The pass/fail is decided on the "
             "figure relative to the reference.</p>")
 
 
@@ -985,6 +985,7 @@ def _sec_compensation(d: _Data) -> str:
     from reports.data import machine_compensation
     from reports.export.base import ExportError
     from reports.export.stated import stated
+    from reports.recheck import RECHECK_ALPHA, limit
 
     if d.model is None:
         return _no_map(d)
@@ -1030,8 +1031,11 @@ def _sec_compensation(d: _Data) -> str:
             "(the machine measured again with the tables loaded) is zero at its reference and "
             "has its frame removed, so it shows what the tables leave up to a rigid motion: "
             "compare its datum-free figure (best-fit rigid motion removed) with the columns "
-            "'as a re-check shows it' (± U, k = 2, from this map's covariance), not with "
-            "'left by the tables'. Grid and ISG hold "
+            "'as a re-check shows it' (± U, k = 2, of the prediction: from this map's "
+            "covariance), not with 'left by the tables'. The re-check agrees when its RMS and "
+            f"max each lie within {limit():.2f} √(u² + u_re²) of them, u = U/2 and u_re the "
+            "re-check map's own 1σ (its noise, not this map's; false-alarm rate "
+            f"{100 * RECHECK_ALPHA:g} %, reports/recheck.py). Grid and ISG hold "
             "the full 3-D correction (zero at their nodes, the interpolation error between). "
             "docs/export-tables.md.</p>"
             + table(["format", "tables", "tool offset / mm", "fit volume / mm",

@@ -12,9 +12,12 @@ its datum-free figure (summary.json ``datum.datum_free_*``: the least-squares ri
 the measured region removed) is what the export states "as a re-check map shows it".
 
 Truth: the re-check map, an independent measurement of the machine with the tables loaded.
-Limit: |predicted − re-checked| ≤ 3.29 u_c, u_c² = u(predicted)² + u(re-checked)², the two
+Limit: the re-check verdict (reports/recheck.py, review 3 finding 13): |predicted −
+re-checked| ≤ k u_c for the RMS and the max, u_c² = u(predicted)² + u(re-checked)², the two
 maps' independent 1σ (the prediction's from the first map's covariance, the re-check's from
-its own): a two-sided normal limit that a correct prediction exceeds with probability 0.1 %.
+its own summary.json: its noise, not the first map's), k = 3.48 (Šidák over the two figures:
+a correct prediction is called "differs" with probability ≤ 0.1 %). Its rate is held by
+Monte Carlo in tests/test_recheck_rate.py.
 """
 
 from __future__ import annotations
@@ -25,13 +28,14 @@ import json
 import re
 from pathlib import Path
 
+import pytest
+
 from app.cli import main
 from drivers.sim.compensation import load_compensation
 from drivers.sim.world import World
+from reports.recheck import limit, recheck_verdict
 from tests.test_run import MACHINE, STATIONS, TIME_SCALE, plan_text
 
-#: The two-sided standard normal quantile of a 0.1 % false-failure rate.
-Z_999 = 3.29
 RECHECK = re.compile(r"as a re-check map shows it \(best-fit rigid motion removed\): RMS "
                      r"([\d.]+) \+- ([\d.]+) um, max ([\d.]+) \+- ([\d.]+) um \(U = 2u\)")
 
@@ -105,12 +109,17 @@ def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
                        summary["measured_range_mm"].items())
     assert f"over {region} mm (tool offset 0, 0, 0 mm)" in out
     z = summary["datum"]
-    for predicted, u_pred, key in ((rms, u_rms, "rms"), (peak, u_peak, "max")):
-        found, u_found = z[f"datum_free_{key}_mm"], z[f"datum_free_u_{key}_mm"]
-        u_c = (u_pred**2 + u_found**2) ** 0.5
-        assert abs(predicted - found) <= Z_999 * u_c, (key, predicted, found, u_c)
+    # the export states how a re-check is judged: with the re-check's own u (finding 13)
+    rule = re.search(r"volmap export: re-check: .* within ([\d.]+) sqrt\(u\^2 \+ u_re\^2\) .* "
+                     r"that map's own 1-sigma .* at least \+- ([\d.]+) um \(RMS\) and \+- "
+                     r"([\d.]+) um \(max\); false-alarm rate 0.1 %", out)
+    assert rule and float(rule.group(1)) == round(limit(), 2), out
+    assert float(rule.group(3)) == pytest.approx(limit() * u_peak * 1e3, abs=0.011)
+    verdict = recheck_verdict({"rms": rms, "u_rms": u_rms, "max": peak, "u_max": u_peak}, z)
+    assert verdict["verdict"] == "agrees", verdict["text"]
+    for key in ("rms", "max"):  # the band is the re-check's own u widened, not the first's
+        assert verdict[key]["u_found"] == z[f"datum_free_u_{key}_mm"]
     # the raw figure is not in the re-check's datum: it lies off the re-check by more than
     # the limit (what finding 25 saw: 6.77 left, 11.97 in the verdict, 5.67 datum-free)
     raw_rms = float(raw.group(1)) * 1e-3
-    assert abs(raw_rms - z["datum_free_rms_mm"]) > Z_999 * (u_rms**2 + z[
-        "datum_free_u_rms_mm"]**2) ** 0.5
+    assert abs(raw_rms - z["datum_free_rms_mm"]) > verdict["rms"]["band"]

@@ -738,8 +738,10 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                    + f" the measured region): squareness as above, the measured region's max "
                    f"{v['grid_max_measured_region'] * 1e3:.2f} µm; with the best-fit rigid motion"
                    f" over the region removed (any reference): max "
-                   f"{z['datum_free_max_mm'] * 1e3:.2f} ± {z['datum_free_u_max_mm'] * 1e3:.2f} "
-                   f"µm (1σ), RMS {z['datum_free_rms_mm'] * 1e3:.2f} µm, squareness over the "
+                   f"{z['datum_free_max_mm'] * 1e3:.2f} ± "
+                   f"{2 * z['datum_free_u_max_mm'] * 1e3:.2f} µm (U, k = 2), RMS "
+                   f"{z['datum_free_rms_mm'] * 1e3:.2f} ± {2 * z['datum_free_u_rms_mm'] * 1e3:.2f}"
+                   " µm (U), squareness over the "
                    "region " + ", ".join(f"{s} {z['squareness_region'][s] * 1e6:.2f}"
                                          for s in ("EC0Y", "EB0Z", "EA0Z")) + " µrad")
         if summary["not_determined"]:

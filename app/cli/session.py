@@ -413,6 +413,11 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
     click.echo("volmap export: options: " + "; ".join(report))
     for line in said["lines"]:
         click.echo(f"volmap export: {line}")
+    if said.get("fit") is not None:  # how a re-check is judged (review 3, finding 13)
+        from reports.recheck import rule_text
+
+        if rule_text(said["fit"]):
+            click.echo(f"volmap export: {rule_text(said['fit'])}")
     for warning in said["warnings"]:
         click.echo(f"volmap export: {warning}", err=True)
     click.echo(f"volmap export: {map_u_line(m, data, t)}")
