@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from app.cli import main
@@ -34,7 +35,18 @@ def sessions(tmp_path_factory) -> dict:
     readings = [j for j, r in enumerate(again) if r["type"] == "reading"]
     for j in readings[100:102]:
         again[j]["distance"] += 0.0004  # another reading of the same stop: 0.4 µm off
+    rng = np.random.default_rng(14)
+
+    def sharing(k: int) -> list[dict]:  # A's run with all but k readings measured again
+        out = [dict(r) for r in first]
+        for j in readings[k:]:
+            out[j]["distance"] += float(rng.normal(0.0, 2e-4))  # 0.2 µm: another reading
+        return out
+
     return {"a": solved_and_mapped(folder / "a.h5", first),
+            # 3 of 648 (0.46 %) and 10 of 648 (1.54 %) shared: either side of the 1 % limit
+            "below": solved_and_mapped(folder / "below.h5", sharing(3)),
+            "above": solved_and_mapped(folder / "above.h5", sharing(10)),
             "again": solved_and_mapped(folder / "again.h5", again),
             "other": solved_and_mapped(folder / "other.h5",
                                        records(12, STARTED + 7 * DAY, wave=False)),
@@ -81,3 +93,18 @@ def test_independent_sessions_share_no_reading(sessions, capsys) -> None:
     assert shared["shared"] == 0 and shared["statement"] == "", shared
     code, out, _ = compare(capsys, sessions["a"], sessions["other"])
     assert "share" not in out.splitlines()[0], out
+
+
+def test_the_limit_is_1_percent_of_the_readings(sessions, capsys) -> None:
+    """3 shared readings of 648 (0.46 %) are compared without the option, 10 (1.54 %) are
+    refused: the limit lies between. Planted: SHARED_READINGS_LIMIT 0.001 refuses the first,
+    0.05 compares the second: either fails here."""
+    n = sessions["n"]
+    assert n == 648, n  # the fractions above
+    code, out, err = compare(capsys, sessions["a"], sessions["below"], "--json")
+    assert code in (0, 1) and err == "", err
+    shared = json.loads(out)["shared_readings"]
+    assert shared["shared"] == 3 and shared["fraction"] == pytest.approx(3 / n), shared
+    code, out, err = compare(capsys, sessions["a"], sessions["above"])
+    assert code == 2 and out == "", (code, out, err)
+    assert f"share 10 of their {n} and {n} readings (1.54 % of the smaller" in err, err
