@@ -362,3 +362,34 @@ def test_the_birge_factor_comes_out_of_the_fit_not_out_of_a_type_b_term(rejected
     # a fit that passed: no factor taken out
     passed = dataclasses.replace(with_b, chi2=float(m.dof), cov_scale=1.0)
     assert figure_model(passed) is passed
+
+
+def test_the_datum_free_and_the_recheck_u_count_the_residuals_once(rejected) -> None:
+    """The datum-free figures (summary.json ``datum``, a re-check's verdict figure) and the
+    export's "as a re-check map shows it" (app/errormap/datum.residual_free_with_u) take the
+    covariance without the Birge factor (figure_model, held against the spread above) and the
+    lack of fit once: u = sqrt(u_cov'² + (max residual / √3)²). With the Birge-scaled
+    covariance u_cov is 3 times larger here, so either output with it fails (planted: each
+    without figure_model, as before the fix: fails)."""
+    from app.errormap.datum import datum_free_with_u, residual_free_with_u
+    from app.errormap.volumetric import figure_model, region_axes
+    from reports.data import load_map, measured_region
+
+    folder, b = rejected["folder"], rejected["b"]
+    summary = json.loads((folder / "s2.map" / "summary.json").read_text())
+    s = load_map(b)
+    pitch = (s.data.get("kinematics") or {}).get("pitch")
+    region = measured_region(s.model, s.data)
+    fit, z = summary["fit"], summary["datum"]
+    lof = fit["residual_max_mm"] / np.sqrt(3.0) * 1e3
+    once = datum_free_with_u(figure_model(s.model), pitch, region)
+    twice = datum_free_with_u(s.model, pitch, region)
+    assert twice["u_max_um"] > 2.5 * once["u_max_um"]  # the Birge ratio, ≈ 3
+    u = float(np.hypot(once["u_max_um"], lof))
+    assert np.hypot(twice["u_max_um"], lof) > 1.05 * u  # the outputs can tell
+    assert z["datum_free_max_mm"] * 1e3 == pytest.approx(once["max_um"], rel=1e-9)
+    assert z["datum_free_u_max_mm"] * 1e3 == pytest.approx(u, rel=1e-9)
+    zero = residual_free_with_u(s.model, region_axes(s.model, pitch, region), np.zeros(3),
+                                lambda p: np.zeros((len(p), 3)))
+    assert zero["max"] * 1e3 == pytest.approx(once["max_um"], rel=1e-9)
+    assert zero["u_max"] * 1e3 == pytest.approx(u, rel=1e-9)
