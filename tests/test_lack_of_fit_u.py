@@ -359,6 +359,14 @@ def test_the_birge_factor_comes_out_of_the_fit_not_out_of_a_type_b_term(rejected
     write_model(with_b, "VMC 850", tmp_path / "model.json")
     back, _ = read_model(tmp_path / "model.json")
     assert np.allclose(figure_model(back).cov, expected, rtol=1e-10, atol=1e-24)
+    # re-referenced (app/errormap/datum.rereference) the factor goes along: the datum-free u,
+    # which no reference changes, stays (planted: the factor dropped there: u 0.26 -> 0.15 µm)
+    from app.errormap.datum import datum_free_with_u, rereference
+
+    big = with_type_b(m, G * 3e-3, cx)  # a Type B term of about the fit's own u (0.15 µm)
+    before = datum_free_with_u(figure_model(big))["u_max_um"]
+    moved = datum_free_with_u(figure_model(rereference(big, (750.0, 600.0, -500.0))))
+    assert moved["u_max_um"] == pytest.approx(before, rel=1e-6)
     # a fit that passed: no factor taken out
     passed = dataclasses.replace(with_b, chi2=float(m.dof), cov_scale=1.0)
     assert figure_model(passed) is passed
