@@ -24,7 +24,7 @@ The acceptance regions {|z_f| ≤ k} are symmetric and convex, so by the Gaussia
 inequality (Royen 2014) P(agrees | prediction right) ≥ (1 − α_f)² = 1 − α however the RMS and
 the max are correlated: the false-alarm rate is at most α, each figure's exactly α_f.
 tests/test_recheck_rate.py holds it by Monte Carlo; tests/test_closed_loop.py through the
-real chain.
+real chain and ``volmap recheck`` (app/cli/recheck.py).
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def rule_text(fit, alpha: float = RECHECK_ALPHA) -> str:
             f"that map's own 1-sigma (summary.json datum.datum_free_u_rms_mm, _max_mm: its "
             f"noise, not this map's); at least +- {k * fit.u_rms_recheck * 1e3:.2f} um (RMS) "
             f"and +- {k * fit.u_max_recheck * 1e3:.2f} um (max); false-alarm rate "
-            f"{100 * alpha:g} % (reports/recheck.py)")
+            f"{100 * alpha:g} % (volmap recheck)")
 
 
 __all__ = ["FIGURES", "RECHECK_ALPHA", "limit", "recheck_verdict", "rule_text"]

@@ -65,6 +65,17 @@ def volmap(*args) -> str:
     return out.getvalue()
 
 
+def recheck(*args) -> tuple[int, str]:
+    """``volmap recheck ARGS`` in-process: (exit status, standard output and error)."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        try:
+            main(["recheck", *(str(a) for a in args)])
+        except SystemExit as exc:
+            return int(exc.code or 0), out.getvalue()
+    return 0, out.getvalue()
+
+
 def run(folder: Path, seed: int, compensation: Path | None = None) -> Path:
     """:data:`PLAN` run on the simulated machine (its default errors) with the tables of
     ``compensation`` loaded, if any, and mapped at degree 2; the session."""
@@ -119,6 +130,26 @@ def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
     assert verdict["verdict"] == "agrees", verdict["text"]
     for key in ("rms", "max"):  # the band is the re-check's own u widened, not the first's
         assert verdict[key]["u_found"] == z[f"datum_free_u_{key}_mm"]
+    # the same verdict by volmap recheck, from the numbers the export printed
+    printed = [f"{a},{b}" for a, b in zip(stated.groups()[::2], stated.groups()[1::2],
+                                           strict=True)]
+    code, said = recheck(again, "--rms", printed[0], "--max", printed[1])
+    assert code == 0 and said.splitlines()[0] == f"volmap recheck: {verdict['text']}", said
+    assert f"over the re-check's measured region {region} mm at tool offset 0, 0, 0 mm" in said
+    # a bare model.json: the datum-free figures computed as volmap map does, the same z
+    code, said = recheck(again.parent / "s.map" / "model.json", "--rms", printed[0], "--max",
+                         printed[1], "--json")
+    assert code == 0 and all(json.loads(said)[k]["z"] == pytest.approx(
+        verdict[k]["z"], abs=1e-6) for k in ("rms", "max")), said
+    far = f"{float(stated.group(1)) + 3:.2f},{stated.group(2)}"  # 3 µm off the RMS
+    code, said = recheck(again, "--rms", far, "--max", printed[1])
+    assert code == 1 and said.startswith("volmap recheck: re-check differs"), said
+    for args, why in (((first, "--rms", printed[0], "--max", printed[1]), "compensation off"),
+                      ((again, "--rms", "5.39", "--max", printed[1]), "--rms 5.39: expected"),
+                      ((again, "--rms", printed[0], "--max", "17,0"), "--max 17,0: U must"),
+                      ((again, "--rms", printed[0], "--max", "17,x"), "--max 17,x: U: ")):
+        code, said = recheck(*args)
+        assert code == 2 and why in said and len(said.splitlines()) == 1, (args, said)
     # the raw figure is not in the re-check's datum: it lies off the re-check by more than
     # the limit (what finding 25 saw: 6.77 left, 11.97 in the verdict, 5.67 datum-free)
     raw_rms = float(raw.group(1)) * 1e-3

@@ -15,6 +15,7 @@ from app.cli.demo import demo_command
 from app.cli.locate import locate_command
 from app.cli.map import map_command, predict_command
 from app.cli.plan import plan_group
+from app.cli.recheck import recheck_command
 from app.cli.report import compare_command, history_command, report_command
 from app.cli.run import run_command
 from app.cli.session import export_command, import_command
@@ -42,6 +43,7 @@ cli.add_command(predict_command)
 cli.add_command(report_command)
 cli.add_command(compare_command)
 cli.add_command(history_command)
+cli.add_command(recheck_command)
 
 
 _BLAS_LIMIT: list = []  # the threadpoolctl limit, kept for the life of the process
