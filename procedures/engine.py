@@ -4,8 +4,11 @@ An explicit state machine (idle -> running <-> paused -> finished | aborted), ev
 journaled, a checkpoint after every stop. A driver fault pauses the run and asks for a choice:
 retry the step, re-home the tracker and continue (a new dead-path segment), skip the point
 (recorded, final: the technician's decision), defer it (the unattended policy's "skip for now":
-recorded, and measured by a resumed run), or abort. Stops whose key is already in the journal
-are not measured again, so a run killed at any moment resumes where it was.
+recorded, and tried once more before the run leaves the stop's reflector block: before the next
+reflector is mounted or the tracker leaves the station, while the tracker still stands where the
+stop's other readings were taken; a resumed run measures it only at a station the run had not
+left), or abort. Stops whose key is already in the journal are not measured again, so a run
+killed at any moment resumes where it was.
 
 Two driver errors are the technician's own answers, not faults: one with ``operator_abort``
 (``q`` at a prompt: :class:`drivers.manual_tracker.OperatorAbort`,
@@ -60,7 +63,7 @@ class Choice(StrEnum):
     REHOME = "rehome"
     SKIP = "skip"  # final: a resumed run does not measure the stop
     ABORT = "abort"
-    DEFER = "defer"  # the unattended policy's skip: journaled, measured by a resumed run
+    DEFER = "defer"  # the unattended policy's skip: tried again at the end of the reflector block
 
 
 TECHNICIAN_CHOICES = (Choice.RETRY, Choice.REHOME, Choice.SKIP, Choice.ABORT)
@@ -165,7 +168,8 @@ class RunEngine:
     abort_reason : str or None
         Why the run aborted (the fault and the choice), for the technician's screen.
     deferred, skipped : list of str
-        Keys of the stops deferred (measured by a resumed run) and skipped (final) in this run.
+        Keys of the stops deferred (tried once more at the end of their reflector block; those
+        still here failed that too) and skipped (final) in this run.
     measured : int
         Readings journaled in this run.
     """
@@ -205,6 +209,7 @@ class RunEngine:
         self._streak = 0
         self._position: tuple | None = None  # the open station's rough position
         self._last_stop: list[Msg] | None = None  # the messages of the last stop measured
+        self._deferred_here: list[list[Msg]] = []  # stops deferred in this reflector block
 
     # -- the loop -------------------------------------------------------------------------
     def run(self, plan: Iterable[Msg], *, stops_total: int | None = None,
@@ -227,13 +232,38 @@ class RunEngine:
         self.on_progress(self.progress)  # the display knows the totals before the first stop
         for _, group in itertools.groupby(plan, key=lambda m: m.key):
             messages = list(group)  # one stop (or consecutive station-level messages)
-            if not self._run_stop(messages):
+            is_stop = any(m.command == "measure" for m in messages)
+            # the reflector block ends (a new reflector, a new station): its deferred stops
+            # once more while the tracker and the reflector are still those of their readings
+            if (not is_stop and not self._retry_deferred()) or not self._run_stop(messages):
                 self._safe_stop()
                 return self.state
-            if any(m.command == "measure" for m in messages):
+            if is_stop:
                 self._last_stop = messages
+        if not self._retry_deferred():
+            self._safe_stop()
+            return self.state
         self._transition(State.FINISHED)
         return self.state
+
+    def _retry_deferred(self) -> bool:
+        """Measure the stops deferred in the reflector block that ends, once each (a
+        ``retry_deferred`` event first); one the policy defers again stays deferred. False when
+        the run aborted."""
+        pending, self._deferred_here = self._deferred_here, []
+        for messages in pending:
+            key = next(m.key for m in messages if m.command == "measure")
+            self._event("retry_deferred", f"stop {key} tried again before the run leaves its "
+                        f"reflector block at station {self._station}", key=key)
+            self.completed.discard(key)
+            self.deferred.remove(key)
+            self.progress.stops_done -= 1
+            if not self._run_stop(messages):
+                return False
+            if key not in self.deferred:
+                self._last_stop = messages
+        self._deferred_here = []  # deferred again: left to the end of the run
+        return True
 
     def _run_stop(self, messages: list[Msg], again: bool = False) -> bool:
         """Execute one group of messages (``again``: a stop already measured, redone, without
@@ -296,6 +326,7 @@ class RunEngine:
             self._event("defer", f"stop {key} left for a resumed run ({fault.describe()})",
                         key=key)
             self.deferred.append(key)
+            self._deferred_here.append(messages[start:self._stop_end(messages, i) + 1])
             self._streak += 1
         if choice in (Choice.SKIP, Choice.DEFER) and key is not None:
             if isinstance(exc, BeamBroken):

@@ -119,24 +119,71 @@ def test_skip_records_the_point_and_goes_on() -> None:
     assert skips[0]["key"] == "S1/P1"
 
 
-def test_a_technicians_skip_is_final_a_deferred_stop_is_measured_on_resume() -> None:
-    from app.journal import completed_keys
-
+def test_a_technicians_skip_is_final_a_deferred_stop_is_tried_again_before_the_station_ends(
+) -> None:
+    """A deferred stop is measured again at the end of its reflector block, before the tracker
+    leaves the station (its reading is journaled before ``station_end``); a skip is final."""
     m = FakeMachine(faults={1: DeviceTimeout("no answer"), 2: DeviceTimeout("no answer")})
     j = MemoryJournal()
     e = engine(m, FakeTracker(m), j, choices=[Choice.SKIP, Choice.DEFER])
+    assert e.run(plan(stations=("S1", "S2"))) is State.FINISHED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P2", "S1/P1"] + [f"S2/P{p}"
+                                                                      for p in range(3)]
+    assert e.skipped == ["S1/P0"] and e.deferred == []
+    order = [(r["type"], r.get("kind"), r.get("key") or r.get("station")) for r in j.records
+             if r["type"] in ("reading", "station_end") or r.get("kind") in ("defer", "skip",
+                                                                            "retry_deferred")]
+    assert order[:6] == [("event", "skip", "S1/P0"), ("event", "defer", "S1/P1"),
+                         ("reading", None, "S1/P2"), ("event", "retry_deferred", "S1/P1"),
+                         ("reading", None, "S1/P1"), ("station_end", None, "S1")]
+    assert e.progress.stops_done == 6  # the retried stop counted once
+    assert m.moves[-4] == (100.0, 10.0, -5.0)  # moved back to P1 for the retry
+
+
+def test_a_stop_deferred_again_at_the_retry_stays_deferred_and_a_resume_measures_it() -> None:
+    from app.journal import completed_keys
+
+    # move 2 (P1) fails, move 3 (P2) passes, move 4 (P1 again, the retry) fails
+    m = FakeMachine(faults={2: DeviceTimeout("no answer"), 4: DeviceTimeout("no answer")})
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m), j, choices=[Choice.DEFER, Choice.DEFER])
     assert e.run(plan(stations=("S1",))) is State.FINISHED
-    assert [r["key"] for r in j.of("reading")] == ["S1/P2"]
-    assert e.skipped == ["S1/P0"] and e.deferred == ["S1/P1"]
-    kinds = {r["kind"]: r.get("key") for r in j.of("event") if r["kind"] in ("skip", "defer")}
-    assert kinds == {"skip": "S1/P0", "defer": "S1/P1"}
+    assert [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P2"]
+    assert e.deferred == ["S1/P1"] and m.calls == 4  # tried once more, not again and again
+    kinds = [r["kind"] for r in j.of("event") if r.get("key") == "S1/P1"]
+    assert kinds == ["interruption", "choice", "defer", "retry_deferred", "interruption",
+                     "choice", "defer"]
+    assert j.records[-1]["type"] == "station_end" and e.progress.stops_done == 3
     done = completed_keys(j.records)
     assert done == {"S1/P0", "S1/P2"}  # the deferred stop is not done
-    m2 = FakeMachine()
+    m2 = FakeMachine()  # a resume at the same station (the run never left it)
     j2 = MemoryJournal()
     assert engine(m2, FakeTracker(m2), j2, completed=done).run(plan(stations=("S1",))) \
         is State.FINISHED
     assert [r["key"] for r in j2.of("reading")] == ["S1/P1"]
+
+
+def test_a_deferred_stop_is_tried_again_before_the_next_reflector_is_mounted() -> None:
+    """With two reflector offsets at a station, a stop of the first is retried before the
+    prompt to mount the second: the reflector of its retry is the one of its plan."""
+    msgs = [Msg("open_station", {"station": "S1"})]
+    for offset in ("T1", "T2"):
+        msgs += [Msg("prompt", {"text": f"mount the reflector for offset {offset}"}),
+                 Msg("home", {})]
+        for p in range(2):
+            key, xyz = f"S1/P{p}@{offset}", {"x": 100.0 * p, "y": 10.0, "z": -5.0}
+            msgs += [Msg("move", {"key": key, **xyz}),
+                     Msg("measure", {"key": key, "point": f"P{p}", **xyz}),
+                     Msg("checkpoint", {"key": key})]
+    msgs.append(Msg("close_station", {"station": "S1"}))
+    m = FakeMachine(faults={1: DeviceTimeout("no answer")})
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m), j, choices=[Choice.DEFER])
+    assert e.run(msgs) is State.FINISHED
+    order = [r.get("key") or r["message"] for r in j.records
+             if r["type"] == "reading" or r.get("kind") == "prompt"]
+    assert order == ["mount the reflector for offset T1", "S1/P1@T1", "S1/P0@T1",
+                     "mount the reflector for offset T2", "S1/P0@T2", "S1/P1@T2"]
 
 
 def test_defer_of_a_step_outside_any_stop_aborts_with_the_reason() -> None:

@@ -24,10 +24,13 @@ def _legacy_journal(journal: Path) -> str:
     new = Journal.create(journal, header=records[0].get("header"))
     key = None
     for r in records[1:]:
+        if r.get("kind") in ("retry_deferred", "not_remeasured") or (
+                r.get("kind") == "defer" and key is not None):
+            continue  # the old volmap neither tried a deferred stop again nor left it out
         if r["type"] == "event" and r.get("kind") == "defer":
             key = r["key"]
             r = {**r, "kind": "skip", "message": f"stop {key} skipped"}
-        new.append(r)
+        new.append({k: v for k, v in r.items() if k != "seq"})
     new.close()
     assert key is not None
     return key
@@ -38,13 +41,16 @@ def legacy_run(tmp_path, capsys, make_world):  # noqa: F811
     """A 16-stop run whose first stop an old volmap's unattended policy skipped."""
     from app.journal import Journal
     from tests.test_run import SMALL, run_args, write_plan
+    from tests.test_run_truth import hide_first_stop_from_s1
 
     plan = write_plan(tmp_path, **SMALL)
     session = tmp_path / "session.h5"
     world = make_world()
-    world.tracker.set_fault("beam_break", 1.0, count=4)  # 1 + 3 retries: deferred
+    # hidden from S1: deferred, deferred again at the end of S1's block, left out
+    hide_first_stop_from_s1(world, plan)
     code, _, err = volmap(capsys, *run_args(world, plan, session))
-    assert code == 3, err
+    assert code == 0, err
+    world.tracker.obstacles.clear()  # the column is taken away
     journal = Journal.journal_path(session)
     key = _legacy_journal(journal)
     return world, plan, session, journal, key
@@ -143,13 +149,16 @@ def test_resume_with_an_edited_grid_is_refused(tmp_path, capsys, make_world) -> 
     P1-01 at x = 150 and x = 250; only solve noticed): refused, nothing measured or written."""
     from app.journal import Journal
     from tests.test_run import SMALL, run_args, write_plan
+    from tests.test_run_truth import hide_first_stop_from_s1
 
     plan = write_plan(tmp_path, **SMALL)
     session = tmp_path / "session.h5"
     world = make_world()
-    world.tracker.set_fault("beam_break", 1.0, count=4)  # the first stop deferred: exit 3
+    # hidden from S1: deferred, deferred again at the end of S1's block, left out
+    hide_first_stop_from_s1(world, plan)
     code, _, err = volmap(capsys, *run_args(world, plan, session))
-    assert code == 3, err
+    assert code == 0, err
+    world.tracker.obstacles.clear()  # the column is taken away
     journal = Journal.journal_path(session)
     before = journal.read_bytes(), session.read_bytes()
     edited = tmp_path / "plan2.toml"

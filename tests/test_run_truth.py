@@ -19,13 +19,15 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from app.cli.run import CONNECTION_RETRIES, DEFER_LIMIT, EXIT_ABORTED, EXIT_INCOMPLETE
+from app.cli.run import CONNECTION_RETRIES, DEFER_LIMIT, EXIT_ABORTED
 from app.journal import Journal, completed_keys, read_journal
 from app.session import build_session, read_session
 from drivers.lineproto import frame, parse_reply
+from procedures.calibration import calibration
 from procedures.reading_check import HZ_RANGE, VT_RANGE
 from tests.test_run import (
     SMALL,
+    STATIONS,
     events,
     make_world,
     planned_keys,
@@ -64,32 +66,131 @@ def test_every_reading_failing_is_not_a_finished_run(tmp_path: Path, capsys,
     world.set_faults({"beam_break": 0.0})
     code, out, err = volmap(capsys, *run_args(world, plan, session, "--resume"))
     assert code == 0, err
-    # 10 stops × (3 retries + the deferral or abort): 40 faults, every stop measured now
-    assert "finished: 16 readings (0 stops skipped, 40 faults recovered)" in out
+    # S1's 8 stops × (3 retries + the deferral), then at the end of the block the first two
+    # tried once more (the policy's retries of a stop are spent: one fault each, a second
+    # deferral, then the abort): 34 faults, every stop measured now
+    assert "finished: 16 readings (0 stops skipped, 34 faults recovered)" in out
     keys = [r["key"] for r in readings(journal)]
     assert sorted(keys) == sorted(planned_keys(plan))
 
 
-def test_a_deferred_stop_makes_the_run_incomplete_until_resumed(tmp_path: Path, capsys,
-                                                                make_world) -> None:
+def test_a_deferred_stop_is_measured_before_the_tracker_leaves_its_station(
+        tmp_path: Path, capsys, make_world) -> None:
+    """The first stop's beam breaks 1 + 3 retries times: deferred, then tried again at the end
+    of its reflector block while the tracker still stands at S1, and measured there."""
     plan = write_plan(tmp_path, **SMALL)
     session = tmp_path / "session.h5"
     journal = Journal.journal_path(session)
     world = make_world()
-    # the first stop's measure fails 1 + 3 retries times, then the beam holds
     world.tracker.set_fault("beam_break", 1.0, count=4)
     code, out, err = volmap(capsys, *run_args(world, plan, session))
-    assert code == EXIT_INCOMPLETE
-    assert "incomplete: 15 readings (0 stops skipped, 1 left to measure)" in out
-    assert "--resume" in err
+    assert code == 0, err
+    assert "finished: 16 readings (0 stops skipped, 4 faults recovered)" in out
     first = planned_keys(plan)[0]
     assert [e["key"] for e in events(journal, "defer")] == [first]
-    assert read_journal(journal)[-1]["status"] == "incomplete"
+    assert [e["key"] for e in events(journal, "retry_deferred")] == [first]
+    records = read_journal(journal)
+    at = [i for i, r in enumerate(records) if r.get("key") == first and r["type"] == "reading"]
+    end = next(i for i, r in enumerate(records) if r["type"] == "station_end")
+    assert len(at) == 1 and at[0] < end  # at S1, before the tracker left it
+    assert records[at[0]]["station"] == "S1"
+    assert len(read_session(session).observations) == 16
+
+
+def hide_first_stop_from_s1(world, plan: Path) -> str:
+    """Put an obstacle (a column, radius 20 mm) half way along S1's line of sight to the plan's
+    first stop; returns that stop's key. Checked here, independently of the simulator, to hide
+    no other stop from any station."""
+    import numpy as np
+
+    from procedures.plan import load_plan
+
+    stops = [m for m in calibration(load_plan(plan)) if m.command == "measure"]
+
+    def target(m) -> np.ndarray:
+        return np.array([m.args["x"] + m.args.get("tx", 0.0), m.args["y"] + m.args.get("ty", 0.0),
+                         m.args["z"] + m.args.get("tz", 0.0)])
+
+    s1 = np.array(STATIONS[0])
+    centre = s1 + 0.5 * (target(stops[0]) - s1)
+    for m in stops:
+        st = np.array(STATIONS[int(m.key.split("/")[0][1:]) - 1])
+        seg = target(m) - st
+        along = np.clip((centre - st) @ seg / (seg @ seg), 0, 1)
+        assert (np.linalg.norm(centre - st - along * seg) <= 20.0) == (m is stops[0])
+    world.tracker.obstacles.append((centre, 20.0))
+    return stops[0].key
+
+
+def test_a_stop_hidden_from_its_station_is_left_out_not_measured_from_another_placement(
+        tmp_path: Path, capsys, make_world) -> None:
+    """An obstacle in the line of sight from S1 to the first stop (a column): the stop is
+    deferred, deferred again at the end of its block, and left out when S1 is finished. The run
+    finishes (exit 0) and says so; a resume does not send the tracker back to S1 (a new
+    placement would be another station: one position unknown for two placements)."""
+    plan = write_plan(tmp_path, **SMALL)
+    session = tmp_path / "session.h5"
+    journal = Journal.journal_path(session)
+    world = make_world()
+    first = hide_first_stop_from_s1(world, plan)
+    code, out, err = volmap(capsys, *run_args(world, plan, session))
+    assert code == 0, err
+    assert "finished: 15 readings (0 stops skipped, 1 stop left out after faults)" in out
+    assert f"{first} not measured again: deferred after faults, and again when tried " \
+        "before the run left its reflector block; station S1 is finished" in " ".join(err.split())
+    said = events(journal, "not_remeasured")
+    assert [(e["key"], e["cause"]) for e in said] == [(first, "deferred")]
+    assert [e["key"] for e in events(journal, "defer")] == [first] * 2
+    assert read_journal(journal)[-1]["status"] == "finished"
+    keys = [r["key"] for r in readings(journal)]
+    assert first not in keys and len(keys) == 15
     assert len(read_session(session).observations) == 15
+    world.tracker.obstacles.clear()  # the column is gone: still nothing to measure at S1
     code, out, err = volmap(capsys, *run_args(world, plan, session, "--resume"))
     assert code == 0, err
-    keys = [r["key"] for r in readings(journal)]
-    assert sorted(keys) == sorted(planned_keys(plan)) and keys[-1] == first
+    assert "all 16 stops are done already; nothing left to measure" in out + err
+    assert first not in [r["key"] for r in readings(journal)]
+
+
+def test_an_old_journals_deferred_stop_at_a_finished_station_is_not_measured_again(
+        tmp_path: Path, capsys, make_world) -> None:
+    """A journal of volmap before the retry at the end of the block (a deferred stop at S1, the
+    run went on to S2 and was stopped there): the resume leaves the S1 stop out, says why, and
+    measures the rest of S2."""
+    plan = write_plan(tmp_path, **SMALL)
+    session = tmp_path / "session.h5"
+    journal = Journal.journal_path(session)
+    world = make_world()
+    keys = planned_keys(plan)
+    first = keys[0]
+    world.tracker.set_fault("beam_break", 1.0, count=4)
+    code, out, err = volmap(capsys, *run_args(world, plan, session))
+    assert code == 0, err
+    # as the old volmap journaled it: no retry; the reading of the first stop came from
+    # nowhere else, and the run was cut at S2 (its last four readings and the end gone)
+    records = read_journal(journal)
+    journal.unlink()
+    old = Journal.create(journal, header=records[0].get("header"))
+    s2_readings = 0
+    for r in records[1:]:
+        if r.get("kind") == "retry_deferred" or (r.get("key") == first and r["type"] == "reading"):
+            continue
+        if r["type"] == "reading" and r["station"] == "S2":
+            s2_readings += 1
+            if s2_readings > 4:
+                break
+        old.append({k: v for k, v in r.items() if k != "seq"})
+    old.close()
+    session.unlink()
+    code, out, err = volmap(capsys, *run_args(world, plan, session, "--resume"))
+    assert code == 0, err
+    said = events(journal, "not_remeasured")
+    assert [(e["key"], e["cause"]) for e in said] == [(first, "deferred")]
+    assert said[0]["message"].startswith(f"{first} not measured again: deferred after faults; "
+                                         "station S1 is finished (")
+    got = [r["key"] for r in readings(journal)]
+    assert first not in got and sorted(got) == sorted(keys[1:])
+    assert "1 stop left out after faults" in out
 
 
 def test_a_killed_simulator_aborts_quickly_and_loses_no_stop(tmp_path: Path, capsys,

@@ -39,29 +39,39 @@ def finished_stations(records: list[dict]) -> dict[str, str]:
 
 def drop_finished(plan, ids, records: list[dict], completed: set[str],
                   finished: dict[str, str]) -> dict[str, str]:
-    """Stops of damaged journal lines at a finished station that are not measured again:
-    key -> the message of their ``not_remeasured`` event, in plan order.
+    """Stops left at a finished station that are not measured again: key -> the message of
+    their ``not_remeasured`` event, in plan order.
 
     Measuring them again would send the technician back to a station the tracker has left; the
     new placement would be journaled as that station, one position unknown for two placements
-    (review 3, finding 1). A stop of a finished station with no reading and no skip left is one
-    whose reading a damaged line held (a ``defer``'s stop, passed over by the unattended policy,
-    is left to the resume as before); it is dropped, the station keeps its other readings."""
+    (review 3, finding 1). A stop of a finished station with neither a reading nor a skip is
+    one the unattended policy deferred (and, since the retry at the end of the reflector block,
+    :mod:`procedures.engine`, deferred again there), or one whose reading a damaged line held;
+    it is dropped, the station keeps its other readings."""
     from procedures.calibration import calibration
 
-    if not any(r.get("type") == "event" and r.get("kind") == "damaged" for r in records):
-        return {}
-    deferred = {r.get("key") for r in records if r.get("kind") == "defer"}
+    damaged = any(r.get("type") == "event" and r.get("kind") == "damaged" for r in records)
+    deferred = deferred_keys(records)
+    retried = {r.get("key") for r in records if r.get("kind") == "retry_deferred"}
     kept: dict[str, int] = {}
     for r in records:
         if r.get("type") == "reading" and isinstance(r.get("key"), str):
             kept[r["key"].split("/", 1)[0]] = kept.get(r["key"].split("/", 1)[0], 0) + 1
     out: dict[str, str] = {}
     for m in calibration(plan, ids):
-        if m.command != "measure" or m.key in completed or m.key in deferred:
+        if m.command != "measure" or m.key in completed:
             continue
         station = m.key.split("/", 1)[0]
-        if station in finished:
+        if station not in finished:
+            continue
+        if m.key in deferred:
+            out[m.key] = (f"{m.key} not measured again: deferred after faults"
+                          + (", and again when tried before the run left its reflector block"
+                             if m.key in retried else "")
+                          + f"; station {station} is finished ({finished[station]}; "
+                          f"{kept.get(station, 0)} of its readings kept): a new placement of "
+                          "the tracker would be another station")
+        elif damaged:
             out[m.key] = (f"{m.key} not measured again: station {station} is finished "
                           f"({finished[station]}; {kept.get(station, 0)} of its readings "
                           "kept): its reading was in a damaged journal line")
@@ -127,18 +137,27 @@ def measure_damaged(plan, ids, records: list[dict], completed: set[str],
     return {k: out[k] for k in planned if k in out}
 
 
+def deferred_keys(records: list[dict]) -> set[str]:
+    """Keys of the stops a ``defer`` event names (the unattended policy passed them over)."""
+    return {r["key"] for r in records if r.get("type") == "event" and r.get("kind") == "defer"
+            and isinstance(r.get("key"), str)}
+
+
 def journal_damaged(journal, lost: dict[str, str], console,
-                    dropped: dict[str, str] | None = None) -> None:
+                    dropped: dict[str, str] | None = None,
+                    deferred: set[str] = frozenset()) -> None:
     """Journal and show what a resume that dropped damaged lines does about them: the stops
     ``lost`` measured again (``remeasure`` events), the stops ``dropped`` at finished stations
-    (``not_remeasured`` events, :func:`drop_finished`)."""
+    (``not_remeasured`` events, :func:`drop_finished`; ``cause`` "deferred" for those of
+    ``deferred``, else "damaged")."""
     for event in journal.dropped:
         console.print(f"dropped damaged journal line {event['line']} ({event['bytes']} bytes, "
                       f"sha256 {event['sha256'][:16]}…): its bytes stay in the journal, a copy "
                       f"in {event['copy']}", markup=False, highlight=False)
     for key, message in (dropped or {}).items():
         journal.append({"type": "event", "kind": "not_remeasured", "key": key,
-                        "message": message})
+                        "message": message,
+                        "cause": "deferred" if key in deferred else "damaged"})
         console.print(message, markup=False, highlight=False)
     for key, why in lost.items():
         journal.append({"type": "event", "kind": "remeasure", "key": key,

@@ -360,6 +360,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
 
     from app import __version__
     from app.cli.damaged import (
+        deferred_keys,
         drop_finished,
         finished_stations,
         journal_damaged,
@@ -445,7 +446,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
             console.print(f"measuring again {_plural(len(again), 'stop')} alone in its "
                           "dead-path segment (a reading alone there carries nothing): "
                           + ", ".join(again), markup=False, highlight=False)
-        journal_damaged(journal, lost, console, dropped)
+        journal_damaged(journal, lost, console, dropped, deferred_keys(records))
     else:
         if force:
             session.unlink(missing_ok=True)
@@ -549,6 +550,12 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         _close(machine, tracker)
         if "status" in locals():
             if status == "finished":
+                # stops deferred again at the end of their reflector block: their stations are
+                # finished, a resume would measure them from another placement of the tracker
+                done = read_journal(journal_path)
+                journal_damaged(journal, {}, console, drop_finished(
+                    plan, ids, done, completed_keys(done), finished_stations(done)),
+                    deferred_keys(done))
                 status, reason = _completion(plan, ids, read_journal(journal_path))
             done = read_journal(journal_path)
             journal.append({"type": "stop", "status": status,
@@ -582,7 +589,10 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                           overwrite=True, source=journal_path)
     return {"status": status, "reason": reason, "readings": readings, "session": str(session),
             "lone_segments": single,
-            "not_remeasured": sum(r.get("kind") == "not_remeasured" for r in records),
+            "not_remeasured": sum(r.get("kind") == "not_remeasured"
+                                  and r.get("cause") != "deferred" for r in records),
+            "left_out": sum(r.get("kind") == "not_remeasured" and r.get("cause") == "deferred"
+                            for r in records),
             "journal": str(journal_path),
             "skipped": len(completed_keys(records) - completed_keys(records,
                                                                     include_skipped=False)),
@@ -692,6 +702,8 @@ def finished_text(summary: dict) -> str:
     parts = [_plural(summary["skipped"], "stop") + " skipped"]
     if summary.get("recovered"):
         parts.append(_plural(summary["recovered"], "fault") + " recovered")
+    if summary.get("left_out"):
+        parts.append(_plural(summary["left_out"], "stop") + " left out after faults")
     if summary.get("not_remeasured"):  # review 3, finding 1
         parts.append(_plural(summary["not_remeasured"], "damaged stop") + " of finished "
                      "stations dropped")

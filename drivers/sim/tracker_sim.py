@@ -29,6 +29,10 @@ Truth the simulator follows
 - Faults, off by default: ``beam_break`` (probability per MEAS) and ``garbled`` (probability per
   reply: one character of the text is changed, so its checksum fails). Replies to ``SIM:``
   commands are never garbled.
+- Obstacles, none by default (:attr:`TrackerModel.obstacles`, spheres: centre, world frame, mm,
+  and radius, mm): a MEAS whose line of sight from S to the reflector passes within an
+  obstacle's radius of its centre breaks the beam, every time the reflector is there (a column
+  hiding a point from one station), until the reflector is moved out of its shadow and HOME.
 """
 
 from __future__ import annotations
@@ -165,6 +169,8 @@ class TrackerModel:
         self._faults_rng = np.random.default_rng(faults)
         self._air = _Air(np.random.default_rng(air))
         self.faults = {name: Fault() for name in FAULTS}
+        self.obstacles: list[tuple[np.ndarray, float]] = []
+        """Spheres (centre, world frame, mm; radius, mm) that break a line of sight."""
         self.beam_ok = True
         self.homed = False
         self.home_position: np.ndarray | None = None
@@ -208,6 +214,19 @@ class TrackerModel:
         if count is not None and count < 0:
             raise ValueError("fault count must be >= 0")
         self.faults[name] = Fault(rate, count, self.faults[name].fired)
+
+    def _obstructed(self) -> bool:
+        """Whether the segment from S to the reflector passes within an obstacle's radius."""
+        if not self.obstacles:
+            return False
+        r = self._reflector()
+        seg = r - self.station
+        for centre, radius in self.obstacles:
+            c = np.asarray(centre, float) - self.station
+            s = float(np.clip(c @ seg / (seg @ seg), 0.0, 1.0)) if seg @ seg > 0 else 0.0
+            if float(np.linalg.norm(c - s * seg)) <= radius:
+                return True
+        return False
 
     def _reflector(self) -> np.ndarray:
         return np.asarray(self.reflector_position(), dtype=float).reshape(3)
@@ -295,7 +314,7 @@ class TrackerModel:
         n = int(args[0]) if args else 1
         if not 1 <= n <= MAX_SAMPLES:
             raise ValueError(f"samples must be 1..{MAX_SAMPLES}")
-        if self.beam_ok and self._fires("beam_break"):
+        if self.beam_ok and (self._obstructed() or self._fires("beam_break")):
             self.beam_ok = False
         if not self.beam_ok:
             return f"ERR {ERR_BEAM} beam broken"
