@@ -193,11 +193,12 @@ def page(title: str, header_html: str, sections: list[tuple[str, str, str]],
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
         f"<title>{esc(title)}</title>\n<style>{CSS}{paged}</style>\n"
         f"<script type=\"text/javascript\">{plotly.offline.get_plotlyjs()}</script>\n"
+        f"{PRINT_STILLS}"
         "</head><body>\n"
         f"{header_html}\n<nav>{nav}</nav>\n{body}\n"
         f'<p class="note">Made by volmap {esc(__version__)} on {esc(made)}. Self-contained: '
         "plotly.js is embedded; this file makes no network requests.</p>\n"
-        f"{end}{PRINT_STILLS}</body></html>\n"
+        f"{end}</body></html>\n"
     )
 
 
