@@ -228,6 +228,12 @@ def test_refusals_of_the_comp_file_numbers() -> None:
          "EXX: sampled over 0 … 400 mm, the table needs 0 … 500 mm"),
         (dataclasses.replace(hand_map(), tool_chain=("X", "Z")), {"tables": "lsq"},
          "axis Y is in neither the tool chain ('X', 'Z') nor the work chain ()"),
+        (hand_map(), {"reverse": {"Y": [0.0, 0.0, float("nan"), 0.0]}},
+         "reverse.Y: value nan at 200 mm is not finite"),
+        (dataclasses.replace(hand_map(), components=hand_map().components.assign(
+            value=lambda c: c["value"].where(
+                (c["component"] != "EYY") | (c["position"] != 100.0), -np.inf))), {},
+         "EYY: value -inf at 100 mm is not finite"),
     ]
     for inp, kwargs, message in cases:
         with pytest.raises(ExportError) as info:
@@ -239,6 +245,63 @@ def test_refusals_of_the_comp_file_numbers() -> None:
         plan_linuxcnc(fine, tables="lines")
     assert str(info.value) == ("axis Z: nominal -0.000002 does not increase (pitch too fine "
                                "for 6 decimals)")
+
+
+def bench(travel: dict, samples: dict, pitch=None) -> CompensationInput:
+    """A map whose volumetric error is zero (so the least-squares tables are 0) and whose
+    positioning components are ``samples`` {axis: (positions, values)}: only the reverse
+    table reads the components, rev_err = fitted table + (reverse − EKK)."""
+    rows = [(a, q, f"E{a}{a}", v, 0.0) for a, (qs, vs) in samples.items()
+            for q, v in zip(qs, vs, strict=True)]
+    comps = pd.DataFrame(rows, columns=["axis", "position", "component", "value", "u"])
+    return CompensationInput("bench", dict(travel), dict(pitch or PITCH), ("X", "Y", "Z"), (),
+                             comps, {}, lambda p, t: np.zeros_like(p))
+
+
+def test_a_component_of_one_or_two_samples_gives_the_reverse_table() -> None:
+    """Y 0..100 mm (two nodes, EYY sampled at both: 1, 3 µm), Z one node at −100 mm (EZZ one
+    sample there: 2 µm); reverse errors 4 µm on Y and 5 µm on Z: the reverse trims are
+    −(0 + rev − EKK) = −3, −1 µm and −3 µm (tool chain, sign +1). One sample cannot cover a
+    Z table of three nodes."""
+    x = (NODES["X"], [0.0] * 5)
+    inp = bench({**TRAVEL, "Y": (0.0, 100.0), "Z": (-100.0, -100.0)},
+                {"X": x, "Y": ([0.0, 100.0], [0.001, 0.003]), "Z": ([-100.0], [0.002])})
+    plan = plan_linuxcnc(inp, reverse={"Y": [0.004, 0.004], "Z": [0.005]})
+    np.testing.assert_allclose(plan["trims"]["Y"][2], [-0.003, -0.001], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(plan["trims"]["Z"][2], [-0.003], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(plan["trims"]["Y"][1], [0.0, 0.0], rtol=0, atol=1e-15)
+    wide = bench(TRAVEL, {"X": x, "Y": (NODES["Y"], [0.0] * 4), "Z": ([-100.0], [0.002])})
+    with pytest.raises(ExportError) as info:
+        plan_linuxcnc(wide)
+    assert str(info.value) == "EZZ: one sample at -100 mm cannot cover -200 … 0 mm"
+
+
+def test_a_component_must_cover_the_table_to_1e_9_relative() -> None:
+    """The table's nodes must lie within the component's samples, with a slack of 1e-9 of the
+    largest |position| (at least 1e-9 mm) for rounding: EXX ending 3e-7 mm short of 400 mm
+    (slack 4e-7) is accepted, 5e-7 short refused, and one starting at 50 mm refused; on a
+    0.5 mm travel the slack is 1e-9 mm: 0.8e-9 short accepted, 1.5e-9 short refused."""
+    rest = {"Y": (NODES["Y"], [0.0] * 4), "Z": (NODES["Z"], [0.0] * 3)}
+    for last, ok in ((400.0 - 3e-7, True), (400.0 - 5e-7, False)):
+        inp = bench(TRAVEL, {"X": ([0.0, 200.0, last], [0.0, 0.0, 0.0]), **rest})
+        if ok:
+            plan_linuxcnc(inp)
+            continue
+        with pytest.raises(ExportError) as info:
+            plan_linuxcnc(inp)
+        assert str(info.value) == "EXX: sampled over 0 … 400 mm, the table needs 0 … 400 mm"
+    with pytest.raises(ExportError) as info:
+        plan_linuxcnc(bench(TRAVEL, {"X": ([50.0, 400.0], [0.0, 0.0]), **rest}))
+    assert str(info.value) == "EXX: sampled over 50 … 400 mm, the table needs 0 … 400 mm"
+    tiny = {**TRAVEL, "X": (0.0, 0.5)}
+    for last, ok in ((0.5 - 0.8e-9, True), (0.5 - 1.5e-9, False)):
+        inp = bench(tiny, {"X": ([0.0, last], [0.0, 0.0]), **rest}, {**PITCH, "X": 0.25})
+        if ok:
+            plan_linuxcnc(inp, tables="lines")
+            continue
+        with pytest.raises(ExportError) as info:
+            plan_linuxcnc(inp, tables="lines")
+        assert str(info.value) == "EXX: sampled over 0 … 0.5 mm, the table needs 0 … 0.5 mm"
 
 
 # ------------------------------------------------------------------ squareness and the matrix
@@ -284,8 +347,12 @@ def test_trivkins_writes_no_matrix_and_says_what_squareness_leaves() -> None:
         assert ini[at + 2] == f"COMP_FILE = {axis.lower()}-comp.txt"
     # 1 mrad of EC0Y alone: written (trivkins has no matrix), 300 µm left in x
     big = plan_linuxcnc(hand_map(square={"EC0Y": 1e-3}), tables="lines", max_trim=0.005)
-    assert big["notes"][1] == ("  EC0Y = +1000.00 µrad leaves an x error that changes by "
-                               "300.00 µm over the Y travel")
+    assert big["notes"][1:5] == [  # the terms the map lacks are 0
+        "  EC0Y = +1000.00 µrad leaves an x error that changes by 300.00 µm over the Y travel",
+        "  EB0Z = +0.00 µrad leaves an x error that changes by 0.00 µm over the Z travel",
+        "  EA0Z = +0.00 µrad leaves a y error that changes by 0.00 µm over the Z travel",
+        "  together up to 300.00 µm in x and 0.00 µm in y across the working volume (corner "
+        "to corner);"]
 
 
 @pytest.mark.parametrize("kinematics", ["matrixkins", "volmapkins"])
