@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ import pytest
 
 from drivers.sim.compensation import read_comp_file
 from reports.export.base import CompensationInput, ExportError
-from reports.export.linuxcnc import plan_linuxcnc
+from reports.export.linuxcnc import plan_linuxcnc, write_linuxcnc
 
 TRAVEL = {"X": (0.0, 400.0), "Y": (0.0, 300.0), "Z": (-200.0, 0.0)}
 PITCH = {"X": 100.0, "Y": 100.0, "Z": 100.0}
@@ -492,3 +493,59 @@ def test_the_warnings_name_the_trim_at_home_and_a_reference_outside_the_measured
     quiet = plan_linuxcnc(inp, tables=tables, home={"X": 150.0}, home_trim_limit=0.0036,
                           backlash={"X": 0.002, "Y": 0.0, "Z": 0.0})
     assert [w.text for w in quiet["warnings"]] == [ref]
+
+
+# ------------------------------------------------------------------ the files
+
+
+class Clock:
+    """``datetime`` for reports/export/linuxcnc.py with the clock stopped at 2026-12-22
+    10:00:05 UTC, in a local zone one hour ahead of UTC (so a header written in local time, or
+    a clock that moves between the plan and the files, shows)."""
+
+    when = datetime(2026, 12, 22, 10, 0, 5, tzinfo=UTC)
+
+    @classmethod
+    def now(cls, tz=None):
+        return cls.when.astimezone(tz) if tz is not None else datetime(2026, 12, 22, 11, 0, 5)
+
+
+#: The stamp of the headers for hand_map with NOTES, at Clock's time.
+STAMP = ("hand map, written by volmap 2026-12-22 10:00:05 UTC; written with "
+         "--allow-undetermined; an increment; at 20 C")
+NOTES = {"override": "written with --allow-undetermined", "compensation": "an increment",
+         "thermal": "at 20 C"}
+
+
+@pytest.mark.parametrize("kinematics", ["trivkins", "volmapkins", "matrixkins"])
+def test_write_linuxcnc_writes_the_plan_as_files(tmp_path: Path, kinematics: str,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """The files LinuxCNC loads, named as the INI snippet says (x-comp.txt …, the HAL file
+    after the kinematics, volmapkins' source), each the plan's text byte for byte (ASCII
+    COMP_FILEs, LF line ends), in a folder created on the way; the headers name the machine,
+    the time in UTC and the map's override and state notes."""
+    monkeypatch.setattr("reports.export.linuxcnc.datetime", Clock)
+    inp = dataclasses.replace(hand_map(square=SQUARE), notes=NOTES)
+    out = tmp_path / "a" / "b"
+    written = plan_linuxcnc(inp, kinematics=kinematics, backlash=0.001)
+    files = write_linuxcnc(inp, out, kinematics=kinematics, backlash=0.001)
+    names = ["x-comp.txt", "y-comp.txt", "z-comp.txt", "ini-snippet.ini"] + {
+        "trivkins": [], "matrixkins": ["matrixkins.hal"],
+        "volmapkins": ["volmapkins.hal", "volmapkins.comp"]}[kinematics]
+    assert files == [out / n for n in names]
+    assert sorted(p.name for p in out.iterdir()) == sorted(names)
+    for a in "XYZ":
+        assert (out / f"{a.lower()}-comp.txt").read_bytes() == written["tables"][a].encode(
+            "ascii")
+    ini = (out / "ini-snippet.ini").read_bytes()
+    assert ini == written["ini"].encode("utf-8") and b"\r" not in ini
+    assert ini.decode().splitlines()[0] == "# volmap: LinuxCNC compensation for " + STAMP
+    if kinematics != "trivkins":
+        hal = (out / f"{kinematics}.hal").read_bytes()
+        assert hal == written["hal"].encode("utf-8") and b"\r" not in hal
+        assert hal.decode().splitlines()[0] == (f"# volmap: {kinematics} calibration matrix "
+                                                "for " + STAMP)
+    if kinematics == "volmapkins":
+        from reports.export.linuxcnc_kins import VOLMAPKINS_COMP
+
+        assert (out / "volmapkins.comp").read_bytes() == VOLMAPKINS_COMP.encode("ascii")
