@@ -549,3 +549,73 @@ def test_write_linuxcnc_writes_the_plan_as_files(tmp_path: Path, kinematics: str
         from reports.export.linuxcnc_kins import VOLMAPKINS_COMP
 
         assert (out / "volmapkins.comp").read_bytes() == VOLMAPKINS_COMP.encode("ascii")
+
+
+#: Each option of write_linuxcnc with a value that changes what is written (against the
+#: defaults on hand_map(square=SQUARE) with 1 µm of backlash), with the kinematics it needs.
+OPTIONS = {
+    "joints": {"joints": {"X": 2, "Y": 0, "Z": 1}},
+    "scale": {"kinematics": "volmapkins", "scale": "matrix"},
+    "reverse": {"reverse": {"Y": [0.0, -0.001, 0.0015, 0.004]}},
+    "tables": {"tables": "lines"},
+    "extrapolation": {"extrapolation": "model"},
+    "volume": {"volume": {"X": (100.0, 300.0)}},
+    "home": {"home": {"X": 150.0}},
+    "home_trim_limit": {"home": {"X": 150.0}, "home_trim_limit": 0.003},
+}
+
+
+@pytest.mark.parametrize("option", sorted(OPTIONS))
+def test_write_linuxcnc_passes_each_option_on_to_the_plan(
+        tmp_path: Path, option: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every file written with an option is the plan's with that option, and differs from the
+    plan without it (the option reaches the files): joints renumber the [JOINT_n] sections, the
+    matrix scale moves the slope into the HAL file, a reverse error changes Y's reverse
+    column, the lines tables and the model's extrapolation change the fit's note, a fit volume
+    holds X's end nodes, home X 150 mm adds the trim-at-home warning (−2.5 ∓ 0.5 µm, above
+    1 µm) and a limit of 3 µm takes it away again."""
+    monkeypatch.setattr("reports.export.linuxcnc.datetime", Clock)
+    inp = hand_map(square=SQUARE, measured_range={"X": (0.0, 300.0)})
+    kwargs = {"backlash": 0.001, **OPTIONS[option]}
+    files = write_linuxcnc(inp, tmp_path, **kwargs)
+    plan = plan_linuxcnc(inp, **kwargs)
+    base = {**kwargs, **{k: v for k, v in OPTIONS["home"].items() if option == "home_trim_limit"}}
+    base.pop(option)
+    if option == "scale":
+        base["kinematics"] = "volmapkins"
+    without = plan_linuxcnc(inp, **base)
+
+    def texts(p: dict) -> dict[str, str]:
+        out = {comp_file_name: p["tables"][a] for a, comp_file_name in
+               (("X", "x-comp.txt"), ("Y", "y-comp.txt"), ("Z", "z-comp.txt"))}
+        out["ini-snippet.ini"] = p["ini"]
+        if p["hal"] is not None:
+            out[f"{kwargs.get('kinematics', 'trivkins')}.hal"] = p["hal"]
+        return out
+
+    on_disk = {p.name: p.read_text(encoding="utf-8") for p in files if p.suffix != ".comp"}
+    assert on_disk == texts(plan)
+    assert texts(plan) != texts(without)
+
+
+def test_a_refused_write_leaves_the_folder_as_it_was(tmp_path: Path) -> None:
+    """Nothing is written unless every check passes: a trim beyond max_trim (X's 3 µm at
+    200 mm against 2.5 µm) creates no folder and leaves an existing one's files as they were;
+    an existing folder is written into (the command's --force decides about old files)."""
+    inp = hand_map()
+    missing = tmp_path / "new"
+    with pytest.raises(ExportError, match=r"^axis X: forward trim -0\.003 mm at 200 mm exceeds "
+                                          r"0\.0025 mm"):
+        write_linuxcnc(inp, missing, max_trim=0.0025, backlash=0.0)
+    assert not missing.exists()
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "x-comp.txt").write_text("0.0 0.1 0.1\n", encoding="ascii")
+    with pytest.raises(ExportError):
+        write_linuxcnc(inp, old, max_trim=0.0025, backlash=0.0)
+    assert [p.name for p in old.iterdir()] == ["x-comp.txt"]
+    assert (old / "x-comp.txt").read_text(encoding="ascii") == "0.0 0.1 0.1\n"
+    files = write_linuxcnc(inp, old, max_trim=0.005, backlash=0.0)
+    assert (old / "x-comp.txt").read_text(encoding="ascii") == plan_linuxcnc(
+        inp, backlash=0.0)["tables"]["X"]
+    assert len(files) == 4
