@@ -141,16 +141,37 @@ def test_squareness_left_and_the_notes_on_an_asymmetric_travel() -> None:
         "LinuxCNC 2.10 and later only: 2.9 has no matrixkins and does not start with it."]
 
 
+def test_the_notes_round_their_numbers_once() -> None:
+    """Numbers just below a rounding step stay below it: EC0Y = 5.0000049 mrad is +5000.00
+    µrad (not +5000.01), EA0Z = 24.97 µrad leaves 24.97 µrad · 200 mm = 4.994 µm, printed
+    4.99 (not 5.00), with trivkins and with a matrix kinematics."""
+    square = {"EC0Y": 5.0000049e-3, "EB0Z": 0.0, "EA0Z": 2.497e-5}
+    notes = squareness_notes(hand_map(), square, "trivkins")
+    assert notes[1] == ("  EC0Y = +5000.00 µrad leaves an x error that changes by 1500.00 µm "
+                        "over the Y travel")
+    assert notes[3] == ("  EA0Z = +24.97 µrad leaves a y error that changes by 4.99 µm over "
+                        "the Z travel")
+    assert notes[4] == ("  together up to 1500.00 µm in x and 4.99 µm in y across the working "
+                        "volume (corner to corner);")
+    assert squareness_notes(hand_map(), square, "volmapkins")[0] == (
+        "squareness compensated by volmapkins (EC0Y = +5000.00 µrad, EB0Z = +0.00 µrad, EA0Z = "
+        "+24.97 µrad)")
+
+
 def test_joint_room_note_is_the_largest_shift_of_a_corner_per_joint() -> None:
     """joint − p = (C − I)·p at the 8 corners of X 0..400, Y 0..300, Z −200..0 mm, by hand for
     C − I with C_xy = 1e-5, C_xz = 2e-5, C_yx = −3e-5, C_zz = 4e-5: x max |1e-5 y + 2e-5 z| =
     3 µm (y 300, z 0) vs 4 µm (y 0, z −200): 4.0; y max |−3e-5 x| = 12.0; z max |4e-5 z| =
-    8.0 µm."""
+    8.0 µm; with C_zz = 1 + 4.995e-4, z 99.9 µm (just below 100.0)."""
     c = np.eye(3)
     c[0, 1], c[0, 2], c[1, 0], c[2, 2] = 1e-5, 2e-5, -3e-5, 1 + 4e-5
     assert _joint_room_note(hand_map(), c) == (
         "joint = C*p reaches beyond the axis travel at its corners by up to X 4.0 µm, Y 12.0 µm, "
         "Z 8.0 µm: the [JOINT_n] MIN_LIMIT/MAX_LIMIT need that room beyond the [AXIS_] limits")
+    c[2, 2] = 1 + 4.995e-4
+    assert _joint_room_note(hand_map(), c).startswith(
+        "joint = C*p reaches beyond the axis travel at its corners by up to X 4.0 µm, Y 12.0 µm, "
+        "Z 99.9 µm: ")
 
 
 def test_the_stamp_names_the_machine_the_utc_time_and_the_notes(

@@ -619,3 +619,133 @@ def test_a_refused_write_leaves_the_folder_as_it_was(tmp_path: Path) -> None:
     assert (old / "x-comp.txt").read_text(encoding="ascii") == plan_linuxcnc(
         inp, backlash=0.0)["tables"]["X"]
     assert len(files) == 4
+
+
+def test_refusals_of_the_options_and_of_too_many_points() -> None:
+    """Every option's refusal as written out here; home_trim_limit 0 is a limit (a trim of
+    0.5 µm at home warns, not with a limit of 0.5 µm); LinuxCNC takes at most
+    EMCMOT_COMP_SIZE = 256 entries per joint: X 0..400 mm at 400/256 mm is 257 points, refused
+    with the coarsest pitch that fits (400/255 = 1.56863 mm), which gives 256 lines."""
+    inp = hand_map()
+    cases = [
+        ({"scale": "both"}, "scale must be 'table' or 'matrix', not 'both'"),
+        ({"kinematics": "trivkins2"},
+         "kinematics must be one of trivkins, volmapkins, matrixkins, not 'trivkins2'"),
+        ({"scale": "matrix"}, "scale='matrix' needs kinematics='volmapkins' or 'matrixkins' "
+                              "(trivkins has no matrix)"),
+        ({"max_trim": 0.0}, "max_trim must be a positive number of mm, not 0.0"),
+        ({"max_trim": -0.01}, "max_trim must be a positive number of mm, not -0.01"),
+        ({"max_trim": float("inf")}, "max_trim must be a positive number of mm, not inf"),
+        ({"max_trim": float("nan")}, "max_trim must be a positive number of mm, not nan"),
+        ({"home_trim_limit": -1e-9}, "home_trim_limit must be a number of mm >= 0, not -1e-09"),
+        ({"home_trim_limit": float("inf")},
+         "home_trim_limit must be a number of mm >= 0, not inf"),
+        ({"reverse": {"X": [0.0] * 5, "x": [0.0] * 5}}, "reverse: unknown axis 'x' (X, Y, Z)"),
+        ({"reverse": {"Z": [0.0, 0.0]}},
+         "reverse.Z: needs 3 values (one per table position), got 2"),
+        ({"reverse": {"Z": [[0.0, 0.0, 0.0]]}},
+         "reverse.Z: needs 3 values (one per table position), got 3"),
+    ]
+    for kwargs, message in cases:
+        with pytest.raises(ExportError) as info:
+            plan_linuxcnc(inp, **kwargs)
+        assert str(info.value) == message
+    for limit, warned in ((0.0, 1), (0.0005, 0)):  # home X 25 mm: trim -0.5 µm
+        plan = plan_linuxcnc(inp, home_trim_limit=limit, tables="lines", home={"X": 25.0})
+        assert len(plan["warnings"]) == warned
+    fine = dataclasses.replace(inp, pitch={**PITCH, "X": 400 / 256})
+    with pytest.raises(ExportError) as info:
+        plan_linuxcnc(fine, tables="lines")
+    assert str(info.value) == (
+        "axis X: 257 compensation points (pitch 1.5625 mm over 0 … 400 mm); LinuxCNC accepts "
+        "at most 256 per joint (EMCMOT_COMP_SIZE): use a pitch of at least 1.56863 mm")
+    most = plan_linuxcnc(dataclasses.replace(inp, pitch={**PITCH, "X": 400 / 255}),
+                         tables="lines")
+    assert most["tables"]["X"].count("\n") == 256
+
+
+#: The INI snippet's first lines, every kinematics (after the stamp).
+INI_HEAD = [
+    "# Merge into the machine's INI file. Machine units must be mm ([TRAJ]LINEAR_UNITS = mm).",
+    "# COMP_FILE_TYPE = 1: each line of a COMP_FILE is 'nominal forward_trim reverse_trim';",
+    "# the trim is the CORRECTION (-error) added to the joint's commanded position.",
+    "# Tool (reflector) offset of the map: 10, -20, 150 mm.",
+    "# COMP_FILE paths are opened relative to the directory LinuxCNC runs in (the INI's own",
+    "# directory when started by the linuxcnc script): keep the files next to the INI file.",
+    ""]
+BACKLASH_HEAD = ("# [JOINT_n] BACKLASH: LinuxCNC ignores it while a COMP_FILE is loaded (src/emc/"
+                 "motion/control.c, compute_screw_comp); these tables replace it")
+
+
+def joint_section(joint: int, axis: str, b: str) -> list[str]:
+    """A [JOINT_n] section as LinuxCNC's inijoint.cc reads it: COMP_FILE, COMP_FILE_TYPE 1."""
+    return [f"[JOINT_{joint}]", f"# axis {axis}; keep your BACKLASH = line: ignored with this "
+            f"COMP_FILE, this table carries backlash {b} mm (+-b/2)",
+            f"COMP_FILE = {axis.lower()}-comp.txt", "COMP_FILE_TYPE = 1", ""]
+
+
+def test_the_ini_snippet_line_by_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The whole INI snippet written out, for trivkins on joints X→2, Y→0, Z→1 with backlash
+    4, 0, 10 µm, and for volmapkins with the scale in the matrix: the header (the map's tool
+    offset 10, −20, 150 mm), the notes as ASCII comments (µ → u), the warning that X and Z
+    have trims at home (±b/2: +2/−2 and +5/−5 µm), [KINS]/[HAL] only for the matrix, one
+    [JOINT_n] per axis in X, Y, Z order; nothing else (only the fit's summary line, held by
+    tests/test_tables_fit.py, is taken from the plan)."""
+    monkeypatch.setattr("reports.export.linuxcnc.datetime", Clock)
+    inp = dataclasses.replace(hand_map(square=SQUARE), tool_offset=(10.0, -20.0, 150.0))
+    stamp = ("# volmap: LinuxCNC compensation for hand map, written by volmap 2026-12-22 "
+             "10:00:05 UTC")
+    plan = plan_linuxcnc(inp, tables="lines", joints={"X": 2, "Y": 0, "Z": 1}, max_trim=0.01,
+                         backlash={"X": 0.004, "Y": 0.0, "Z": 0.01})
+    assert plan["ini"].split("\n") == [
+        stamp, *INI_HEAD,
+        "# Kinematics: keep your [KINS] section (trivkins, LinuxCNC 2.9 and later). The",
+        "# tables hold the whole positioning correction, the scale included.",
+        "# squareness is NOT compensated with trivkins (per-joint tables cannot hold an error of "
+        "one axis that grows with another axis's position):",
+        "#   EC0Y = +20.00 urad leaves an x error that changes by 6.00 um over the Y travel",
+        "#   EB0Z = +10.00 urad leaves an x error that changes by 2.00 um over the Z travel",
+        "#   EA0Z = +20.00 urad leaves a y error that changes by 4.00 um over the Z travel",
+        "#   together up to 8.00 um in x and 4.00 um in y across the working volume (corner to "
+        "corner);",
+        "#   to compensate it: --kinematics volmapkins (LinuxCNC 2.9 and later, a module built "
+        "with halcompile) or matrixkins (2.10 and later).",
+        BACKLASH_HEAD + " and carry the backlash stated, forward = trim + b/2, reverse = trim "
+        "- b/2 (LinuxCNC's own rule): X b = 0.004 mm, Y b = 0 mm, Z b = 0.01 mm; the map "
+        "records no approach direction, so the reversal is that b alone",
+        "# " + plan["fit"].summary().replace("µ", "u"),
+        "# axis X nodes: measured 0..400 mm", "# axis Y nodes: measured 0..300 mm",
+        "# axis Z nodes: measured -200..0 mm",
+        "# warning: the tables' trim at the home position (X 0, Y 0, Z 0 mm) is X +2.00 um "
+        "(reverse -2.00 um), Y +0.00 um, Z +5.00 um (reverse -5.00 um), above 1 um: LinuxCNC "
+        "applies no trim until a joint first moves, so a joint homed without a move is "
+        "uncompensated at home and its first move steps it by that much (a step inside the "
+        "comp filter's blind window, 5..10 um at 20000 mm/s^2 and 1 ms, is never applied: "
+        "docs/export-linuxcnc.md); after homing, move each joint once (away and back) before "
+        "measuring or cutting, or give the home position (--set home=X=...,Y=...,Z=...) if it "
+        "differs",
+        "", *joint_section(2, "X", "0.004"), *joint_section(0, "Y", "0"),
+        *joint_section(1, "Z", "0.01")]
+    assert plan["fit"].summary().startswith("lines positioning tables over X 0..400, Y 0..300, "
+                                            "Z -200..0 mm (tool offset 10, -20, 150 mm): ")
+    matrix = plan_linuxcnc(inp, tables="lines", kinematics="volmapkins", scale="matrix",
+                           backlash=0)
+    assert matrix["ini"].split("\n") == [
+        stamp, *INI_HEAD,
+        "# squareness compensated by volmapkins (EC0Y = +20.00 urad, EB0Z = +10.00 urad, EA0Z "
+        "= +20.00 urad)",
+        "# LinuxCNC 2.9 and later; build and install the module once: sudo halcompile --install "
+        "volmapkins.comp (linuxcnc-uspace-dev).",
+        BACKLASH_HEAD + ": backlash stated 0 for every joint, the tables carry none (reverse = "
+        "forward; the map records no approach direction)",
+        "# joint = C*p reaches beyond the axis travel at its corners by up to X 10.0 um, Y 8.0 "
+        "um, Z 3.0 um: the [JOINT_n] MIN_LIMIT/MAX_LIMIT need that room beyond the [AXIS_] "
+        "limits",
+        "# " + matrix["fit"].summary().replace("µ", "u"),
+        "# axis X nodes: measured 0..400 mm", "# axis Y nodes: measured 0..300 mm",
+        "# axis Z nodes: measured -200..0 mm",
+        "[KINS]", "# volmapkins (3-axis XYZ only) carries squareness and scale; keep your "
+        "JOINTS = line.", "KINEMATICS = volmapkins", "",
+        "[HAL]", "# after the main HAL file (the one that loads [KINS]KINEMATICS)",
+        "HALFILE = volmapkins.hal", "",
+        *joint_section(0, "X", "0"), *joint_section(1, "Y", "0"), *joint_section(2, "Z", "0")]
