@@ -281,7 +281,8 @@ def test_a_component_must_cover_the_table_to_1e_9_relative() -> None:
     """The table's nodes must lie within the component's samples, with a slack of 1e-9 of the
     largest |position| (at least 1e-9 mm) for rounding: EXX ending 3e-7 mm short of 400 mm
     (slack 4e-7) is accepted, 5e-7 short refused, and one starting at 50 mm refused; on a
-    0.5 mm travel the slack is 1e-9 mm: 0.8e-9 short accepted, 1.5e-9 short refused."""
+    0.5 mm travel the slack is 1e-9 mm: 0.8e-9 short accepted, 1.5e-9 short refused, exactly
+    1e-9 short at both ends accepted."""
     rest = {"Y": (NODES["Y"], [0.0] * 4), "Z": (NODES["Z"], [0.0] * 3)}
     for last, ok in ((400.0 - 3e-7, True), (400.0 - 5e-7, False)):
         inp = bench(TRAVEL, {"X": ([0.0, 200.0, last], [0.0, 0.0, 0.0]), **rest})
@@ -303,6 +304,9 @@ def test_a_component_must_cover_the_table_to_1e_9_relative() -> None:
         with pytest.raises(ExportError) as info:
             plan_linuxcnc(inp, tables="lines")
         assert str(info.value) == "EXX: sampled over 0 … 0.5 mm, the table needs 0 … 0.5 mm"
+    # exactly the slack short at both ends (1e-9 − 1e-9 and 0.499999999 + 1e-9 are exact)
+    inp = bench(tiny, {"X": ([1e-9, 0.5 - 1e-9], [0.0, 0.0]), **rest}, {**PITCH, "X": 0.25})
+    assert plan_linuxcnc(inp, tables="lines")["trims"]["X"][0].tolist() == [0.0, 0.25, 0.5]
 
 
 # ------------------------------------------------------------------ squareness and the matrix
