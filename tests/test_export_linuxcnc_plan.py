@@ -446,6 +446,18 @@ def test_the_scale_in_the_matrix_is_the_least_squares_slope_by_hand() -> None:
 # ------------------------------------------------------------------ volume, warnings, the INI
 
 
+def test_beyond_the_measured_range_hold_or_the_models_extrapolation() -> None:
+    """Measured X 0..300 mm of the 0..400 travel: the least-squares table holds the value at
+    300 mm (−1 µm) at the node 400 by default, and fits −EXX(400) = +2 µm there with
+    ``extrapolation="model"``; the node lines say which."""
+    inp = hand_map(measured_range={"X": (0.0, 300.0)})
+    for extrapolation, last in (("hold", -0.001), ("model", 0.002)):
+        plan = plan_linuxcnc(inp, extrapolation=extrapolation)
+        np.testing.assert_allclose(plan["trims"]["X"][1], [0.0, -0.002, -0.003, -0.001, last],
+                                   rtol=0, atol=1e-15)
+    assert plan["notes"][-3].startswith("axis X nodes: measured 0..300; extrapolated 400 mm")
+
+
 def test_a_fit_volume_holds_the_nodes_beyond_it() -> None:
     """volume X 100..300 mm: the least-squares table fits the nodes 100..300 (exactly: −EXX),
     the nodes 0 and 400 hold the value at the volume's edge (−2 and −1 µm); the INI's node
@@ -645,6 +657,9 @@ def test_refusals_of_the_options_and_of_too_many_points() -> None:
         ({"home_trim_limit": float("inf")},
          "home_trim_limit must be a number of mm >= 0, not inf"),
         ({"reverse": {"X": [0.0] * 5, "x": [0.0] * 5}}, "reverse: unknown axis 'x' (X, Y, Z)"),
+        ({"kinematics": "matrixkins", "joints": {"X": 1, "Y": 0, "Z": 2}},
+         "matrixkins maps joints 0, 1, 2 to X, Y, Z; another joint mapping needs "
+         "kinematics='trivkins' (squareness then not compensated)"),
         ({"reverse": {"Z": [0.0, 0.0]}},
          "reverse.Z: needs 3 values (one per table position), got 2"),
         ({"reverse": {"Z": [[0.0, 0.0, 0.0]]}},
