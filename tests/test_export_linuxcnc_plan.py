@@ -277,6 +277,24 @@ def test_a_component_of_one_or_two_samples_gives_the_reverse_table() -> None:
     assert str(info.value) == "EZZ: one sample at -100 mm cannot cover -200 … 0 mm"
 
 
+def test_the_scale_in_the_matrix_on_axes_of_two_nodes_and_of_one() -> None:
+    """``scale="matrix"`` with the lines tables: Y 0..100 mm has two nodes (EYY 1, 3 µm): its
+    slope is the line through them, 2e-5, C_yy = 1/(1 + 2e-5), and the table keeps
+    −(e − slope·q) = −1 µm at both; Z has one node (EZZ 2 µm at −100 mm): no slope, C_zz = 1,
+    the table −2 µm; X (EXX 0) slope 0."""
+    x = (NODES["X"], [0.0] * 5)
+    inp = bench({**TRAVEL, "Y": (0.0, 100.0), "Z": (-100.0, -100.0)},
+                {"X": x, "Y": ([0.0, 100.0], [0.001, 0.003]), "Z": ([-100.0], [0.002])})
+    plan = plan_linuxcnc(inp, tables="lines", kinematics="volmapkins", scale="matrix")
+    assert plan["scale"]["X"] == 0.0 and plan["scale"]["Z"] == 0.0
+    assert plan["scale"]["Y"] == pytest.approx(2e-5, rel=1e-9)
+    np.testing.assert_allclose(plan["matrix"], np.diag([1.0, 1 / (1 + 2e-5), 1.0]), rtol=0,
+                               atol=1e-15)
+    np.testing.assert_allclose(plan["trims"]["Y"][1], [-0.001, -0.001], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(plan["trims"]["Z"][1:], [[-0.002], [-0.002]], rtol=0,
+                               atol=1e-15)
+
+
 def test_a_component_must_cover_the_table_to_1e_9_relative() -> None:
     """The table's nodes must lie within the component's samples, with a slack of 1e-9 of the
     largest |position| (at least 1e-9 mm) for rounding: EXX ending 3e-7 mm short of 400 mm
@@ -641,7 +659,8 @@ def test_refusals_of_the_options_and_of_too_many_points() -> None:
     """Every option's refusal as written out here; home_trim_limit 0 is a limit (a trim of
     0.5 µm at home warns, not with a limit of 0.5 µm); LinuxCNC takes at most
     EMCMOT_COMP_SIZE = 256 entries per joint: X 0..400 mm at 400/256 mm is 257 points, refused
-    with the coarsest pitch that fits (400/255 = 1.56863 mm), which gives 256 lines."""
+    with the coarsest pitch that fits (400/255 = 1.56863 mm), which gives 256 lines; so is Z
+    −200..0 mm at 200/256 mm (the pitch from the travel's length, not its ends)."""
     inp = hand_map()
     cases = [
         ({"scale": "both"}, "scale must be 'table' or 'matrix', not 'both'"),
@@ -664,6 +683,8 @@ def test_refusals_of_the_options_and_of_too_many_points() -> None:
          "reverse.Z: needs 3 values (one per table position), got 2"),
         ({"reverse": {"Z": [[0.0, 0.0, 0.0]]}},
          "reverse.Z: needs 3 values (one per table position), got 3"),
+        ({"reverse": {"Z": [0.0, None, 0.0]}},  # a JSON null
+         "reverse.Z: value nan at -100 mm is not finite"),
     ]
     for kwargs, message in cases:
         with pytest.raises(ExportError) as info:
@@ -681,6 +702,13 @@ def test_refusals_of_the_options_and_of_too_many_points() -> None:
     most = plan_linuxcnc(dataclasses.replace(inp, pitch={**PITCH, "X": 400 / 255}),
                          tables="lines")
     assert most["tables"]["X"].count("\n") == 256
+    # an axis not starting at 0: Z −200..0 mm at 200/256 mm, at least 200/255 = 0.784314 mm
+    fine = dataclasses.replace(inp, pitch={**PITCH, "Z": 200 / 256})
+    with pytest.raises(ExportError) as info:
+        plan_linuxcnc(fine, tables="lines")
+    assert str(info.value) == (
+        "axis Z: 257 compensation points (pitch 0.78125 mm over -200 … 0 mm); LinuxCNC accepts "
+        "at most 256 per joint (EMCMOT_COMP_SIZE): use a pitch of at least 0.784314 mm")
 
 
 #: The INI snippet's first lines, every kinematics (after the stamp).
