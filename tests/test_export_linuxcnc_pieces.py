@@ -19,6 +19,7 @@ import pytest
 from reports.export.base import ExportError
 from reports.export.linuxcnc import (
     _check_finite,
+    _check_matrix,
     _fmt_trim,
     _joint_map,
     _joint_room_note,
@@ -215,3 +216,22 @@ def test_check_finite_names_the_first_bad_value_and_where() -> None:
     with pytest.raises(ExportError) as info:
         _check_finite(np.array([np.nan, 1.0, 2.0, 3.0]), "EYY", at)
     assert str(info.value) == "EYY: value nan at 0 mm is not finite"
+
+
+def test_check_matrix_limits_the_corner_shift_to_max_trim_inclusive() -> None:
+    """C − I = diag(0, 0, 2⁻²⁰) moves the corners at z = −200 mm by exactly 200·2⁻²⁰ mm
+    (binary-exact): accepted with that max_trim, refused just below it; a matrix that is not
+    finite is refused before the corners are tried."""
+    inp = hand_map()
+    c = np.eye(3)
+    c[2, 2] += 2.0**-20
+    shift = 200 * 2.0**-20
+    _check_matrix(inp, c, shift)
+    with pytest.raises(ExportError) as info:
+        _check_matrix(inp, c, shift * (1 - 1e-12))
+    assert str(info.value) == ("matrixkins matrix moves a corner of the travel by 0.000190735 "
+                               "mm, beyond 0.000190735 mm (units? a bad fit?)")
+    c[0, 1] = np.nan
+    with pytest.raises(ExportError) as info:
+        _check_matrix(inp, c, 1.0)
+    assert str(info.value) == "matrixkins matrix is not finite"

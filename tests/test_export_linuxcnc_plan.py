@@ -796,3 +796,45 @@ def test_the_ini_snippet_line_by_line(monkeypatch: pytest.MonkeyPatch) -> None:
         "[HAL]", "# after the main HAL file (the one that loads [KINS]KINEMATICS)",
         "HALFILE = volmapkins.hal", "",
         *joint_section(0, "X", "0"), *joint_section(1, "Y", "0"), *joint_section(2, "Z", "0")]
+
+
+def upper_inverse(m: np.ndarray) -> np.ndarray:
+    """The inverse of an upper-triangular 3 × 3 matrix written out (back substitution)."""
+    a, b, c, d, e, f = m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2]
+    return np.array([[1 / a, -b / (a * d), (b * e - c * d) / (a * d * f)],
+                     [0.0, 1 / d, -e / (d * f)], [0.0, 0.0, 1 / f]])
+
+
+@pytest.mark.parametrize("kinematics", ["volmapkins", "matrixkins"])
+def test_the_hal_file_line_by_line(kinematics: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The whole HAL file: the header (stamp, what C is, S from DESIGN.md, where the scale
+    is), then the nine ``setp`` lines in row order, each C entry to 12 decimals from the
+    upper-triangular inverse of I + S + D written out here: with volmapkins the scale in the
+    matrix (D = diag(−5e-6, 1.35e-5, −1.5e-5), the slopes by hand in
+    ::test_the_scale_in_the_matrix_is_the_least_squares_slope_by_hand), with matrixkins in
+    the tables (D = 0)."""
+    monkeypatch.setattr("reports.export.linuxcnc.datetime", Clock)
+    matrix = kinematics == "volmapkins"
+    plan = plan_linuxcnc(hand_map(square=SQUARE), tables="lines", kinematics=kinematics,
+                         scale="matrix" if matrix else "table", backlash=0)
+    d = [-5e-6, 1.35e-5, -1.5e-5] if matrix else [0.0, 0.0, 0.0]
+    c = upper_inverse(np.array([[1 + d[0], -2e-5, 1e-5], [0.0, 1 + d[1], -2e-5],
+                                [0.0, 0.0, 1 + d[2]]]))
+    scale = ("# D scale (least-squares slope of the positioning error, in the matrix, not in "
+             "the COMP_FILEs): X -5e-06, Y 1.35e-05, Z -1.5e-05" if matrix else
+             "# Scale: in the COMP_FILE tables (diagonal stays 1).")
+    names = [f"C_{i}{j}" for i in "xyz" for j in "xyz"]
+    setp = [f"setp {kinematics}.{n} {v:.12f}".replace("-0.000000000000", "0.000000000000")
+            for n, v in zip(names, c.ravel(), strict=True)]
+    assert plan["hal"].split("\n") == [
+        f"# volmap: {kinematics} calibration matrix for hand map, written by volmap 2026-12-22 "
+        "10:00:05 UTC",
+        f"# {kinematics}: X_joint = C_xx*X + C_xy*Y + C_xz*Z, likewise Y_joint and Z_joint.",
+        "# C = inverse(I + S + D): the linear part of the machine's error moves it to",
+        "# (I + S + D)*joint, so joint = C*commanded lands on the commanded position.",
+        "# S squareness (DESIGN.md): EC0Y = 2e-05, EB0Z = 1e-05, EA0Z = 2e-05 rad",
+        "#   (x error = -EC0Y*y + EB0Z*z, y error = -EA0Z*z).", scale,
+        f"# Replaces (does not add to) an earlier matrix; load after {kinematics} is loaded.",
+        *setp, ""]
+    assert setp[0] == (f"setp {kinematics}.C_xx 1.000005000025" if matrix else
+                       f"setp {kinematics}.C_xx 1.000000000000")
