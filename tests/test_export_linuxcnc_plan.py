@@ -838,3 +838,15 @@ def test_the_hal_file_line_by_line(kinematics: str, monkeypatch: pytest.MonkeyPa
         *setp, ""]
     assert setp[0] == (f"setp {kinematics}.C_xx 1.000005000025" if matrix else
                        f"setp {kinematics}.C_xx 1.000000000000")
+
+
+def test_a_c_entry_that_rounds_to_zero_is_written_without_its_sign() -> None:
+    """EB0Z = 1e-13, EC0Y = −1e-13 rad: C_xz = −EB0Z + EC0Y·EA0Z = −1e-13 and C_xy = EC0Y =
+    −1e-13, which 12 decimals print as −0.000000000000; the HAL file writes 0.000000000000
+    (a sign on a zero is noise)."""
+    plan = plan_linuxcnc(hand_map(square={"EB0Z": 1e-13, "EC0Y": -1e-13}),
+                         kinematics="matrixkins", tables="lines", backlash=0)
+    assert plan["matrix"][0, 1:].tolist() == pytest.approx([-1e-13, -1e-13], rel=1e-6)
+    setp = [line for line in plan["hal"].splitlines() if line.startswith("setp")]
+    assert setp[1:3] == ["setp matrixkins.C_xy 0.000000000000",
+                         "setp matrixkins.C_xz 0.000000000000"]
