@@ -173,8 +173,9 @@ def _summary_input(path: Path) -> dict[str, str]:
 def write_export(fmt: str, inp, out_dir: Path, options: dict | None, provenance,
                  said: dict | None = None) -> list[Path]:
     """:func:`write` and the folder's README.txt (reports/export/readme.py): what every export
-    folder holds. ``said``: reports/export/stated.stated of the 1-D tables (computed here when
-    None); grid and ISG get their one-node test (reports/export/sign.volumetric_check)."""
+    folder holds. ``said``: reports/export/stated.stated of the 1-D tables, stated_isg of ISG
+    (computed here when None); grid and ISG get their one-node test
+    (reports/export/sign.volumetric_check)."""
     from reports.export.readme import README_NAME, readme_text
     from reports.export.sign import volumetric_check
     from reports.export.tables import TABLE_FORMATS
@@ -187,7 +188,12 @@ def write_export(fmt: str, inp, out_dir: Path, options: dict | None, provenance,
 
             said = stated(inp, fmt, options)
     else:
-        said = None
+        if fmt != "isg":
+            said = None
+        elif said is None:
+            from reports.export.stated import stated_isg
+
+            said = stated_isg(inp, str(dict(options or {}).get("extrapolation", "hold")))
         extra = [f"volumetric tables: the map's {'error' if fmt == 'isg' else 'correction'} at "
                  "the nodes of the files over the travel, at the tool offset above; between "
                  "the nodes the controller interpolates (what is left there is the "

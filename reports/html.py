@@ -1021,6 +1021,8 @@ def _sec_compensation(d: _Data) -> str:
                      fmt(fit.rms_after, 2, 1e3), fmt(fit.max_after, 2, 1e3),
                      _with_u(fit.rms_recheck, fit.u_rms_recheck),
                      _with_u(fit.max_recheck, fit.u_max_recheck), warned])
+    rows.append(_isg_row(inp, {**common, **(c.formats.get("isg", {}) if c is not None
+                                            else {})}, notes))
     source = ("the session's machine file, [compensation]" if c is not None else
               "the defaults (the session's machine file has no [compensation] table)")
     return (f"<p>What the 1-D compensation tables of <code>volmap export SESSION --format F</code>"
@@ -1036,8 +1038,11 @@ def _sec_compensation(d: _Data) -> str:
             "covariance), not with 'left by the tables'. The re-check agrees when its RMS and "
             f"max each lie within {limit():.2f} √(u² + u_re²) of them, u = U/2 and u_re the "
             "re-check map's own 1σ (its noise, not this map's; false-alarm rate "
-            f"{100 * RECHECK_ALPHA:g} %, reports/recheck.py). Grid and ISG hold "
-            "the full 3-D correction (zero at their nodes, the interpolation error between). "
+            f"{100 * RECHECK_ALPHA:g} %, reports/recheck.py). ISG's error list (its row: the "
+            "components as the kernel interpolates them) and the grid hold the full 3-D error "
+            "model; ISG: sign assumed (with the opposite sign it would leave about twice the "
+            "error; its warning). The grid (volmap's own format) states its sign in the file "
+            "and is zero at its nodes, the interpolation error between. "
             "docs/export-tables.md.</p>"
             + table(["format", "tables", "tool offset / mm", "fit volume / mm",
                      "uncompensated RMS / µm", "uncompensated max / µm",
@@ -1048,6 +1053,28 @@ def _sec_compensation(d: _Data) -> str:
             + f'<p class="note">{esc(map_u_line(d.model, d.model_data, t))}.</p>'
             + ("<p>The warnings in full, as <code>volmap export</code> prints them:</p><ul>"
                + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>" if notes else ""))
+
+
+def _isg_row(inp, opts: dict, notes: list[str]) -> list[str]:
+    """The report's row of ``--format isg`` (review 3, finding 12): what its error list leaves
+    as the kernel evaluates it and, its sign assumed, the warning with the opposite sign's
+    figure (reports/export/stated.stated_isg: what ``volmap export --format isg`` prints)."""
+    from reports.export.base import ExportError
+    from reports.export.stated import stated_isg
+    from reports.export.tables import fit_volume
+
+    extrapolation = str(opts.get("extrapolation", "hold"))
+    try:
+        said = stated_isg(inp, extrapolation)
+    except ExportError as exc:
+        return ["isg", f"refused by volmap export: {exc}", *["—"] * 9]
+    notes += [f"isg: {w.text.removeprefix('warning: ')}" for w in said["warnings"]]
+    volume = ", ".join(f"{a} {lo:g}..{hi:g}" for a, (lo, hi) in fit_volume(inp).items())
+    (rms0, max0), (rms1, max1) = said["before"], said["after"]
+    return ["isg", f"volumetric error list (GRID), {extrapolation}",
+            ", ".join(f"{v:g}" for v in inp.tool_offset), volume,
+            fmt(rms0, 2, 1e3), fmt(max0, 2, 1e3), fmt(rms1, 2, 1e3), fmt(max1, 2, 1e3),
+            "—", "—", "; ".join(w.short for w in said["warnings"])]
 
 
 def _with_u(value: float | None, u: float | None) -> str:

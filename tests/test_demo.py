@@ -325,14 +325,23 @@ def test_demo_states_the_assumed_sign_and_every_folder_has_its_readme(demo_run, 
     # docs/export-tables.md quotes the demo's figures for the three formats
     docs = (Path(__file__).resolve().parents[1] / "docs" / "export-tables.md").read_text(
         encoding="utf-8")
+    console = " ".join(demo.stderr.split())
     for fmt, row in (("sinumerik", "SINUMERIK (CEC negated)"),
-                     ("heidenhain", "HEIDENHAIN (all negated)"), ("fanuc", "FANUC (all negated)")):
+                     ("heidenhain", "HEIDENHAIN (all negated)"), ("fanuc", "FANUC (all negated)"),
+                     ("isg", "ISG (all negated)")):
         code, _out, err = export(demo.out / "session.h5", tmp_path / fmt, fmt, capsys=capsys)
         assert code == 0, err
         opp_rms, opp_max, rms, peak = re.search(
             r"would leave RMS ([0-9.]+) µm, max ([0-9.]+) µm \(instead of RMS ([0-9.]+) µm, "
             r"max ([0-9.]+) µm\)", err).groups()
         assert f"| {row} | {rms} / {peak} µm | {opp_rms} / {opp_max} µm |" in docs, (fmt, err)
+        if fmt != "fanuc":  # review 3, #12: the demo names every format it writes whose sign
+            # is assumed, with the figure volmap export prints for it
+            doc = "grid-isg" if fmt == "isg" else fmt
+            which = "the CEC tables' " if fmt == "sinumerik" else "the "
+            assert (f"{fmt.upper()} (compensation/{fmt}): sign assumed (docs/export-{doc}.md): "
+                    f"confirm with the one-node test (with {which}opposite sign they would leave"
+                    f" RMS {opp_rms}, max {opp_max} µm)") in console, (fmt, console)
     import hashlib
 
     map_sha = hashlib.sha256((demo.out / "map" / "model.json").read_bytes()).hexdigest()

@@ -1,9 +1,10 @@
 """README.txt in every export folder and the assumed sign (review 2, findings 8, 3, 20, 37).
 
 - The opposite-sign figure is held against the written files read back by each controller's
-  rules (the readers of tests/test_export_sinumerik.py, _heidenhain.py, _fanuc.py): SINUMERIK
-  with its CEC tables negated, HEIDENHAIN and FANUC with every value negated, on the grid of
-  the stated residual; the same read-back with the written sign gives the stated residual.
+  rules (the readers of tests/test_export_sinumerik.py, _heidenhain.py, _fanuc.py,
+  _grid_isg.py): SINUMERIK with its CEC tables negated, HEIDENHAIN, FANUC and ISG (review 3,
+  finding 12) with every value negated, on the grid of the stated residual; the same
+  read-back with the written sign gives the stated residual.
 - README.txt: the map's SHA-256 is hashlib's of model.json, the statements equal what the
   command prints and the headers hold, the one-node test's move is the files' own value at the
   node it names, user text is escaped, and an existing README.txt is not replaced without
@@ -31,7 +32,8 @@ EXTRA = {"linuxcnc": ["--set", "backlash=0"]}
 #: (0.005) and the files' decimals — SINUMERIK 6 (1 nm), HEIDENHAIN 4: each value rounded by
 #: up to 0.05 µm, three tables on each coordinate, so |e - T| moves by up to 0.15·√3 µm;
 #: FANUC's data are whole units, as the stated residual takes them.
-TOL_UM = {"sinumerik": 0.006, "heidenhain": 0.27, "fanuc": 0.006, "linuxcnc": 0.006}
+TOL_UM = {"sinumerik": 0.006, "heidenhain": 0.27, "fanuc": 0.006, "linuxcnc": 0.006,
+          "isg": 0.006}  # ISG: 1 nm, 1 nrad (over <= 1.5 m: 1.5 nm)
 SIGN = re.compile(r"warning: sign assumed \((docs/export-[a-z-]+\.md)\): confirm with the "
                   r"one-node test before use .*?would leave RMS ([\d.]+) µm, max ([\d.]+) µm "
                   r"\(instead of RMS ([\d.]+) µm, max ([\d.]+) µm\)")
@@ -75,6 +77,9 @@ def read_back(fmt: str, folder: Path, grid: np.ndarray) -> tuple[np.ndarray, np.
         read_pitch,
     )
 
+    if fmt == "isg":
+        same = isg_kernel_error(folder, grid)
+        return same, -same  # negate set on every axis: the kernel adds the error list
     data, params = read_pitch(folder / "PITCH.TXT"), read_parameters(folder / "PARAMETERS.TXT")
     text = (folder / "PARAMETERS.TXT").read_text(encoding="utf-8")
     comp = np.zeros_like(grid)
@@ -85,21 +90,52 @@ def read_back(fmt: str, folder: Path, grid: np.ndarray) -> tuple[np.ndarray, np.
     return -comp, comp  # the data are the correction: the error removed is −compensation
 
 
-@pytest.mark.parametrize("fmt", ["sinumerik", "heidenhain", "fanuc"])
+def isg_kernel_error(folder: Path, grid: np.ndarray) -> np.ndarray:
+    """The error the ISG kernel describes at ``grid`` (tool offset 0), mm, from volcomp.csv
+    parsed by the ISG CSV rules (tests/test_export_grid_isg.parse_isg_csv), each component
+    linearly between its records (``interpolation GRID``, volcomp.lis), and DESIGN.md's first
+    order model of the bridge CMM (chain YXZ, no workpiece axes): Δp = Σ_k δ_k + ε_k × r_k with
+    r_Y = (x, 0, z), r_X = (0, 0, z), r_Z = 0, and Δx = −C0Y·y + B0Z·z, Δy = −A0Z·z."""
+    from tests.test_export_grid_isg import parse_isg_csv
+
+    lis = dict(line.split(None, 1) for line in (folder / "volcomp.lis").read_text()
+               .splitlines() if line and not line.startswith("#"))
+    assert (lis["chain"], lis["workpiece_axes"], lis["interpolation"]) == ("YXZ", "0", "GRID")
+    (names, position), *blocks = parse_isg_csv((folder / "volcomp.csv").read_text())
+    sq = dict(zip(names, position[0], strict=True))
+    x, y, z = grid.T
+    zero = np.zeros_like(x)
+    arms = {"Y": np.stack([x, zero, z], 1), "X": np.stack([zero, zero, z], 1),
+            "Z": np.zeros_like(grid)}
+    out = np.zeros_like(grid)
+    for header, rows in blocks:
+        a = header[0]
+        col = {n: np.interp(grid[:, "XYZ".index(a)], rows[:, 0], rows[:, j])
+               for j, n in enumerate(header[1:], start=1)}
+        delta = np.stack([col[f"E{d}{a}"] for d in "XYZ"], 1)
+        eps = np.stack([col[f"E{d}{a}"] for d in "ABC"], 1)
+        out += delta + np.cross(eps, arms[a])
+    out[:, 0] += -sq["C0Y"] * y + sq["B0Z"] * z
+    out[:, 1] += -sq["A0Z"] * z
+    return out
+
+
+@pytest.mark.parametrize("fmt", ["sinumerik", "heidenhain", "fanuc", "isg"])
 def test_the_opposite_sign_figure_is_what_the_files_leave_negated(
         model_json: Path, tmp_path: Path, capsys, fmt: str) -> None:  # noqa: F811
     code, out, err = export(model_json, tmp_path / fmt, fmt, capsys=capsys)
     assert code == 0, err
     (found,) = SIGN.findall(err)
     doc, rms_opp, max_opp, rms, peak = found
-    assert doc == f"docs/export-{fmt}.md"
+    assert doc == f"docs/export-{'grid-isg' if fmt == 'isg' else fmt}.md"
     grid, e = grid_and_error(model_json)
     same, opposite = read_back(fmt, tmp_path / fmt, grid)
     # the stated residual, recomputed from the files with their sign: to the printed 0.01 µm
     assert left(e, same) == pytest.approx((float(rms), float(peak)), abs=TOL_UM[fmt])
     assert f"left by the tables: RMS {rms} um, max {peak} um" in out
     # with the opposite sign: what the warning says (measured: SINUMERIK 13.3 / 34.4 µm,
-    # HEIDENHAIN 19.4 / 53.6 µm, FANUC 15.3 / 37.6 µm on this map against 2.35 / 10.32 µm)
+    # HEIDENHAIN 19.4 / 53.6 µm, FANUC 15.3 / 37.6 µm on this map against 2.35 / 10.32 µm;
+    # ISG about twice the error, its error list leaving only the interpolation between records)
     assert left(e, opposite) == pytest.approx((float(rms_opp), float(max_opp)),
                                               abs=TOL_UM[fmt])
     assert float(rms_opp) > 2 * float(rms)

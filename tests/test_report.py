@@ -317,6 +317,9 @@ def test_report_renders_every_part_in_chromium(chromium, demo1, tmp_path) -> Non
 SUMMARY = re.compile(r"volmap export: (\w+) (positioning|cross) tables over (.+?) mm \(tool offset "
                      r"(.+?) mm\): volumetric error RMS ([\d.]+) um, max ([\d.]+) um; left by the "
                      r"tables: RMS ([\d.]+) um, max ([\d.]+) um")
+ISG_SUMMARY = re.compile(r"volmap export: error list over (.+?) mm \(tool offset (.+?) mm\), "
+                         r"as the kernel evaluates it .*?: volumetric error RMS ([\d.]+) um, "
+                         r"max ([\d.]+) um; left by the tables: RMS ([\d.]+) um, max ([\d.]+) um")
 RECHECK = re.compile(r"; as a re-check map shows it \(best-fit rigid motion removed\): RMS "
                      r"([\d.]+) \+- ([\d.]+) um, max ([\d.]+) \+- ([\d.]+) um \(U = 2u\)")
 
@@ -349,7 +352,25 @@ def test_report_states_what_the_exported_tables_leave(demo1, tmp_path) -> None:
     rows = compensation_rows(text)
     section = re.search(r'<section id="compensation".*?</section>', text, re.S).group(0)
     in_full = {html.unescape(li) for li in re.findall(r"<li>(.*?)</li>", section, re.S)}
-    assert sorted(rows) == ["fanuc", "heidenhain", "linuxcnc", "sinumerik"]
+    assert sorted(rows) == ["fanuc", "heidenhain", "isg", "linuxcnc", "sinumerik"]
+    # ISG (review 3, finding 12): what its error list leaves as the kernel evaluates it, and
+    # its assumed sign with the opposite sign's figure, as volmap export prints them
+    isg = rows.pop("isg")
+    code, out = volmap("export", str(demo1 / "session.h5"), "--format", "isg", "-o",
+                       str(tmp_path / "isg"))
+    assert code == 0, out
+    ((volume, tool, *numbers),) = ISG_SUMMARY.findall(out)
+    assert isg[1:4] == ["volumetric error list (GRID), hold", tool, volume], isg
+    assert isg[4:8] == numbers and isg[8:10] == ["—", "—"], (isg, numbers)
+    (warned,) = re.findall(r"^volmap export: warning: (.*)$", out, re.M)
+    opposite = re.search(r"with the opposite sign these tables would leave RMS ([\d.]+) µm, "
+                         r"max ([\d.]+) µm", warned).groups()
+    assert isg[10] == ("sign assumed (docs/export-grid-isg.md): confirm with the one-node test "
+                       f"(with the opposite sign they would leave RMS {opposite[0]}, max "
+                       f"{opposite[1]} µm)"), isg[10]
+    assert float(opposite[1]) > 1.9 * float(numbers[1])  # about twice the error
+    assert f"isg: {warned}" in in_full
+    assert "ISG: sign assumed" in " ".join(html.unescape(section).split())
     for fmt_name, cells in rows.items():
         assert len(cells) == 11 and all(c.strip() and c != "—" for c in cells), cells
         code, out = volmap("export", str(demo1 / "session.h5"), "--format", fmt_name, "-o",

@@ -247,7 +247,7 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
     inp = compensation_input(m, data, dict(plan.machine.pitch))
     from app.export_claims import map_u_line
     from app.machine_state import compensation_statement, state_of, thermal_note
-    from reports.export.stated import stated
+    from reports.export.stated import stated, stated_isg
 
     state = state_of(data)
     c = plan.machine.compensation
@@ -256,8 +256,10 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
         # the options of the demo's machine file (LinuxCNC: its backlash), as volmap export
         options = dict(c.formats.get(fmt, {})) if c is not None else {}
         inp.notes["thermal"] = thermal_note(state.thermal, fmt)  # as volmap export states it
-        if fmt in ("linuxcnc", "sinumerik"):
+        if fmt in ("linuxcnc", "sinumerik", "heidenhain"):
             said[fmt] = stated(inp, fmt, options)
+        elif fmt == "isg":
+            said[fmt] = stated_isg(inp, str(options.get("extrapolation", "hold")))
         target = out_dir / "compensation" / fmt
         target.mkdir(parents=True, exist_ok=True)
         write_export(fmt, inp, target, options,
@@ -271,7 +273,11 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
     # what the default exported tables leave of the modelled error in the measured region
     # (the numbers in their own headers: LinuxCNC trivkins positioning tables, SINUMERIK CEC)
     lin, sin = said["linuxcnc"]["fit"], said["sinumerik"]["fit"]
-    sign = next(w for w in said["sinumerik"]["warnings"] if "sign assumed" in w.text)
+    # every written format whose sign is assumed, with its opposite-sign figure (review 3, #12)
+    signs = {k: {"sign": w.short, "opposite_rms": said[k]["opposite"][0],
+                 "opposite_max": said[k]["opposite"][1]}
+             for k in ("sinumerik", "heidenhain", "isg")
+             for w in said[k]["warnings"] if "sign assumed" in w.text}
     sq = summary["squareness"]
     found = {"squareness_urad": {k: v * 1e6 for k, v in sq.items()},
              "squareness_u_urad": {k: v * 1e6 for k, v in summary["squareness_u"].items()},
@@ -283,11 +289,8 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                  summary["volumetric_mm"]["after_compensation_rms"],
              "unidentified": list(summary["unidentified"]), "map_degree": DEMO_DEGREE,
              "tables_leave_mm": {"linuxcnc": {"rms": lin.rms_after, "max": lin.max_after},
-                                 "sinumerik": {"rms": sin.rms_after, "max": sin.max_after,
-                                               "sign": sign.short,
-                                               "opposite_rms": said["sinumerik"]["opposite"][0],
-                                               "opposite_max": said["sinumerik"]["opposite"][1]
-                                               }},
+                                 "sinumerik": {"rms": sin.rms_after, "max": sin.max_after}},
+             "signs_assumed": signs,
              # as a re-check map shows it: its best-fit rigid motion removed (± U, k = 2)
              "tables_recheck_mm": {k: {"rms": f.rms_recheck, "max": f.max_recheck,
                                        "U_rms": 2 * (f.u_rms_recheck or 0.0),
@@ -422,9 +425,13 @@ def _print(console, s: dict) -> None:
                 say(f"      as a re-check shows it: RMS {r['rms'] * 1e3:.2f} ± "
                     f"{r['U_rms'] * 1e3:.2f}, max {r['max'] * 1e3:.2f} ± "
                     f"{r['U_max'] * 1e3:.2f} µm (U)")
-            if left[key].get("sign"):  # review 2, #8: a sign the docs mark assumed
-                for line in textwrap.wrap(left[key]["sign"], width=72):
-                    say(f"      {line}")
+        # review 2 #8, review 3 #12: one line per written format whose sign is assumed
+        for key, name in (("sinumerik", "SINUMERIK"), ("heidenhain", "HEIDENHAIN"),
+                          ("isg", "ISG")):
+            if (f.get("signs_assumed") or {}).get(key):
+                said = f"{name} (compensation/{key}): {f['signs_assumed'][key]['sign']}"
+                for i, line in enumerate(textwrap.wrap(said, width=72, break_on_hyphens=False)):
+                    say(f"    {'  ' if i else ''}{line}")
     if f["unidentified"]:
         say(f"  not identified: {', '.join(f['unidentified'])}")
     v = f.get("verdict")

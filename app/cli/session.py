@@ -392,11 +392,10 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
             from reports.export.stated import stated
 
             said = stated(inp, fmt, options)
-        elif fmt == "isg":  # what it holds beyond the measured range (review 2, finding 10)
-            from reports.export.isg import extent_lines
+        elif fmt == "isg":  # beyond the measured range (review 2, #10), its sign (review 3, #12)
+            from reports.export.stated import stated_isg
 
-            said = {"lines": extent_lines(inp, str(options.get("extrapolation", "hold"))),
-                    "warnings": []}
+            said = stated_isg(inp, str(options.get("extrapolation", "hold")))
     except ExportError as exc:
         raise InputError(f"--format {fmt}: {exc}", str(source)) from None
     from app.compensation import provenance_of, write_export
@@ -406,7 +405,7 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                          map_u_line(m, data, t))
     written = publish_folder(
         out_dir, lambda folder: write_export(fmt, inp, folder, options, prov,
-                                             said if fmt in TABLE_FORMATS else None),
+                                             said if fmt in (*TABLE_FORMATS, "isg") else None),
         inputs=[("", source), ("--machine", machine_path)], force=force,
         refuse=(ExportError, f"--format {fmt}", str(source)))
     click.echo(f"volmap export: {fmt}: " + ", ".join(str(p) for p in written))

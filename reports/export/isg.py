@@ -188,6 +188,8 @@ def isg_csv_text(inp: CompensationInput, extrapolation: str = "hold") -> tuple[s
         f"// Kinematic chain {chain}, {nwork} workpiece axes; map made for tool (reflector)",
         f"// offset {t[0]:g}, {t[1]:g}, {t[2]:g} mm.",
         "// Position errors: squareness EC0Y -> C0Y, EB0Z -> B0Z, EA0Z -> A0Z.",
+        "// SIGN ASSUMED (errors with negate unset; docs/export-grid-isg.md): confirm with the",
+        "// one-node test of README.txt before use (the opposite sign doubles the error).",
         *(f"// {line}" for line in extent_lines(inp, extrapolation)),
     ]
     names = [POSITION_ERROR_NAMES[s] for s in SQUARENESS]
@@ -304,3 +306,68 @@ def _startup_text(records: int) -> str:
         "vol_comp[0].file_name    volcomp.lis",
         "",
     ])
+
+
+def read_isg_csv(text: str) -> tuple[dict[str, float], dict[str, tuple[np.ndarray, dict]]]:
+    """(position errors, {axis: (arguments, {component: values})}) of an ISG CSV parameter
+    file, by the rules of "ISG CSV format": ``//`` starts a comment row, a ``#`` row is a file
+    break, the first row after one is the header naming the columns, the records follow,
+    white-space separated. The first column of a component block is its argument (the axis)."""
+    blocks: list[tuple[list[str], list[list[float]]]] = []
+    header: list[str] | None = None
+    for raw in text.splitlines():
+        line = raw.strip()
+        if not line or line.startswith("//"):
+            continue
+        if line == "#":
+            header = None
+            continue
+        if header is None:
+            header = line.split()
+            blocks.append((header, []))
+            continue
+        blocks[-1][1].append([float(v) for v in line.split()])
+    position: dict[str, float] = {}
+    tables: dict[str, tuple[np.ndarray, dict]] = {}
+    for head, rows in blocks:
+        values = np.array(rows, dtype=float).reshape(len(rows), len(head))
+        if head[0] in AXES:
+            tables[head[0]] = (values[:, 0], {n: values[:, j] for j, n in
+                                              enumerate(head[1:], start=1)})
+        else:
+            position.update({n: float(values[0, j]) for j, n in enumerate(head)})
+    return position, tables
+
+
+def kernel_error(inp: CompensationInput, text: str):
+    """The volumetric error the kernel describes from the ISG CSV ``text`` at commanded
+    positions (n, 3) and tool offset t (3,), mm: each component linearly interpolated between
+    its records (``interpolation GRID``; the end record beyond the ends), and the kinematic
+    model of DESIGN.md "Error model" (what volmap assumes the kernel's is, docs/export-grid-isg
+    .md "Check against the ISG documentation"): Δp = Σ_tool [δ_k + ε_k × r_k] − Σ_work [δ_k +
+    ε_k × r_k], Δx −= C0Y·y − B0Z·z, Δy −= A0Z·z. With ``negate`` unset the kernel removes it
+    (the sign assumed, reports/export/sign.py)."""
+    from app.errormap.model import Kinematics
+
+    position, tables = read_isg_csv(text)
+    kin = Kinematics(tuple(inp.tool_chain), tuple(inp.work_chain), dict(inp.travel),
+                     (0.0, 0.0, 0.0))
+
+    def error(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(np.asarray(p, dtype=float))
+        arms = kin.lever_arms(p, np.asarray(t, dtype=float).reshape(1, 3))
+        out = np.zeros_like(p)
+        for axis, (q, cols) in tables.items():
+            at = p[:, AXES.index(axis)]
+
+            def value(name: str, q=q, cols=cols, at=at) -> np.ndarray:
+                return np.interp(at, q, cols[name]) if name in cols else np.zeros_like(at)
+
+            delta = np.stack([value(n) for n in TRANSLATIONS[axis]], axis=1)
+            eps = np.stack([value(n) for n in ROTATIONS[axis]], axis=1)
+            out += kin.sign(axis) * (delta + np.cross(eps, arms[axis]))
+        out[:, 0] += -position.get("C0Y", 0.0) * p[:, 1] + position.get("B0Z", 0.0) * p[:, 2]
+        out[:, 1] += -position.get("A0Z", 0.0) * p[:, 2]
+        return out
+
+    return error

@@ -129,9 +129,10 @@ def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Pr
     ----------
     said : mapping, optional
         What reports/export/stated.stated says of the 1-D tables (``lines``, ``warnings``,
-        ``check``); None for grid and ISG (``extra`` then holds their lines).
+        ``check``), stated_isg of ISG's (``lines``, ``warnings``); None for grid.
     extra : sequence of str
-        Further statements (grid/ISG: the measured range and the one-node test).
+        Further statements (grid/ISG: what the volumetric tables hold and the one-node
+        test).
     """
     from reports.export.sign import SIGNS
 
@@ -180,8 +181,8 @@ def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Pr
     sign += list((said or {}).get("check", ()))
     sign += [e for e in extra if e.startswith(("One-node test", "  "))]
     section("Sign", [_ascii(p) for p in sign])
-    left = list(said.get("lines", ())) if said else [e for e in extra
-                                                      if not e.startswith(("One-node", "  "))]
+    left = [*(said or {}).get("lines", ()),
+            *(e for e in extra if not e.startswith(("One-node", "  ")))]
     lash = [p for p in left if p.startswith("[JOINT_n] BACKLASH")]
     section("What the tables hold and leave",
             [_ascii(p) for p in (*(p for p in left if p not in lash), prov.map_u) if p])

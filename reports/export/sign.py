@@ -116,9 +116,10 @@ def opposite_residual(inp: CompensationInput, fit, described_flipped) -> tuple[f
     return residual(inp, fit.volume, fit.tool_offset, described_flipped)
 
 
-def sign_warning(fmt: str, fit, opposite: tuple[float, float]):
+def sign_warning(fmt: str, after: tuple[float, float], opposite: tuple[float, float]):
     """The line the export prints, the report's row carries and README.txt holds for a format
-    whose sign is assumed (an ExportWarning of reports/export/stated.py)."""
+    whose sign is assumed (an ExportWarning of reports/export/stated.py): ``after`` (RMS, max)
+    mm what the tables leave with the assumed sign, ``opposite`` with the other one (1)."""
     from reports.export.stated import ExportWarning
 
     b = SIGNS[fmt]
@@ -127,8 +128,8 @@ def sign_warning(fmt: str, fit, opposite: tuple[float, float]):
     text = (f"warning: sign assumed ({b.doc}): confirm with the one-node test before use "
             f"(README.txt of the export): {b.assumed} is not stated by the sources found; "
             f"with {which}opposite sign these tables would leave RMS {rms:.2f} µm, max "
-            f"{peak:.2f} µm (instead of RMS {fit.rms_after * 1e3:.2f} µm, max "
-            f"{fit.max_after * 1e3:.2f} µm)")
+            f"{peak:.2f} µm (instead of RMS {after[0] * 1e3:.2f} µm, max "
+            f"{after[1] * 1e3:.2f} µm)")
     short = (f"sign assumed ({b.doc}): confirm with the one-node test (with {which}opposite "
              f"sign they would leave RMS {rms:.2f}, max {peak:.2f} µm)")
     return ExportWarning(text, short)

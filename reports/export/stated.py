@@ -138,6 +138,42 @@ def reference_value_warnings(inp: CompensationInput, fit, fmt: str,
         f"not zero at the reference position ({where} mm): {values} um")]
 
 
+def stated_isg(inp: CompensationInput, extrapolation: str = "hold") -> dict:
+    """What ``volmap export --format isg`` states (review 3, finding 12): what its files hold
+    beyond the measured range (reports/export/isg.extent_lines), what the error list leaves
+    of the map's error e over the measured range as the kernel evaluates it
+    (reports/export/isg.kernel_error of the very text written: |e − ê|, the interpolation
+    between the records and the files' decimals) and, its sign being assumed, what it would
+    leave with the opposite one (|e + ê|, eq. 1 of reports/export/sign.py: about 2|e|), both
+    on the grid of the 1-D tables' stated residual (reports/export/tables.residual).
+
+    Returns
+    -------
+    dict
+        ``lines`` (the extent lines, then the residual line), ``warnings`` (the sign's),
+        ``after`` and ``opposite`` ((RMS, max) mm), ``before`` (|e|: RMS, max mm, as the 1-D
+        tables state it: reports/export/tables.before_tables).
+    """
+    from reports.export.isg import extent_lines, isg_csv_text, kernel_error
+    from reports.export.tables import before_tables, fit_volume, residual
+
+    text, _records = isg_csv_text(inp, extrapolation)
+    described = kernel_error(inp, text)
+    volume, t = fit_volume(inp), np.asarray(inp.tool_offset, dtype=float)
+    whole = before_tables(inp, volume, t)  # the 1-D tables' "volumetric error" (the verdict's)
+    before = (float(whole["rms"]), float(whole["max"]))
+    after = residual(inp, volume, t, lambda p: described(p, t))
+    opposite = residual(inp, volume, t, lambda p: -described(p, t))
+    where = ", ".join(f"{a} {lo:g}..{hi:g}" for a, (lo, hi) in volume.items())
+    line = (f"error list over {where} mm (tool offset {t[0]:g}, {t[1]:g}, {t[2]:g} mm), as the "
+            "kernel evaluates it (GRID: linear between the records; DESIGN.md's kinematic "
+            f"model): volumetric error RMS {before[0] * 1e3:.2f} um, max {before[1] * 1e3:.2f} "
+            f"um; left by the tables: RMS {after[0] * 1e3:.2f} um, max {after[1] * 1e3:.2f} um")
+    return {"lines": [*extent_lines(inp, extrapolation), line],
+            "warnings": [sign_warning("isg", after, opposite)],
+            "before": before, "after": after, "opposite": opposite}
+
+
 def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> dict:
     """What ``volmap export --format fmt`` states with the writer ``options``.
 
@@ -198,7 +234,8 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
                            {a: axes[a].boundaries for a in AXES})
         return {"fit": fit,
                 "lines": [fit.summary(), *plan["describe"][1:], plan["between"]],
-                "warnings": [*plan["warnings"], sign_warning(fmt, fit, flipped)],
+                "warnings": [*plan["warnings"],
+                             sign_warning(fmt, (fit.rms_after, fit.max_after), flipped)],
                 "check": check, "opposite": flipped}
     fit = export_fit(inp, fmt, o)
     square = o.get("squareness", "merge")
@@ -209,5 +246,5 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
                                                            o.get("extrapolation", "hold"),
                                                            o.get("volume"))[1:]],
             "warnings": [*reference_warnings(inp, fmt), *reference_value_warnings(inp, fit, fmt),
-                         sign_warning(fmt, fit, flipped)],
+                         sign_warning(fmt, (fit.rms_after, fit.max_after), flipped)],
             "check": check, "opposite": flipped}
