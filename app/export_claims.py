@@ -94,6 +94,18 @@ def check_determined(data: Mapping, fmt: str, options: Mapping[str, object], sou
                      "headers then say so)", source)
 
 
+def largest_map_u(model, pitch, region, tool_offset, u_lof_max_um: float | None
+                  ) -> tuple[float, list[float]]:
+    """The largest 1σ of the modelled error vector over ``region`` at ``tool_offset``
+    (:func:`app.errormap.volumetric.largest_u`), with a rejected fit's lack of fit
+    (``u_lof_max_um``, µm; None or 0: none) in quadrature, mm, and where (mm): README.txt's
+    "U = 2u up to" and summary.json's ``grid_u_largest_measured_region`` (review 3, #18)."""
+    from app.errormap.volumetric import largest_u
+
+    u, at = largest_u(model, pitch, region, tool_offset)
+    return math.hypot(u, (u_lof_max_um or 0.0) * 1e-3), at
+
+
 def map_u_line(model, data: Mapping, tool_offset=(0.0, 0.0, 0.0)) -> str:
     """The map's own expanded uncertainty where it was measured, for beside "left by the
     tables": the largest U = 2u of the modelled error vector at the tool offset over the
@@ -101,14 +113,14 @@ def map_u_line(model, data: Mapping, tool_offset=(0.0, 0.0, 0.0)) -> str:
     with its U (:func:`app.errormap.volumetric.volumetric_with_u`: the verdict's, summary.json's,
     compare's and history's figure at tool offset 0), µm. A rejected model fit adds its lack of
     fit (max residual / √3) to both (review 2, finding 11)."""
-    from app.errormap.volumetric import largest_u, volumetric_with_u
+    from app.errormap.volumetric import volumetric_with_u
 
     rng = data.get("measured_range_mm") or None
     region = {a: (float(v[0]), float(v[1])) for a, v in rng.items()} if rng else None
     pitch = (data.get("kinematics") or {}).get("pitch") or None
-    u, at = largest_u(model, pitch, region, tool_offset)
     vol = volumetric_with_u(model, pitch, region, tool_offset)
-    u_um = math.hypot(u * 1e3, vol["u_lof_max_um"] or 0.0)
+    u, at = largest_map_u(model, pitch, region, tool_offset, vol["u_lof_max_um"])
+    u_um = u * 1e3
     lof = {"included": " (with the model's lack of fit: its fit was rejected)",
            "unknown": " (without the model's lack of fit: its fit was rejected and the "
            "model.json does not record the residuals)"}.get(vol["lack_of_fit"], "")
@@ -120,4 +132,5 @@ def map_u_line(model, data: Mapping, tool_offset=(0.0, 0.0, 0.0)) -> str:
             f"{2 * vol['u_max_um']:.2f} um (U)")
 
 
-__all__ = ["OVERRIDE_FLAG", "check_determined", "map_u_line", "undetermined", "written"]
+__all__ = ["OVERRIDE_FLAG", "check_determined", "largest_map_u", "map_u_line", "undetermined",
+           "written"]

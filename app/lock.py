@@ -60,6 +60,23 @@ def holder(session: str | os.PathLike[str]) -> str:
         return ""
 
 
+def live_holder(session: str | os.PathLike[str]) -> str:
+    """What the lock file of ``session`` says about its holder ("pid N: command") when that
+    process is alive, else "" (no sidecar, or a killed holder's). Reads the pid only: taking
+    even a shared lock here could refuse a writer starting at that moment."""
+    text = holder(session)
+    head = text.split(":", 1)[0].split()
+    if len(head) != 2 or head[0] != "pid" or not head[1].isdigit():
+        return ""
+    try:
+        os.kill(int(head[1]), 0)
+    except PermissionError:  # alive, another user's
+        return text
+    except (ProcessLookupError, OverflowError):
+        return ""
+    return text
+
+
 @contextmanager
 def session_lock(session: str | os.PathLike[str], command: str | None = None) -> Iterator[None]:
     """Hold the write lock of ``session`` for the ``with`` block.

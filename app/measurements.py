@@ -499,7 +499,7 @@ HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 def _read_bytes(path: Path, where: str) -> bytes:
     """The file's bytes without a UTF-8 byte order mark, checked to be UTF-8."""
     if not path.exists():
-        raise InputError("file not found", where)
+        check_input(path)  # "file not found", or the live run writing it
     if not path.is_file():
         check_input(path)  # names a folder, FIFO or device
     try:

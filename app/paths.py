@@ -148,6 +148,13 @@ def check_input(path: str | os.PathLike[str], what: str = "") -> Path:
     try:
         mode = p.stat().st_mode
     except FileNotFoundError:
+        from app.lock import live_holder
+        from app.textcheck import printable
+
+        writer = printable(live_holder(p))  # a run writes it when it ends (review 3, #18)
+        if writer:
+            raise InputError(f"not written yet: a run is writing it ({writer}); the session "
+                             "file is written when the run ends", label) from None
         raise InputError("file not found", label) from None
     except (OSError, ValueError) as exc:
         reason = getattr(exc, "strerror", None) or str(exc)

@@ -584,7 +584,7 @@ def _open_checked(path: str | Path) -> h5py.File:
     where = str(path)
     p = Path(path)
     if not p.exists():
-        raise InputError("file not found", where)
+        check_input(p)  # "file not found", or the live run writing it
     if not p.is_file():
         check_input(p)  # a folder, FIFO or device, named
     try:

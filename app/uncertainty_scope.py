@@ -326,7 +326,9 @@ def _temperature_source(thermal: dict) -> str:
                 f"readings, {src['start_c']:.3f} °C at the start, {src['end_c']:.3f} °C at the "
                 f"end, mean {src['mean_c']:.3f} °C, span {src['span_k']:.3f} K; u(T)² = "
                 f"u_reading² + span²/12 with u_reading {reading:g} K and the drift "
-                f"rectangular over the span (GUM 4.3.7): {src['drift_u_k']:.3f} K")
+                f"rectangular over the span (GUM 4.3.7): drift term {src['drift_u_k']:.3f} K"
+                + (f"; u(T) {math.hypot(reading, src['drift_u_k']):.2g} K"
+                   if isinstance(reading, int | float) else ""))
     if src.get("kind") == "plan":
         return ". T from the plan's [conditions], stated before the run (the run recorded none)"
     return ""

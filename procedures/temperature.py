@@ -26,6 +26,7 @@ takes the mean as the scales' temperature with the span as a rectangular drift t
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 
@@ -45,17 +46,21 @@ def at(when: str) -> str:
     return when if when.startswith("station") else f"the {when}"
 
 
+_TYPED = re.compile(r"[+-]?(?:[0-9]+(?:[.,][0-9]*)?|[.,][0-9]+)")
+"""A typed temperature: ASCII digits with one ``.`` or ``,`` (review 3, finding 18)."""
+
+
 def parse_temperature(text: str) -> tuple[float | None, str]:
     """A typed machine temperature: (°C, "") when good, else (None, why) for the re-ask.
 
-    Accepts a decimal number with ``.`` or ``,`` and an optional ``°C``/``C`` unit.
+    Accepts a decimal number of ASCII digits with ``.`` or ``,`` (:data:`_TYPED`: not
+    ``2_0``, ``2e1``, ``inf``) and an optional ``°C``/``C`` unit.
     """
     raw = text.strip()
-    body = raw.removesuffix("°C").removesuffix("C").removesuffix("c").strip().replace(",", ".")
-    try:
-        value = float(body)
-    except ValueError:
+    body = raw.removesuffix("°C").removesuffix("C").removesuffix("c").strip()
+    if not _TYPED.fullmatch(body):  # float() takes 2_0, 2e1, inf, full-width digits: not here
         return None, f"{raw!r} is not a temperature: type it in °C, e.g. 20.3"
+    value = float(body.replace(",", "."))
     lo, hi = PLAUSIBLE_C
     if not math.isfinite(value) or not lo <= value <= hi:
         return None, (f"{raw} °C is not a plausible machine temperature ({lo:g} … {hi:g} °C; "

@@ -638,6 +638,13 @@ SIZE_WORDS = {"larger": "larger", "smaller": "smaller",
               "not significant": "size not significantly different"}
 
 
+def signed(z: float, digits: int = 1) -> str:
+    """``z`` to ``digits`` decimals, without the minus sign of a value that rounds to zero
+    (``-0.0``: review 3, finding 18)."""
+    text = f"{z:.{digits}f}"
+    return text[1:] if text.startswith("-") and not text.strip("-0.") else text
+
+
 def headline(result: dict) -> str:
     """One line for QA: the verdict, what changed and how, the test of the direction and the
     false-alarm rates."""
@@ -651,8 +658,8 @@ def headline(result: dict) -> str:
         text += " (spread over the components, none alone beyond its own test)"
     d, vol = result["direction"], result["volumetric"]
     text += (f"; volumetric max {vol['grid_max_a']:.2f} -> {vol['grid_max_b']:.2f} µm "
-             f"(z = {d['z']:.1f}), RMS {vol['grid_rms_a']:.2f} -> {vol['grid_rms_b']:.2f} µm "
-             f"(z = {d['rms_z']:.1f}); worse / improved beyond ±{d['critical_z']:.2f}")
+             f"(z = {signed(d['z'])}), RMS {vol['grid_rms_a']:.2f} -> {vol['grid_rms_b']:.2f} "
+             f"µm (z = {signed(d['rms_z'])}); worse / improved beyond ±{d['critical_z']:.2f}")
     a, b = result["a"], result["b"]
     text += (f"; false-alarm rate {result['alpha'] * 100:g} % (changed, chi2 tests), "
              f"{d['rates']['worse'] * 100:g} % (worse)" + same_temperature_caveat(a, b)

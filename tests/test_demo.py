@@ -360,3 +360,24 @@ def test_demo_states_the_assumed_sign_and_every_folder_has_its_readme(demo_run, 
     assert f"\n{basis}\n" in (demo.out / "compensation" / "sinumerik" / "README.txt").read_text()
     assert "backlash stated 0 for every joint" in (
         demo.out / "compensation" / "linuxcnc" / "ini-snippet.ini").read_text()
+
+
+def test_demo_states_u_of_the_machine_temperature_with_one_rounding(demo_run) -> None:
+    """Review 3, finding 18: the machine temperature row printed the drift term alone after
+    the formula of u(T) (``...: 0.007 K``, read as u(T)); it now names both, and u(T) has one
+    rounding (2 significant digits) in the row, the report's conditions and every README."""
+    import html
+    import math
+
+    demo = demo_run(1)
+    summary = json.loads((demo.out / "map" / "summary.json").read_text(encoding="utf-8"))
+    src, u = summary["thermal"]["temperature_source"], summary["thermal"]["temperature_u_c"]["X"]
+    assert u == pytest.approx(math.hypot(src["reading_u_c"], src["span_k"] / math.sqrt(12)),
+                              rel=1e-12)  # GUM 4.3.7, the sensor's u and the drift
+    (row,) = [r["what"] for r in summary["uncertainty_contents"]["included"]
+              if "u_reading" in r["what"]]
+    assert f"(GUM 4.3.7): drift term {src['drift_u_k']:.3f} K; u(T) {u:.2g} K" in row, row
+    report = html.unescape((demo.out / "report.html").read_text(encoding="utf-8"))
+    assert f"°C (u {u:.2g} K)" in report
+    for folder in (demo.out / "compensation").iterdir():
+        assert f"C +- {u:.2g} K with expansion" in (folder / "README.txt").read_text()

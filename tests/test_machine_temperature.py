@@ -250,8 +250,15 @@ def test_plausible_temperatures_are_taken(text, value) -> None:
 
 @pytest.mark.parametrize("text, says", [("", "not a temperature"), ("abc", "not a temperature"),
                                         ("293.15", "plausible"), ("-5", "plausible"),
-                                        ("nan", "plausible"), ("inf", "plausible"),
-                                        ("68 F", "not a temperature")])
+                                        ("nan", "not a temperature"),
+                                        ("inf", "not a temperature"),
+                                        ("68 F", "not a temperature"),
+                                        # float() takes them (review 3, finding 18)
+                                        ("2_0", "not a temperature"),
+                                        ("2e1", "not a temperature"),
+                                        ("\uff12\uff10", "not a temperature"),
+                                        ("20.3.1", "not a temperature"),
+                                        ("20,3,1", "not a temperature")])
 def test_implausible_temperatures_get_a_reason(text, says) -> None:
     value, why = parse_temperature(text)
     assert value is None and re.search(says, why)

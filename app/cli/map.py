@@ -340,6 +340,10 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
     after = np.linalg.norm(m.residual[seen], axis=1)
     magnitude = np.linalg.norm(vol, axis=1)
     region_vol = volumetric_with_u(m, dict(machine.pitch), claims.measured_range, t_vol)
+    from app.export_claims import largest_map_u
+
+    u_largest, u_largest_at = largest_map_u(m, dict(machine.pitch), claims.measured_range,
+                                            t_vol, region_vol["u_lof_max_um"])
     not_determined = {k: v["reason"] for k, v in claims.components.items()
                       if not v["determined"]}
     warnings = list(budget.warnings)  # the recorded machine temperature's (review 3, 2 / 4)
@@ -396,8 +400,13 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
             # verdict, the exports, compare and history have it (app/errormap/volumetric.py)
             "grid_max_measured_region": region_vol["max_um"] * 1e-3,
             "grid_rms_measured_region": region_vol["rms_um"] * 1e-3,
-            # their whole u: with the lack of fit of a rejected model fit (finding 11)
+            # their whole u: with the lack of fit of a rejected model fit (finding 11); the
+            # u OF THE MAX (at grid_max_at_mm, along it: the verdict's)
             "grid_u_max_measured_region": region_vol["u_max_um"] * 1e-3,
+            # the largest u of the error vector anywhere in the region, in its worst direction
+            # (README.txt's "U = 2u up to"; review 3, finding 18) and where
+            "grid_u_largest_measured_region": u_largest,
+            "grid_u_largest_at_mm": [float(v) for v in u_largest_at],
             "grid_u_rms_measured_region": region_vol["u_rms_um"] * 1e-3,
             # of which the lack of fit (0: the fit passed; absent: not known)
             **({"grid_u_lack_of_fit_max": region_vol["u_lof_max_um"] * 1e-3,

@@ -177,6 +177,7 @@ def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Pr
     sign = stated_sign or [
         f"SIGN ASSUMED ({basis.doc}): {basis.assumed} is not stated by the sources found; "
         "confirm with the one-node test (below) before use." if basis.assumed else
+        _own_sign_line() if fmt == "grid" else
         f"sign: as the controller's own source states it ({basis.doc}, \"Sign\")."]
     sign += list((said or {}).get("check", ()))
     sign += [e for e in extra if e.startswith(("One-node test", "  "))]
@@ -196,6 +197,14 @@ def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Pr
                                  *prov.state, override_note(inp)) if p])
     section("Files", [f"{f}: {_describe_file(fmt, f)}" for f in files])
     return "\n".join(out).rstrip() + "\n"
+
+
+def _own_sign_line() -> str:
+    """The grid's sign: volmap's own format, whose files state it (review 3, finding 18)."""
+    from reports.export.grid import SIGN
+
+    return (f"sign: the file's own sign line (volmap's own format, no controller's source): "
+            f"'# sign: {SIGN}' in grid.csv, \"sign\" in grid.json (docs/export-grid-isg.md).")
 
 
 def _describe_file(fmt: str, name: str) -> str:
