@@ -303,3 +303,109 @@ def test_linuxcnc_increments_carry_no_backlash(maps, capsys, tmp_path) -> None:
                                "--allow-undetermined", "--set", "backlash=0.01")
     assert code == 2 and err.count("\n") == 1 and "--increment with --set backlash" in err
     assert not (tmp_path / "refused").exists()
+
+
+# ------------------------------------------------- --temperature (review 2, finding 3)
+
+
+def _grid(capsys, session: Path, out: Path, *extra: str):
+    """(nodes (n, 3), corrections (n, 3), the grid.csv text) of ``volmap export SESSION
+    --format grid``, grid.csv read by its documented rules (docs/export-grid-isg.md: '# key:
+    value' lines, a header row, x, y, z, dx, dy, dz per row)."""
+    import numpy as np
+
+    code, _out, err = volmap(capsys, "export", session, "--format", "grid", "-o", out,
+                             "--allow-undetermined", *extra)
+    assert code == 0, err
+    text = (out / "grid.csv").read_text(encoding="utf-8")
+    rows = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
+    assert rows[0] == "x,y,z,dx,dy,dz"
+    values = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
+    return values[:, :3], values[:, 3:], text
+
+
+def test_temperature_as_measured_is_the_map_of_the_same_readings_not_corrected(
+        maps, capsys, tmp_path) -> None:
+    """``--temperature as-measured`` of the map corrected to 20 °C gives the tables of the
+    same readings mapped without the correction ("off": the warm run's readings imported, no
+    plan), to 1e-9 mm; the default is the 20 °C map, which differs by the expansion
+    −k (q − q_ref) with k = 11.5 ppm/K × 3 K by hand (the reference is 0, 0, 0)."""
+    import numpy as np
+
+    p, warm, _ = _grid(capsys, maps["warm"], tmp_path / "w")
+    q, back, text = _grid(capsys, maps["warm"], tmp_path / "b", "--temperature", "as-measured")
+    r, off, _ = _grid(capsys, maps["off"], tmp_path / "o")
+    assert np.array_equal(p, q) and np.array_equal(p, r)
+    np.testing.assert_allclose(back, off, rtol=0, atol=1e-9)
+    k = 11.5e-6 * (23.0 - 20.0)
+    rng = _model(maps["warm"])["measured_range_mm"]  # beyond it the grid holds the edge value
+    held = np.stack([np.clip(p[:, i], *rng[a]) for i, a in enumerate("XYZ")], axis=1)
+    np.testing.assert_allclose(back - warm, -k * held, rtol=0, atol=1e-9)  # correction = −e
+    assert np.abs(back - warm).max() > 0.04  # 34.5 ppm over 1500 mm: 52 µm
+    # stated in the header and README.txt's THERMAL BASIS
+    (thermal,) = [ln for ln in text.splitlines() if ln.startswith("# thermal: ")]
+    for said in (thermal, (tmp_path / "b" / "README.txt").read_text(encoding="utf-8")):
+        assert ("THERMAL BASIS: tables of the machine at its temperature during the run, 23.00 "
+                "C (recorded with the readings), NOT corrected to 20 C") in said
+        assert ("--temperature as-measured: the map's correction to 20 C (X -34.5, Y -34.5, Z "
+                "-34.5 ppm of the positions from the reference) taken back out") in said
+
+
+def test_temperature_20_corrects_a_map_with_a_recorded_temperature(maps, capsys,
+                                                                   tmp_path) -> None:
+    """``--temperature 20`` of the map not corrected whose readings carry a machine
+    temperature (23.0 °C) and whose machine file gives α (11.5 ppm/K) equals the map the run
+    corrected from the same 23.0 °C with that α, to 1e-9 mm; its header and README say so."""
+    import numpy as np
+
+    _p, warm, _ = _grid(capsys, maps["warm"], tmp_path / "w")
+    _q, plain, _ = _grid(capsys, maps["recorded"], tmp_path / "r")
+    _r, to20, text = _grid(capsys, maps["recorded"], tmp_path / "t", "--temperature", "20")
+    np.testing.assert_allclose(to20, warm, rtol=0, atol=1e-9)
+    assert np.abs(plain - warm).max() > 0.04
+    (thermal,) = [ln for ln in text.splitlines() if ln.startswith("# thermal: ")]
+    for said in (thermal, (tmp_path / "t" / "README.txt").read_text(encoding="utf-8")):
+        assert ("THERMAL BASIS: tables of the machine at 20 C (ISO 1): corrected from scales at "
+                "23.00 C with expansion 11.5 ppm/K +- 1 ppm/K (correction -34.5 ppm") in said
+        assert "--temperature 20: corrected to 20 C at the export" in said
+    # the map's own basis, named: the same tables as without the flag
+    _s, same, text = _grid(capsys, maps["warm"], tmp_path / "s", "--temperature", "20")
+    assert np.array_equal(same, warm) and "--temperature 20: the map's own basis" in text
+
+
+def test_temperature_20_is_refused_without_a_temperature_or_a_coefficient(maps, capsys,
+                                                                         tmp_path) -> None:
+    """One line, exit 2, nothing written: ``20`` of a map not corrected whose machine
+    temperature is not recorded, or whose machine file gives no expansion coefficient; either
+    flag of a map that does not record its thermal basis; a value not offered."""
+    out = tmp_path / "out"
+    code, stdout, err = volmap(capsys, "export", maps["off"], "--format", "grid", "-o", out,
+                               "--temperature", "20")
+    assert (code, stdout, err.count("\n")) == (2, "", 1), err
+    assert err.startswith(f"volmap: error: {maps['off']}: --temperature 20: the map is of the "
+                          "machine at its temperature during the run, not corrected to 20 C, "
+                          "and the machine temperature is not recorded with the readings")
+    assert "expansion_ppm_per_k" not in err  # the session's machine file gives it
+    bare = maps["on"].parent / "machine.toml"  # the same machine without [thermal]
+    code, stdout, err = volmap(capsys, "export", maps["recorded"], "--format", "grid", "-o", out,
+                               "--temperature", "20", "--machine", bare)
+    assert (code, stdout, err.count("\n")) == (2, "", 1), err
+    assert (f"{bare} gives no [thermal] expansion_ppm_per_k (the scales' expansion "
+            "coefficient): it cannot be corrected to 20 C; nothing written") in err
+    model = _model(maps["warm"])
+    del model["machine_state"]
+    old = tmp_path / "model.json"
+    old.write_text(json.dumps(model), encoding="utf-8")
+    for choice in ("20", "as-measured"):
+        code, _, err = volmap(capsys, "export", old, "--format", "grid", "-o", out,
+                              "--temperature", choice)
+        assert code == 2 and err.count("\n") == 1, err
+        assert (f"--temperature {choice}: the map does not record its thermal basis (a map of "
+                "an older volmap)") in err
+    code, _, err = volmap(capsys, "export", maps["warm"], "--format", "grid", "-o", out,
+                          "--temperature", "23")
+    assert code == 2 and err.count("\n") == 1 and "'23' is not one of" in err, err
+    code, _, err = volmap(capsys, "export", maps["warm"], "--format", "csv", "-o",
+                          tmp_path / "x.csv", "--temperature", "20")
+    assert code == 2 and "--temperature applies to the compensation formats" in err, err
+    assert not out.exists() and not (tmp_path / "x.csv").exists()

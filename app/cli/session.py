@@ -107,6 +107,12 @@ def import_command(csv_path: Path, output: Path, force: bool,
               help="Write the tables of a map measured with the controller's compensation on "
               "(a re-check) as increments to the tables active then (refused otherwise, exit "
               "2); the files' headers say so (docs/export-tables.md).")
+@click.option("--temperature", "temperature", type=click.Choice(["as-measured", "20"]),
+              default=None,
+              help="The thermal state the tables correct to: 20 (the machine at 20 C, ISO 1) "
+              "or as-measured (at its temperature during the run); default: the map's own "
+              "basis. 20 of a map not corrected needs the machine temperature recorded and "
+              "the machine file's [thermal] expansion_ppm_per_k (docs/export-tables.md).")
 @click.option("--allow-undetermined", "allow_undetermined", is_flag=True,
               help="Write compensation tables although a component or squareness they hold is "
               "one the error map does not determine (refused otherwise, exit 2); the files' "
@@ -115,10 +121,12 @@ def export_command(source: Path, fmt: str, output: Path, tool_offset: str | None
                    kinematics: str | None, scale: str | None, tables: str | None,
                    extrapolation: str | None, settings: tuple[str, ...],
                    machine_path: Path | None, force: bool, volume: str | None = None,
-                   allow_undetermined: bool = False, increment: bool = False) -> None:
+                   allow_undetermined: bool = False, increment: bool = False,
+                   temperature: str | None = None) -> None:
     """Export SESSION as a measurement table, or an error map as compensation tables."""
     for flag, given_flag in (("--allow-undetermined", allow_undetermined),
-                             ("--increment", increment)):
+                             ("--increment", increment),
+                             ("--temperature", temperature is not None)):
         if given_flag and fmt == "csv":
             raise InputError(f"{flag} applies to the compensation formats, not --format csv")
     flags = {k: v for k, v in (("kinematics", kinematics), ("scale", scale)) if v is not None}
@@ -151,7 +159,7 @@ def export_command(source: Path, fmt: str, output: Path, tool_offset: str | None
         given["tool_offset"] = (_tool_offset(tool_offset), "--tool-offset")
     if fmt != "csv":
         _export_compensation(source, fmt, output, force, given, machine_path,
-                             allow_undetermined, increment)
+                             allow_undetermined, increment, temperature)
         return
     from app.session import export_csv, read_session
 
@@ -228,33 +236,42 @@ def _show_volume(volume: dict[str, tuple[float, float]]) -> str:
     return ", ".join(f"{a} {lo:g}..{hi:g}" for a, (lo, hi) in volume.items())
 
 
-def _machine_options(source: Path, fmt: str, machine_path: Path | None
-                     ) -> dict[str, tuple[object, str]]:
-    """The options the machine file's ``[compensation]`` table gives ``fmt``, each with where
-    it came from: ``--machine``, else the session's own machine file, else none."""
+def _machine_config(source: Path, machine_path: Path | None):
+    """(the machine file's config, its label): ``--machine``, else the session's own machine
+    file; (None, "") when there is none."""
     import tempfile
 
     from procedures.machine import load_machine
 
     if machine_path is not None:
-        config, label = load_machine(machine_path), str(machine_path)
-    else:
-        with open(source, "rb") as f:
-            if f.read(8) != b"\x89HDF\r\n\x1a\n":
-                return {}
-        from app.session import read_session
+        return load_machine(machine_path), str(machine_path)
+    with open(source, "rb") as f:
+        if f.read(8) != b"\x89HDF\r\n\x1a\n":
+            return None, ""
+    from app.session import read_session
 
-        text = read_session(source).machine_text
-        if not text:
-            return {}
-        label = f"{source} (its machine file)"
-        with tempfile.TemporaryDirectory(prefix="volmap-") as folder:
-            tmp = Path(folder) / "machine.toml"
-            tmp.write_text(text, encoding="utf-8")
-            try:
-                config = load_machine(tmp)
-            except InputError as exc:
-                raise InputError(exc.message, label, exc.line, exc.column) from None
+    text = read_session(source).machine_text
+    if not text:
+        return None, ""
+    label = f"{source} (its machine file)"
+    with tempfile.TemporaryDirectory(prefix="volmap-") as folder:
+        tmp = Path(folder) / "machine.toml"
+        tmp.write_text(text, encoding="utf-8")
+        try:
+            return load_machine(tmp), label
+        except InputError as exc:
+            raise InputError(exc.message, label, exc.line, exc.column) from None
+
+
+def _machine_options(source: Path, fmt: str, machine_path: Path | None, config=None,
+                     label: str = "") -> dict[str, tuple[object, str]]:
+    """The options the machine file's ``[compensation]`` table gives ``fmt``, each with where
+    it came from: ``--machine``, else the session's own machine file, else none (``config``,
+    ``label``: :func:`_machine_config`'s, when already read)."""
+    if config is None:
+        config, label = _machine_config(source, machine_path)
+    if config is None:
+        return {}
     c = config.compensation
     if c is None:
         return {}
@@ -311,7 +328,8 @@ INCREMENT_BACKLASH_REFUSAL = (
 def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                          given: dict[str, tuple[object, str]],
                          machine_path: Path | None = None,
-                         allow_undetermined: bool = False, increment: bool = False) -> None:
+                         allow_undetermined: bool = False, increment: bool = False,
+                         temperature: str | None = None) -> None:
     """Write ``fmt`` for the map of ``source``. ``given``: the options from the command line
     (value, flag); the machine file's ``[compensation]`` fills in the rest."""
     from app.compensation import compensation_input, load_map
@@ -320,7 +338,8 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
     check_input(source)
     if machine_path is not None:
         check_input(machine_path)
-    from_file = _machine_options(source, fmt, machine_path)
+    config, machine_label = _machine_config(source, machine_path)
+    from_file = _machine_options(source, fmt, machine_path, config, machine_label)
     chosen = {**{k: v for k, v in from_file.items() if "not used by" not in v[1]}, **given}
     scale, kins = chosen.get("scale"), chosen.get("kinematics", ("trivkins", "default"))
     if scale is not None and scale[0] == "matrix" and kins[0] not in ("volmapkins",
@@ -358,11 +377,22 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
         raise InputError("the error map states no compensation pitch (made by an older volmap "
                          "map?)", str(source))
     from app.export_claims import check_determined, map_u_line
-    from app.machine_state import compensation_check, compensation_warning, state_of, thermal_note
+    from app.machine_state import compensation_check, compensation_warning, state_of
 
     state = state_of(data, str(source))  # findings 3, 20: the machine the map describes
     increment_note = compensation_check(state, fmt, increment, str(source))
+    from app.export_thermal import export_thermal_note, shifted_map, temperature_shift
+
+    # review 2, finding 3: the tables of the machine at 20 C or as measured
+    dk, thermal, temperature_said = temperature_shift(
+        state.thermal, temperature, getattr(config, "expansion", None), str(source),
+        machine_label or "the machine file")
     override = check_determined(data, fmt, options, str(source), allow_undetermined)
+    if dk is not None:
+        m = shifted_map(m, dk)
+    report.append(f"temperature {temperature} (--temperature)" if temperature else
+                  "temperature: the map's own basis (" + {True: "20", False: "as-measured"}.get(
+                      state.thermal.corrected, "not recorded") + ", default)")
     inp = compensation_input(m, data, pitch, t)
     if "volume" in given:
         vol = given["volume"][0]
@@ -386,7 +416,7 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
         inp.notes["override"] = override
     if increment_note:
         inp.notes["compensation"] = increment_note
-    inp.notes["thermal"] = thermal_note(state.thermal, fmt)
+    inp.notes["thermal"] = export_thermal_note(thermal, fmt, temperature_said)
     try:
         if fmt in TABLE_FORMATS:  # every check before anything is written
             from reports.export.stated import stated
