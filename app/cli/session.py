@@ -113,6 +113,12 @@ def import_command(csv_path: Path, output: Path, force: bool,
               "or as-measured (at its temperature during the run); default: the map's own "
               "basis. 20 of a map not corrected needs the machine temperature recorded and "
               "the machine file's [thermal] expansion_ppm_per_k (docs/export-tables.md).")
+@click.option("--baseline", "baseline", metavar="OLD", default=None,
+              type=click.Path(path_type=Path),
+              help="The compensation active when this map (a re-check, compensation on) was "
+              "measured: the files volmap export wrote of it (linuxcnc trivkins, sinumerik) or "
+              "the old map they were made from; the tables written are those plus this map's "
+              "increments, to load in their place (docs/export-tables.md).")
 @click.option("--allow-undetermined", "allow_undetermined", is_flag=True,
               help="Write compensation tables although a component or squareness they hold is "
               "one the error map does not determine (refused otherwise, exit 2); the files' "
@@ -122,11 +128,12 @@ def export_command(source: Path, fmt: str, output: Path, tool_offset: str | None
                    extrapolation: str | None, settings: tuple[str, ...],
                    machine_path: Path | None, force: bool, volume: str | None = None,
                    allow_undetermined: bool = False, increment: bool = False,
-                   temperature: str | None = None) -> None:
+                   temperature: str | None = None, baseline: Path | None = None) -> None:
     """Export SESSION as a measurement table, or an error map as compensation tables."""
     for flag, given_flag in (("--allow-undetermined", allow_undetermined),
                              ("--increment", increment),
-                             ("--temperature", temperature is not None)):
+                             ("--temperature", temperature is not None),
+                             ("--baseline", baseline is not None)):
         if given_flag and fmt == "csv":
             raise InputError(f"{flag} applies to the compensation formats, not --format csv")
     flags = {k: v for k, v in (("kinematics", kinematics), ("scale", scale)) if v is not None}
@@ -159,7 +166,7 @@ def export_command(source: Path, fmt: str, output: Path, tool_offset: str | None
         given["tool_offset"] = (_tool_offset(tool_offset), "--tool-offset")
     if fmt != "csv":
         _export_compensation(source, fmt, output, force, given, machine_path,
-                             allow_undetermined, increment, temperature)
+                             allow_undetermined, increment, temperature, baseline)
         return
     from app.session import export_csv, read_session
 
@@ -329,7 +336,7 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                          given: dict[str, tuple[object, str]],
                          machine_path: Path | None = None,
                          allow_undetermined: bool = False, increment: bool = False,
-                         temperature: str | None = None) -> None:
+                         temperature: str | None = None, baseline: Path | None = None) -> None:
     """Write ``fmt`` for the map of ``source``. ``given``: the options from the command line
     (value, flag); the machine file's ``[compensation]`` fills in the rest."""
     from app.compensation import compensation_input, load_map
@@ -338,6 +345,9 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
     check_input(source)
     if machine_path is not None:
         check_input(machine_path)
+    if baseline is not None and increment:
+        raise InputError("--baseline writes the whole new tables, --increment the increments "
+                         "alone: give one of them")
     config, machine_label = _machine_config(source, machine_path)
     from_file = _machine_options(source, fmt, machine_path, config, machine_label)
     chosen = {**{k: v for k, v in from_file.items() if "not used by" not in v[1]}, **given}
@@ -366,7 +376,8 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
         report.append(f"{key} {shown} ({src}{over})")
     if "tool_offset" in given and "tool_offset" in from_file:
         report[0] = report[0][:-1] + f", overrides {from_file['tool_offset'][1]})"
-    guard_folder("-o", out_dir, (), [("", source), ("--machine", machine_path)])
+    guard_folder("-o", out_dir, (), [("", source), ("--machine", machine_path),
+                                     ("--baseline", baseline)])
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("exists and is not a folder", str(out_dir))
     if out_dir.exists() and any(out_dir.iterdir()) and not force:
@@ -380,7 +391,11 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
     from app.machine_state import compensation_check, compensation_warning, state_of
 
     state = state_of(data, str(source))  # findings 3, 20: the machine the map describes
-    increment_note = compensation_check(state, fmt, increment, str(source))
+    if baseline is not None and state.compensation == "off":
+        raise InputError("--baseline applies to a map measured with the controller's "
+                         "compensation on (a re-check); this one records it off", str(source))
+    increment_note = compensation_check(state, fmt, increment or baseline is not None,
+                                        str(source))
     from app.export_thermal import export_thermal_note, shifted_map, temperature_shift
 
     # review 2, finding 3: the tables of the machine at 20 C or as measured
@@ -398,6 +413,13 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
         vol = given["volume"][0]
         _check_volume(vol, inp.travel, "--volume " + ",".join(
             f"{a}={lo:g}..{hi:g}" for a, (lo, hi) in vol.items()))
+    if baseline is not None:  # the new tables = the active ones + the increments
+        from app.export_baseline import baseline_note, load_baseline, with_baseline
+
+        base = load_baseline(baseline, fmt, inp, options, str(source))
+        inp = with_baseline(inp, base)
+        increment_note = baseline_note(base)
+        report.append(f"baseline {baseline} (--baseline: {base.source})")
     if fmt == "linuxcnc" and increment:  # review 3, finding 3
         # the tables active during the re-check are volmap's own and carry the backlash
         # (±b/2; LinuxCNC ignored BACKLASH then): increments added to them carry none, else
@@ -436,7 +458,8 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
     written = publish_folder(
         out_dir, lambda folder: write_export(fmt, inp, folder, options, prov,
                                              said if fmt in (*TABLE_FORMATS, "isg") else None),
-        inputs=[("", source), ("--machine", machine_path)], force=force,
+        inputs=[("", source), ("--machine", machine_path), ("--baseline", baseline)],
+        force=force,
         refuse=(ExportError, f"--format {fmt}", str(source)))
     click.echo(f"volmap export: {fmt}: " + ", ".join(str(p) for p in written))
     click.echo("volmap export: options: " + "; ".join(report))

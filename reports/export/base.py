@@ -55,6 +55,11 @@ class CompensationInput:
         not known; the tables then treat the whole travel as measured).
     reference : dict of str to float, optional
         The map's reference position (where its components are zero), mm (None: not known).
+    baseline : dict of (input, output) to (n,) float, optional
+        ``volmap export --baseline`` (app/export_baseline.py): the tables active when the map
+        (a re-check) was measured, as errors at the input axis's nodes (:meth:`positions`),
+        mm; ``volumetric`` is then the error without them (eq. 1 there) and the 1-D tables
+        fitted are these plus the increments (reports/export/tables.py, eq. 4).
     """
 
     machine_name: str
@@ -69,6 +74,7 @@ class CompensationInput:
     notes: dict[str, str] = field(default_factory=dict)
     measured_range: dict[str, tuple[float, float]] | None = None
     reference: dict[str, float] | None = None
+    baseline: dict[tuple[str, str], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         """Defence in depth (the loaders refuse it first): no user text that would start a

@@ -37,6 +37,14 @@ the table's value at the volume's edge f(lo) to 0 at the reference r,
 Holding f(lo) and constraining it to 0 instead made the edge node take the constraint (its
 interval holds only the measured edge): 0, +3.2, −3.2 µm at X 0, 100, 200 mm (finding 32).
 
+A map measured with the controller's compensation on (a re-check) exported with
+``--baseline`` (``CompensationInput.baseline``, app/export_baseline.py): ``inp.volumetric``
+is e = e_res + T_old, the fit is of e_res, and the tables are
+
+    h_io = h_io,old + Δh_io  (node by node; Δh the fit of e_res by (1)–(3))            (4)
+
+so what they leave, e − T, is what the increments leave of e_res.
+
 Values are ERRORS (actual − nominal, mm) of the output coordinate, as the writers' effective
 tables: a writer converts them to its controller's sign.
 """
@@ -391,13 +399,22 @@ def _fit_tables(inp: CompensationInput, structure: str, method: str, volume, too
     status = {a: _status(nodes[a], *vol[a]) for a in AXES}
     samples = {a: _samples(nodes[a], *vol[a]) for a in AXES}
 
-    def error(p: np.ndarray) -> np.ndarray:
-        e = np.asarray(inp.volumetric(p, t), dtype=float)
+    base = dict(inp.baseline or {})  # --baseline: the tables active during a re-check (4)
+
+    def base_sum(p: np.ndarray) -> np.ndarray | float:
+        return table_sum(base, nodes, p) if base else 0.0
+
+    def error(p: np.ndarray) -> np.ndarray:  # with a baseline: e_res, what the increments fit
+        e = np.asarray(inp.volumetric(p, t), dtype=float) - base_sum(p)
         if e.shape != p.shape or not np.all(np.isfinite(e)):
             raise ExportError("the volumetric error is not finite over the fit volume")
         return e - _squareness_field(inp, p) if without_squareness else e
 
     pairs = [(a, a) for a in AXES] + (list(CROSS) if structure == "cross" else [])
+    for i, o in base:
+        if (i, o) not in pairs:
+            raise ExportError(f"the baseline holds a table of input {i}, output {o}, which "
+                              f"{structure} tables do not hold")
     zero = dict(zero_at or {})
     if zero and structure != "positioning":
         raise ExportError("zero_at applies to positioning tables only")
@@ -431,20 +448,24 @@ def _fit_tables(inp: CompensationInput, structure: str, method: str, volume, too
     # region, edges and corners included: app/errormap/volumetric.py)
     before = before_tables(inp, vol, t)
     def described(p: np.ndarray) -> np.ndarray:  # what the tables (and a matrix) remove, mm
-        return table_sum(tables, nodes, p) + (
+        return table_sum(tables, nodes, p) + (  # with a baseline: the increments' share
             _squareness_field(inp, p) if without_squareness and not squareness_left else 0)
 
     left = np.linalg.norm(err - table_sum(tables, nodes, grid)
                           + (_squareness_field(inp, grid)
                              if without_squareness and squareness_left else 0), axis=1)
+    checked = recheck(inp, vol, t, described, base_sum)
+    # (4): the new tables = the baseline + the increments, node by node (beyond the fit
+    # volume the old values kept, the increment held); what they leave of e = e_res + T_old
+    # is what the increments leave of e_res
+    tables = {k: v + base[k] if k in base else v for k, v in tables.items()}
     return TableFit(tables, nodes, status, vol, (float(t[0]), float(t[1]), float(t[2])), method,
                     structure, extrapolation, before["rms"], before["max"],
-                    float(np.sqrt(np.mean(left**2))), float(left.max()),
-                    **recheck(inp, vol, t, described))
+                    float(np.sqrt(np.mean(left**2))), float(left.max()), **checked)
 
 
 def recheck(inp: CompensationInput, volume: Mapping[str, tuple[float, float]], t,
-            described) -> dict[str, float | None]:
+            described, baseline=None) -> dict[str, float | None]:
     """What tables leave as a re-check map states it, mm (review 2, finding 25): the
     TableFit fields ``rms_recheck``, ``max_recheck``, ``u_rms_recheck``, ``u_max_recheck``.
 
@@ -461,7 +482,9 @@ def recheck(inp: CompensationInput, volume: Mapping[str, tuple[float, float]], t
     (``datum.datum_free_rms_mm``, ``_max_mm``) when ``volume`` is its measured region (the
     demo: 5.74 / 17.95 µm predicted, 5.67 ± 0.05 / 18.12 ± 0.34 µm (1σ) re-checked). u: from the
     map's covariance when ``inp.volumetric`` is a map's (app/compensation.MapError), else
-    None."""
+    None. ``baseline`` ((n, 3) mm -> (n, 3) mm, ``--baseline``): the old tables, which
+    ``inp.volumetric`` includes and the map (the residual) does not; ``described`` is then
+    the increments'."""
     from app.errormap.datum import residual_free_with_u, rigid_free_figures
     from app.errormap.volumetric import region_axes_of
 
@@ -473,7 +496,8 @@ def recheck(inp: CompensationInput, volume: Mapping[str, tuple[float, float]], t
         return {"rms_recheck": float(found["rms"]), "max_recheck": float(found["max"]),
                 "u_rms_recheck": found["u_rms"], "u_max_recheck": found["u_max"]}
     found = rigid_free_figures(lambda p: np.asarray(inp.volumetric(p, t), float)
-                               - described(p), axes, t)
+                               - (0.0 if baseline is None else baseline(p)) - described(p),
+                               axes, t)
     return {"rms_recheck": float(found["rms"]), "max_recheck": float(found["max"]),
             "u_rms_recheck": None, "u_max_recheck": None}
 
