@@ -162,6 +162,8 @@ SETTINGS: dict[str, dict[str, Callable[[str], object]]] = {
         "per_axis": _bool,
         "cec_max_sum": _float(0.001, 10.0, "mm", _GUARD),
         "max_abs_value": _float(0.001, 10.0, "mm", _GUARD),
+        # MD34100 $MA_REFP_SET_POS: every table zero there (the travel is the writer's check)
+        "reference_point": _axis_or_all(_float(-_KM, _KM, "mm", "within 1 km")),
     },
     "heidenhain": {
         "generation": _choice("tnc640", "tnc4xx"),

@@ -33,6 +33,7 @@ RANGES = {
     ("fanuc", "detection_unit"): (1e-6, 0.01, False, False),
     ("fanuc", "interval"): (0.001, 10_000.0, False, False),
     ("fanuc", "reference_position"): (-1e6, 1e6, False, False),
+    ("sinumerik", "reference_point"): (-1e6, 1e6, False, False),
     ("fanuc", "reference_point"): (0, 65_535, True, True),
     ("fanuc", "magnification"): (1, 100, True, False),
     ("fanuc", "axis_numbers"): (1, 32, True, True),

@@ -206,9 +206,9 @@ def test_refusals_name_what_is_wrong() -> None:
              ({"tool_offset": (0.0, np.nan, -150.0)},
               "tool offset (0, nan, -150) mm is not three finite numbers"),
              ({"tool_offset": (0.0, None, -150.0)},  # a JSON null read as None
-              "tool offset (0, nan, -150) mm is not three finite numbers"),
-             ({"structure": "cross", "zero_at": {"X": 0.0}},
-              "zero_at applies to positioning tables only")]
+              "tool offset (0, nan, -150) mm is not three finite numbers")]
+    # zero_at with cross tables pins them too (SINUMERIK reference_point,
+    # tests/test_export_sinumerik_pin.py), no longer refused
     for kwargs, message in cases:
         with pytest.raises(ExportError, match=f"^{re.escape(message)}$"):
             fit_tables(inp, **kwargs)

@@ -127,7 +127,8 @@ def sampled(inp: CompensationInput, name: str, axis: str) -> tuple[np.ndarray, n
 
 
 def effective_tables(inp: CompensationInput, *, squareness: str = "merge", tables: str = "lsq",
-                     extrapolation: str = "hold", volume=None) -> list[AxisTable]:
+                     extrapolation: str = "hold", volume=None, reference_point=None
+                     ) -> list[AxisTable]:
     """The error map as one-dimensional tables (positioning, straightness, squareness).
 
     Parameters
@@ -141,6 +142,8 @@ def effective_tables(inp: CompensationInput, *, squareness: str = "merge", table
         ``tables="lsq"`` (default): the values that leave the least volumetric error over the
         fit volume (reports/export/tables.py; ``extrapolation`` and ``volume`` as there);
         ``"lines"``: the component values along the reference lines.
+    reference_point : mapping axis to mm, optional
+        Every table zero at its input axis's reference point (:func:`write_sinumerik`).
 
     Returns
     -------
@@ -150,7 +153,7 @@ def effective_tables(inp: CompensationInput, *, squareness: str = "merge", table
     """
     lines, extra = _line_tables(inp, squareness)
     return _fitted(inp, lines, squareness, tables_method=tables, extrapolation=extrapolation,
-                   volume=volume) + extra
+                   volume=volume, reference_point=reference_point) + extra
 
 
 def _line_tables(inp: CompensationInput, squareness: str
@@ -187,13 +190,15 @@ def _line_tables(inp: CompensationInput, squareness: str
 
 
 def _fitted(inp: CompensationInput, tables: list[AxisTable], squareness: str, *,
-            tables_method: str, extrapolation: str, volume) -> list[AxisTable]:
+            tables_method: str, extrapolation: str, volume, reference_point=None
+            ) -> list[AxisTable]:
     """The tables' values replaced by those of reports/export/tables.py (the squareness part
     of a straightness table kept out when it has a table of its own or is left out)."""
-    from reports.export.tables import fit_tables
+    from reports.export.tables import export_fit
 
-    fit = fit_tables(inp, "cross", method=tables_method, extrapolation=extrapolation,
-                     volume=volume, without_squareness=squareness != "merge")
+    fit = export_fit(inp, "sinumerik", {"tables": tables_method, "extrapolation": extrapolation,
+                                        "volume": volume, "squareness": squareness,
+                                        "reference_point": reference_point})
     return [AxisTable(t.input_axis, t.output_axis, t.positions,
                       fit.table(t.input_axis, t.output_axis), t.sources) for t in tables]
 
@@ -306,6 +311,7 @@ def write_sinumerik(
     tables: str = "lsq",
     extrapolation: str = "hold",
     volume=None,
+    reference_point: float | Mapping[str, float] | None = None,
 ) -> list[Path]:
     """Write SINUMERIK MSEC and CEC tables for an error map (docs/export-sinumerik.md).
 
@@ -340,6 +346,13 @@ def write_sinumerik(
         Limit of the sum of the CEC tables acting on one axis (MD32720 $MA_CEC_MAX_SUM), mm.
     decimals : int
         Decimals of the values written (6: 1 nm).
+    reference_point : float or mapping axis to float, optional
+        The axes' reference points, mm (machine axis positions: MD34100 $MA_REFP_SET_POS; one
+        number for every axis, or per axis): every MSEC table zero at its axis's, every CEC
+        table zero at its input axis's (reports/export/tables.py (2), (3)), so the tables
+        add nothing with the axes there: no step when the compensation becomes active after
+        referencing (K3 recommends zero at the reference point). Must lie in the travel; not
+        with ``squareness="separate"`` (those tables are linear terms zero at position 0).
 
     Returns
     -------
@@ -364,13 +377,14 @@ def write_sinumerik(
         if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
             raise ExportError(f"{arg} must be a positive number (mm), not {value!r}")
 
+    pin = pinned_reference(inp, reference_point, squareness)
     # the number of points does not depend on the values: refused before the fit (seconds
     # at a fine pitch)
     _check_points(_line_tables(inp, squareness), names, encoder, first_cec_table, max_points,
                   cec_max_points)
     tables_method = tables
     tables = effective_tables(inp, squareness=squareness, tables=tables,
-                              extrapolation=extrapolation, volume=volume)
+                              extrapolation=extrapolation, volume=volume, reference_point=pin)
     lec = [t for t in tables if t.kind == "positioning"]
     cec = [t for t in tables if t.kind == "cross"]
     cov = coverage(inp, tables, extrapolation=extrapolation, volume=volume)
@@ -378,11 +392,17 @@ def write_sinumerik(
     from reports.export.tables import describe, export_fit
 
     fit = export_fit(inp, "sinumerik", {"tables": tables_method, "extrapolation": extrapolation,
-                                        "volume": volume, "squareness": squareness})
+                                        "volume": volume, "squareness": squareness,
+                                        "reference_point": pin})
+    from reports.export.stated import reference_warnings
+
     header = _header(inp, cov, squareness) + (
         [f";{fit.recheck_text()[1:]}"] if fit.recheck_text() else []) + [
-        f"; {line}" for line in describe(inp, tables_method, extrapolation, volume)] + [
-        f"; {w}" for w in reference_value_warnings(inp, fit, "sinumerik")]
+        f"; {pinned_note(pin, names)}" if pin else
+        "; tables not pinned to the reference points (reference_point not given)"] + [
+        f"; {line}" for line in describe(inp, tables_method, extrapolation, volume, pin)] + [
+        f"; {w}" for w in [*(reference_warnings(inp, "sinumerik", pinned_at=pin) if pin else []),
+                           *reference_value_warnings(inp, fit, "sinumerik", at=pin)]]
 
     eec_blocks: dict[str, list[str]] = {}
     for t in lec:
@@ -438,6 +458,49 @@ def write_sinumerik(
         path.write_text("\n".join(lines) + "\n", encoding="ascii")
         written.append(path)
     return written
+
+
+def pinned_reference(inp: CompensationInput, reference_point, squareness: str = "merge"
+                     ) -> dict[str, float] | None:
+    """``reference_point`` (one number, or per axis; None: not pinned) as {axis: mm},
+    checked: finite, inside the travel, not with ``squareness="separate"``.
+
+    Raises
+    ------
+    ExportError
+        One line naming the axis.
+    """
+    if reference_point is None:
+        return None
+    given = (dict(reference_point) if isinstance(reference_point, Mapping)
+             else dict.fromkeys(AXES, reference_point))
+    out = {}
+    for key, value in given.items():
+        a = str(key).upper()
+        if a not in AXES:
+            raise ExportError(f"reference_point: {key!r} is not one of X, Y, Z")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(
+                value):
+            raise ExportError(f"reference_point.{a} must be a finite number of mm, not "
+                              f"{value!r}")
+        lo, hi = (float(v) for v in inp.travel[a])
+        if not lo - 1e-9 <= float(value) <= hi + 1e-9:
+            raise ExportError(f"reference_point.{a}: {float(value):g} mm is outside the travel "
+                              f"{lo:g}..{hi:g} mm")
+        out[a] = float(value)
+    if squareness == "separate":
+        raise ExportError("reference_point with squareness=separate: the squareness tables are "
+                          "linear terms zero at axis position 0, not at the reference points; "
+                          "use squareness=merge (pinned with the straightness) or none")
+    return out
+
+
+def pinned_note(pin: Mapping[str, float], names: Mapping[str, str]) -> str:
+    """The header's statement of ``reference_point``."""
+    where = ", ".join(f"{names[a]} {v:g}" for a, v in pin.items())
+    return (f"pinned: every table is zero at its input axis's reference point ({where} mm, "
+            "reference_point = MD34100 $MA_REFP_SET_POS), so with the axes there the tables add "
+            "nothing: no step when the compensation becomes active after referencing")
 
 
 def _cec_label(t: AxisTable, index: int, names: Mapping[str, str]) -> str:

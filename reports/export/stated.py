@@ -47,8 +47,8 @@ def _where(values: Mapping[str, float], rng, axes) -> str:
 
 
 def reference_warnings(inp: CompensationInput, fmt: str,
-                       fanuc_reference: Mapping[str, float] | None = None
-                       ) -> list[ExportWarning]:
+                       fanuc_reference: Mapping[str, float] | None = None,
+                       pinned_at: Mapping[str, float] | None = None) -> list[ExportWarning]:
     """Warnings (one line each) for reference positions outside the map's measured range.
 
     - The map is zero at its reference position (every component, by definition): outside the
@@ -57,6 +57,8 @@ def reference_warnings(inp: CompensationInput, fmt: str,
     - FANUC (``fanuc_reference``: its reference position per axis, mm): the compensation is
       zero at the reference position, so outside the measured range the tables go to 0 there
       over travel the map does not measure (reports/export/tables.py, (3)).
+    - SINUMERIK (``pinned_at``: ``reference_point``, mm): likewise for its tables, zero at the
+      axes' reference points.
     """
     rng = inp.measured_range
     if not rng:
@@ -92,6 +94,20 @@ def reference_warnings(inp: CompensationInput, fmt: str,
                        "that includes it",
                        "FANUC's zero, its reference position, lies outside the measured "
                        "range: " + _where(fanuc_reference, rng, pinned)))
+    if pinned_at:
+        far = [a for a in AXES if a in rng and a in pinned_at
+               and _outside(pinned_at[a], rng[a])]
+        if far:
+            out.append(ExportWarning(
+                "warning: the SINUMERIK tables are pinned to zero at the reference points "
+                + ", ".join(f"{a} = {pinned_at[a]:g} mm (measured {rng[a][0]:g}.."
+                            f"{rng[a][1]:g} mm)" for a in far)
+                + ", outside the measured range: between the measured edge and there the "
+                "tables go from their value at the edge to 0 ('to zero' nodes), on travel "
+                "the map does not measure; measure a range that includes the reference "
+                "points",
+                "pinned to zero at reference points outside the measured range: "
+                + _where(pinned_at, rng, far)))
     return out
 
 
@@ -101,7 +117,8 @@ REFERENCE_VALUE_LIMIT_MM = 0.001
 
 
 def reference_value_warnings(inp: CompensationInput, fit, fmt: str,
-                             limit: float = REFERENCE_VALUE_LIMIT_MM) -> list[ExportWarning]:
+                             limit: float = REFERENCE_VALUE_LIMIT_MM,
+                             at: Mapping[str, float] | None = None) -> list[ExportWarning]:
     """One warning when a table of ``fit`` (reports/export/tables.TableFit, errors in mm) is
     not zero at the map's reference position (clipped into the travel), beyond ``limit`` mm.
 
@@ -109,11 +126,15 @@ def reference_value_warnings(inp: CompensationInput, fit, fmt: str,
     reference points, where the K3 manual recommends a compensation value of zero (MSEC
     becomes active once the axis is referenced, and steps it by the value there); the map's
     components are zero there, the least-squares tables are not (review 2, finding 9: the
-    demo's X -3.68, Y +5.66, Z -2.86 um)."""
+    demo's X -3.68, Y +5.66, Z -2.86 um). ``at`` (SINUMERIK ``reference_point``): the
+    reference points the tables are pinned to, checked there instead (axes not given: the
+    map's reference)."""
     from reports.export.tables import table_sum
 
     ref = {a: min(max(float((inp.reference or {}).get(a, 0.0)), inp.travel[a][0]),
                   inp.travel[a][1]) for a in AXES}
+    ref.update(at or {})
+    where_word = "the reference points" if at else "the map's reference position"
     own = {a: float(np.interp(ref[a], fit.positions[a], fit.table(a, a))) for a in AXES}
     total = table_sum(fit.tables, fit.positions, np.array([[ref[a] for a in AXES]]))[0]
     if max(max(abs(v) for v in own.values()), float(np.max(np.abs(total)))) <= limit:
@@ -129,12 +150,13 @@ def reference_value_warnings(inp: CompensationInput, fit, fmt: str,
     lines_hint = ("; --tables lines --extrapolation model writes the components, zero there"
                   if fit.method == "lsq" else "")
     return [ExportWarning(
-        f"warning: the {table} are not zero at the map's reference position ({where} mm): "
+        f"warning: the {table} are not zero at {where_word} ({where} mm): "
         f"{values} um{together}; a control that activates the compensation once an axis is "
         "referenced steps the axis by that much there (SINUMERIK K3 recommends zero at the "
         "reference point): with the map's reference at the axes' reference points, the "
         "least-squares tables hold the error over the measured range, not zero at the "
-        f"reference{lines_hint} (docs/export-tables.md)",
+        f"reference{lines_hint}; --set reference_point=X=...,Y=...,Z=... pins the SINUMERIK "
+        "tables to zero there (docs/export-tables.md)",
         f"not zero at the reference position ({where} mm): {values} um")]
 
 
@@ -237,6 +259,12 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
                 "warnings": [*plan["warnings"],
                              sign_warning(fmt, (fit.rms_after, fit.max_after), flipped)],
                 "check": check, "opposite": flipped}
+    pin = None
+    if fmt == "sinumerik":
+        from reports.export.sinumerik import pinned_reference
+
+        pin = pinned_reference(inp, o.get("reference_point"), o.get("squareness", "merge"))
+        o["reference_point"] = pin
     fit = export_fit(inp, fmt, o)
     square = o.get("squareness", "merge")
     flipped = opposite_residual(inp, fit, table_described(inp, fit, fmt, square, flip=True))
@@ -244,7 +272,8 @@ def stated(inp: CompensationInput, fmt: str, options: Mapping | None = None) -> 
                        fit.tables, fit.positions)
     return {"fit": fit, "lines": [fit.summary(), *describe(inp, o.get("tables", "lsq"),
                                                            o.get("extrapolation", "hold"),
-                                                           o.get("volume"))[1:]],
-            "warnings": [*reference_warnings(inp, fmt), *reference_value_warnings(inp, fit, fmt),
+                                                           o.get("volume"), pin)[1:]],
+            "warnings": [*reference_warnings(inp, fmt, pinned_at=pin),
+                         *reference_value_warnings(inp, fit, fmt, at=pin),
                          sign_warning(fmt, (fit.rms_after, fit.max_after), flipped)],
             "check": check, "opposite": flipped}

@@ -335,9 +335,13 @@ def fit_tables(
         ``squareness="none"``), so the residual includes it; otherwise the residual is the one
         left once something else (a matrix, a table of its own) has removed it.
     zero_at : mapping axis to position (mm), optional
-        ``positioning`` only: the table of that axis is 0 at that position of its own axis
-        (FANUC: the compensation is zero at the reference position). ``lsq`` fits under that
-        constraint (2); ``lines`` subtracts the value there, as the controller does.
+        Every table whose input is that axis is 0 at that position of it (FANUC: the
+        compensation is zero at the reference position; SINUMERIK ``reference_point``: each
+        MSEC and CEC table zero at its input axis's reference point, so no axis steps when the
+        compensation becomes active there). ``lsq`` fits under that constraint (2), or (3)
+        beyond the fit volume; ``lines`` subtracts the value there, as the controller does.
+        A pinned cross table keeps its constant (it is not moved into the positioning
+        table).
 
     Returns
     -------
@@ -415,9 +419,7 @@ def _fit_tables(inp: CompensationInput, structure: str, method: str, volume, too
         if (i, o) not in pairs:
             raise ExportError(f"the baseline holds a table of input {i}, output {o}, which "
                               f"{structure} tables do not hold")
-    zero = dict(zero_at or {})
-    if zero and structure != "positioning":
-        raise ExportError("zero_at applies to positioning tables only")
+    zero = dict(zero_at or {})  # every table of input axis a zero at zero[a] (2), (3)
     # lsq, the reference beyond the fit volume: the fitted nodes stay the unconstrained fit,
     # the held nodes on the reference's side go to 0 there (3); else the constrained fit (2)
     ramps = {a: r for a in zero if method == "lsq"
@@ -432,13 +434,16 @@ def _fit_tables(inp: CompensationInput, structure: str, method: str, volume, too
     for (i, _o), v in tables.items():  # beyond the volume: hold (edge nodes keep their fit)
         _hold(v, nodes[i], status[i], vol[i], method)
     for a, side in ramps.items():
-        _to_zero(tables[(a, a)], nodes[a], status[a], vol[a], zero[a], side)
+        for (i, _o), v in tables.items():
+            if i == a:
+                _to_zero(v, nodes[a], status[a], vol[a], zero[a], side)
         status[a] = np.where(side, "to zero", status[a])
-    for a, at in zero.items():  # lsq: 0 there already (to rounding); lines: as the controller
-        tables[(a, a)] -= float(np.interp(at, nodes[a], tables[(a, a)]))
-    if method == "lsq":  # constants into the positioning table
+    for (i, _o), v in tables.items():  # lsq: 0 there already (to rounding); lines: as the
+        if i in zero:  # controller
+            v -= float(np.interp(zero[i], nodes[i], v))
+    if method == "lsq":  # constants into the positioning table (not of a pinned table)
         for (i, o), v in tables.items():
-            if i != o:
+            if i != o and i not in zero and o not in zero:
                 c = float(np.mean(v))
                 v -= c
                 tables[(o, o)] += c
@@ -616,6 +621,8 @@ def _lsq(error, samples, nodes, pairs, holds=None, zero=None
         overall = mean.mean(axis=0)
     hats = {i: _hat(nodes[i], samples[i]) for i in inputs}
     zero = zero or {}
+    if zero and any(i != o for i, o in pairs):  # pinned cross tables: one joint fit (5)
+        return _lsq_pinned(means, hats, nodes, pairs, holds, zero)
     for i, o in pairs:
         target = means[i][:, AXES.index(o)] - means[i][:, AXES.index(o)].mean()
         tables[(i, o)] = _solve(hats[i], target)
@@ -626,6 +633,57 @@ def _lsq(error, samples, nodes, pairs, holds=None, zero=None
         else:
             tables[(o, o)] = tables[(o, o)] + float(overall[AXES.index(o)])
     return tables
+
+
+def _lsq_pinned(means, hats, nodes, pairs, holds, zero) -> dict[tuple[str, str], np.ndarray]:
+    """The tables of (1) with every table of an input axis in ``zero`` zero at that
+    position (SINUMERIK ``reference_point``): the constant no longer moves freely between the
+    tables of one output, so they are fitted jointly. On the product grid of samples (equal
+    weights, n_i samples of axis i, H_i its hat matrix, ē_i the marginal mean of e_o) the
+    objective per output o is, divided by the number of grid points,
+
+        Q = Σ_i |H_i h_i|² / n_i − 2 Σ_i ē_iᵀ H_i h_i / n_i
+            + Σ_{i≠j} (1ᵀ H_i h_i)(1ᵀ H_j h_j) / (n_i n_j)                               (5)
+
+    minimised subject to c_i h_i = 0 for the pinned inputs (c_i: the value at the position
+    after the edge values are held, as (2)) by the bordered normal equations; nodes without
+    a sample get 0 (held later). Minimum-norm where constants of unpinned tables trade."""
+    out: dict[tuple[str, str], np.ndarray] = {}
+    for o in AXES:
+        ins = [i for i, oo in pairs if oo == o]
+        sizes = [len(nodes[i]) for i in ins]
+        start = np.concatenate([[0], np.cumsum(sizes)])
+        n = int(start[-1])
+        a = np.zeros((n, n))
+        b = np.zeros(n)
+        ones = []
+        for k, i in enumerate(ins):
+            h = hats[i].toarray()
+            ni = h.shape[0]
+            sl = slice(start[k], start[k + 1])
+            a[sl, sl] += h.T @ h / ni
+            b[sl] = h.T @ means[i][:, AXES.index(o)] / ni
+            ones.append(h.sum(axis=0) / ni)
+        for k in range(len(ins)):
+            for m in range(len(ins)):
+                if k != m:
+                    a[start[k]:start[k + 1], start[m]:start[m + 1]] += np.outer(ones[k],
+                                                                                ones[m])
+        empty = np.diag(a) <= 1e-12
+        a[empty, empty] = 1.0
+        rows = []
+        for k, i in enumerate(ins):
+            if i in zero:
+                c = np.zeros(n)
+                c[start[k]:start[k + 1]] = (_hat(nodes[i], np.array([float(zero[i])]))
+                                            @ holds[i])[0]
+                rows.append(c)
+        c = np.array(rows).reshape(len(rows), n)
+        kkt = np.block([[a, c.T], [c, np.zeros((len(rows), len(rows)))]])
+        sol = np.linalg.lstsq(kkt, np.r_[b, np.zeros(len(rows))], rcond=None)[0][:n]
+        for k, i in enumerate(ins):
+            out[(i, o)] = sol[start[k]:start[k + 1]]
+    return out
 
 
 def _hold(v: np.ndarray, q: np.ndarray, status: np.ndarray, vol, method: str) -> None:
@@ -731,12 +789,16 @@ def export_fit(inp: CompensationInput, fmt: str, options: Mapping | None = None)
     without = (o.get("kinematics") in _MATRIX_KINS if fmt == "linuxcnc"
                else fmt in ("sinumerik", "heidenhain") and square != "merge")
     zero = None
-    if fmt == "fanuc":  # zero at the reference position (default 0, clipped into the travel)
-        ref = o.get("reference_position")
+    pin = o.get("reference_position") if fmt == "fanuc" else (
+        o.get("reference_point") if fmt == "sinumerik" else None)
+    if fmt == "fanuc" or pin is not None:  # zero at the reference position (FANUC: default
+        ref = pin  # 0) or the SINUMERIK reference points, clipped into the travel
         zero = {}
         for a in AXES:
             lo, hi = (float(v) for v in inp.travel[a])
             r = ref.get(a) if isinstance(ref, Mapping) else ref
+            if r is None and fmt == "sinumerik":  # an axis not given: not pinned
+                continue
             zero[a] = min(max(0.0 if r is None else float(r), lo), hi)
     return fit_tables(inp, TABLE_FORMATS[fmt], method=o.get("tables", "lsq"),
                       extrapolation=o.get("extrapolation", "hold"), volume=o.get("volume"),
