@@ -399,6 +399,9 @@ class CompensationConfig:
         range).
     tables, extrapolation : str or None
         ``lsq``/``lines`` and ``hold``/``model``.
+    temperature : str or None
+        ``20``/``as-measured``: the thermal state the tables correct to (``--temperature``,
+        app/export_thermal.py).
     formats : dict of format to dict
         Per format (``[compensation.sinumerik]`` …), the writer keywords as ``--set`` (and
         ``--kinematics``, ``--scale``) would give them.
@@ -412,6 +415,7 @@ class CompensationConfig:
     extrapolation: str | None = None
     formats: dict[str, dict[str, Any]] = field(default_factory=dict)
     lines: dict[str, int | None] = field(default_factory=dict)
+    temperature: str | None = None
 
 
 @dataclass(frozen=True)
@@ -797,11 +801,15 @@ def _read_compensation(root: Section, travel: dict[str, tuple[float, float]]
         v.finish()
     tables = c.string("tables", None, choices=("lsq", "lines"))
     extrapolation = c.string("extrapolation", None, choices=("hold", "model"))
-    for name, value in (("tables", tables), ("extrapolation", extrapolation)):
+    if c.data.get("temperature") == 20 and type(c.data.get("temperature")) is int:
+        c.data["temperature"] = "20"  # temperature = 20, the number, means "20"
+    temperature = c.string("temperature", None, choices=("as-measured", "20"))
+    for name, value in (("tables", tables), ("extrapolation", extrapolation),
+                        ("temperature", temperature)):
         if value is not None:
             seen(name)
     formats: dict[str, dict[str, Any]] = {}
-    common = ("tool_offset", "volume", "tables", "extrapolation")
+    common = ("tool_offset", "volume", "tables", "extrapolation", "temperature")
     for name in c.data:
         if name in common:
             continue
@@ -822,4 +830,4 @@ def _read_compensation(root: Section, travel: dict[str, tuple[float, float]]
             lines[f"{name}.{key}"] = c.doc.line_of(f"compensation.{name}.{key}")
         formats[name] = out
     return CompensationConfig(None if tool is None else (tool[0], tool[1], tool[2]), volume,
-                              tables, extrapolation, formats, lines)
+                              tables, extrapolation, formats, lines, temperature)

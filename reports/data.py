@@ -101,6 +101,13 @@ def machine_compensation(machine_text: str, where: str):
     InputError
         The machine file is refused by the machine-file reader (``where`` names it).
     """
+    config = machine_config(machine_text, where)
+    return None if config is None else config.compensation
+
+
+def machine_config(machine_text: str, where: str):
+    """A session's machine file as :func:`procedures.machine.load_machine` reads it, or
+    None when the session has none (raises as :func:`machine_compensation`)."""
     if not machine_text.strip():
         return None
     from procedures.machine import load_machine
@@ -109,7 +116,7 @@ def machine_compensation(machine_text: str, where: str):
         tmp = Path(folder) / "machine.toml"
         tmp.write_text(machine_text, encoding="utf-8")
         try:
-            return load_machine(tmp).compensation
+            return load_machine(tmp)
         except InputError as exc:
             raise InputError(exc.message, where, exc.line) from None
 

@@ -983,7 +983,9 @@ def _sec_compensation(d: _Data) -> str:
     the ones ``volmap export SESSION --format F`` prints."""
     from app.compensation import compensation_input
     from app.export_claims import map_u_line
-    from reports.data import machine_compensation
+    from app.export_thermal import shifted_map, temperature_shift
+    from app.machine_state import state_of, thermal_text
+    from reports.data import machine_config
     from reports.export.base import ExportError
     from reports.export.stated import stated
     from reports.recheck import RECHECK_ALPHA, limit
@@ -994,13 +996,35 @@ def _sec_compensation(d: _Data) -> str:
     if not pitch:
         return missing("The error map states no compensation pitch: no tables to predict.")
     try:
-        c = machine_compensation(d.s.machine_text, f"{d.s.path} (its machine file)")
+        config = machine_config(d.s.machine_text, f"{d.s.path} (its machine file)")
     except VolmapError as exc:
         return missing(f"The session's machine file is refused: {exc}")
+    c = None if config is None else config.compensation
     t = tuple(c.tool_offset) if c is not None and c.tool_offset is not None else (0.0, 0.0, 0.0)
     common = {k: getattr(c, k) for k in ("tables", "extrapolation", "volume")
               if c is not None and getattr(c, k) is not None}
-    inp = compensation_input(d.model, d.model_data, pitch, t)
+    # the thermal basis volmap export writes (--temperature; the machine file's [compensation]
+    # temperature, else the map's own): the tables predicted here are of that basis
+    choice = getattr(c, "temperature", None)
+    model, refused = d.model, ""
+    try:
+        dk, thermal, _said = temperature_shift(
+            state_of(d.model_data).thermal, choice, getattr(config, "expansion", None),
+            str(d.s.path), "the session's machine file")
+        if dk is not None:
+            model = shifted_map(d.model, dk)
+    except VolmapError as exc:
+        thermal, refused = state_of(d.model_data).thermal, str(exc)
+    basis = (f"Thermal basis of these tables: {thermal_text(thermal, '°C')} ("
+             + (f"the machine file's [compensation] temperature = {choice}" if choice and
+                not refused else "the map's own basis, what volmap export writes without "
+                "--temperature") + "); volmap export --temperature 20 | as-measured writes "
+             "the tables of the machine at 20 °C (ISO 1) or at its temperature during the run, "
+             "and every file's header and README.txt state the basis written "
+             "(docs/export-tables.md)."
+             + (f" The machine file's [compensation] temperature = {choice} is refused by "
+                f"volmap export: {refused}" if refused else ""))
+    inp = compensation_input(model, d.model_data, pitch, t)
     rows, notes = [], []
     for fmt_name in _TABLE_ROWS:
         opts = {**common, **(c.formats.get(fmt_name, {}) if c is not None else {})}
@@ -1051,6 +1075,7 @@ def _sec_compensation(d: _Data) -> str:
                      "warnings"],
                     rows, {4, 5, 6, 7, 8, 9})
             + f'<p class="note">{esc(map_u_line(d.model, d.model_data, t))}.</p>'
+            + f'<p class="note" id="tables-thermal">{esc(basis)}</p>'
             + ("<p>The warnings in full, as <code>volmap export</code> prints them:</p><ul>"
                + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>" if notes else ""))
 

@@ -409,3 +409,62 @@ def test_temperature_20_is_refused_without_a_temperature_or_a_coefficient(maps, 
                           tmp_path / "x.csv", "--temperature", "20")
     assert code == 2 and "--temperature applies to the compensation formats" in err, err
     assert not out.exists() and not (tmp_path / "x.csv").exists()
+
+
+def test_the_machine_files_temperature_chooses_the_basis_of_export_and_report(
+        maps, capsys, tmp_path) -> None:
+    """``[compensation] temperature = 20`` in the machine file: ``volmap export`` writes the
+    20 °C tables of the map not corrected (23.0 °C recorded, α from the same file) and says
+    where the choice came from (the flag overrides it); the report's compensation section
+    predicts the same tables (its SINUMERIK row is the figure the export prints) and states
+    their basis; without it the report names the map's own basis."""
+    import html
+    import re
+
+    machine = tmp_path / "machine.toml"
+    text = (maps["warm"].parent / "machine.toml").read_text(encoding="utf-8")
+    machine.write_text(text.replace("[compensation.linuxcnc]",
+                                    "[compensation]\ntemperature = 20\n\n[compensation.linuxcnc]"),
+                       encoding="utf-8")
+    session = _import(tmp_path, "chosen", (maps["recorded"].parent / "recorded.csv").read_text(
+        encoding="utf-8"), machine)
+    assert _call("map", session, "--degree", "2") == 0
+    _p, by_file, text20 = _grid(capsys, session, tmp_path / "g")
+    _q, by_flag, _ = _grid(capsys, maps["recorded"], tmp_path / "f", "--temperature", "20")
+    import numpy as np
+
+    np.testing.assert_allclose(by_file, by_flag, rtol=0, atol=1e-12)
+    assert "--temperature 20: corrected to 20 C at the export" in text20
+    code, out, err = volmap(capsys, "export", session, "--format", "sinumerik", "-o",
+                            tmp_path / "s", "--allow-undetermined")
+    assert code == 0, err
+    assert re.search(r"temperature 20 \(\S+ \(its machine file\), line \d+ \[compensation\]\)",
+                     out), out
+    left = re.search(r"left by the tables: RMS ([\d.]+) um, max ([\d.]+) um", out).groups()
+    code, out, err = volmap(capsys, "export", session, "--format", "grid", "-o",
+                            tmp_path / "a", "--allow-undetermined", "--temperature",
+                            "as-measured")
+    assert code == 0 and "temperature as-measured (--temperature, overrides " in out, err
+    code, _, err = volmap(capsys, "report", session, "-o", tmp_path / "r.html")
+    assert code == 0, err
+    page = html.unescape((tmp_path / "r.html").read_text(encoding="utf-8"))
+    assert ("Thermal basis of these tables: the machine at 20 °C (ISO 1): corrected from "
+            "scales at 23.00 °C with expansion 11.5 ppm/K ± 1 ppm/K") in page
+    assert "(the machine file's [compensation] temperature = 20)" in page
+    row = re.search(r"<tr><td>sinumerik</td>(.*?)</tr>", page, re.S).group(1)
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", row, re.S)
+    assert [cells[5], cells[6]] == list(left), (cells, left)
+    code, _, err = volmap(capsys, "report", maps["recorded"], "-o", tmp_path / "own.html")
+    assert code == 0, err
+    own = html.unescape((tmp_path / "own.html").read_text(encoding="utf-8"))
+    assert ("Thermal basis of these tables: the machine at its temperature during the run, "
+            "23.00 °C (recorded with the readings), NOT corrected to 20 °C (the map's own "
+            "basis, what volmap export writes without --temperature)") in own
+    bad = tmp_path / "bad.toml"
+    bad.write_text(machine.read_text(encoding="utf-8").replace("temperature = 20",
+                                                               'temperature = "21"'))
+    code, stdout, err = volmap(capsys, "export", session, "--format", "grid", "-o",
+                               tmp_path / "x", "--machine", bad)
+    assert (code, stdout, err.count("\n")) == (2, "", 1), err
+    assert "temperature: must be one of 'as-measured', '20', not '21'" in err, err
+    assert not (tmp_path / "x").exists()

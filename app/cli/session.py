@@ -398,14 +398,22 @@ def _export_compensation(source: Path, fmt: str, out_dir: Path, force: bool,
                                         str(source))
     from app.export_thermal import export_thermal_note, shifted_map, temperature_shift
 
-    # review 2, finding 3: the tables of the machine at 20 C or as measured
+    # review 2, finding 3: the tables of the machine at 20 C or as measured (the flag, else
+    # the machine file's [compensation] temperature)
+    temperature_src = "--temperature"
+    file_temperature = getattr(getattr(config, "compensation", None), "temperature", None)
+    if file_temperature is not None:
+        line = config.compensation.lines.get("temperature")
+        where = f"{machine_label}{f', line {line}' if line else ''} [compensation]"
+        temperature_src = (f"--temperature, overrides {where}" if temperature else where)
+        temperature = temperature or file_temperature
     dk, thermal, temperature_said = temperature_shift(
         state.thermal, temperature, getattr(config, "expansion", None), str(source),
         machine_label or "the machine file")
     override = check_determined(data, fmt, options, str(source), allow_undetermined)
     if dk is not None:
         m = shifted_map(m, dk)
-    report.append(f"temperature {temperature} (--temperature)" if temperature else
+    report.append(f"temperature {temperature} ({temperature_src})" if temperature else
                   "temperature: the map's own basis (" + {True: "20", False: "as-measured"}.get(
                       state.thermal.corrected, "not recorded") + ", default)")
     inp = compensation_input(m, data, pitch, t)
