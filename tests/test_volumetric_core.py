@@ -20,6 +20,7 @@ the module (docs/testing.md).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -291,3 +292,98 @@ def test_a_maximum_between_the_nodes_in_two_axes_at_once() -> None:
     v = volumetric_with_u(m, {"X": 100.0, "Y": 400.0, "Z": 250.0})
     assert v["max_um"] == pytest.approx(1.5 * math.hypot(c1, c2) * 1e3, rel=1e-8)  # < 1 nm
     assert v["at_mm"][:2] == pytest.approx([750.0, 600.0], abs=0.1)
+
+
+def test_gauss_legendre_is_numpys_two_point_rule_on_every_interval() -> None:
+    """Composite 2-point Gauss-Legendre over unequal intervals: on [a, b] the points and weights
+    of ``numpy.polynomial.legendre.leggauss(2)`` mapped by x ↦ (a + b)/2 + (b − a)/2 · x (weights
+    × (b − a)/2), interval after interval, the lower point first; integers taken as numbers;
+    one node: itself with weight 1."""
+    from app.errormap.volumetric import _gauss_legendre
+
+    q = np.array([-3.0, -1.0, 0.5, 4.0, 4.25])
+    x, w = np.polynomial.legendre.leggauss(2)
+    want_p = np.concatenate([(a + b) / 2 + (b - a) / 2 * x for a, b in itertools.pairwise(q)])
+    want_w = np.concatenate([(b - a) / 2 * w for a, b in itertools.pairwise(q)])
+    points, weights = _gauss_legendre(q)
+    np.testing.assert_allclose(points, want_p, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(weights, want_w, rtol=0, atol=1e-15)
+    points, weights = _gauss_legendre([0, 1, 3])  # integer nodes: 0.5 ∓ 0.5/√3, 2 ∓ 1/√3
+    g = 1.0 / math.sqrt(3.0)
+    np.testing.assert_allclose(points, [0.5 - 0.5 * g, 0.5 + 0.5 * g, 2.0 - g, 2.0 + g],
+                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(weights, [0.5, 0.5, 1.0, 1.0], rtol=0, atol=1e-15)
+    points, weights = _gauss_legendre(np.array([-250.0]))
+    assert points.tolist() == [-250.0] and weights.tolist() == [1.0]
+
+
+def test_gauss_legendre_integrates_cubics_exactly_and_misses_the_quartic_by_h5() -> None:
+    """Σ w pᵏ = ∫ pᵏ exactly for k ≤ 3 over the whole span of unequal intervals; for p⁴ each
+    interval of width h misses f⁗ h⁵ / 4320 = 24 h⁵ / 4320 (the 2-point rule's error term), so
+    the rule's point 1/√3 is pinned to ~1e-12."""
+    from app.errormap.volumetric import _gauss_legendre
+
+    q = np.array([-3.0, -1.0, 0.5, 4.0, 4.25, 7.0])
+    points, weights = _gauss_legendre(q)
+    a, b = q[0], q[-1]
+    for k in range(4):
+        exact = (b ** (k + 1) - a ** (k + 1)) / (k + 1)
+        assert weights @ points**k == pytest.approx(exact, rel=1e-13, abs=1e-13), k
+    h = np.diff(q)
+    exact = (b**5 - a**5) / 5 - np.sum(24.0 * h**5 / 4320.0)
+    assert weights @ points**4 == pytest.approx(exact, rel=1e-13)
+
+
+def test_max_and_rms_refines_from_the_largest_local_maxima_in_order() -> None:
+    """Six bumps along X on the nodes 0, 1, …, 20 mm; the nodes' local maxima in decreasing
+    order are at 8, 14, 11, 5, 17, 2 mm (0.9, 0.8, 0.72, 0.58, 0.55, 0.50 by hand), so the
+    refinement starts from the first REFINE_STARTS (4) of them, in that order: the centre of
+    each start's 7 × 7 × 7 first-level positions. The true max, 1.0 at 11.4 mm (between the
+    nodes, under the third start), is found; the figures' e are the error at the quadrature
+    points."""
+    from app.errormap.volumetric import REFINE_STARTS
+
+    centres, amps = [2.0, 5.3, 8.0, 11.4, 14.0, 17.2], [0.5, 0.7, 0.9, 1.0, 0.8, 0.6]
+
+    def bumps(x: np.ndarray) -> np.ndarray:
+        return sum(a * np.exp(-(((x - c) / 0.7) ** 2)) for c, a in zip(centres, amps, strict=True))
+
+    def field(p: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.zeros(len(p)), bumps(p[:, 0]), np.zeros(len(p))])
+
+    asked: list[np.ndarray] = []
+
+    def between(p: np.ndarray) -> np.ndarray:
+        asked.append(np.array(p))
+        return field(p)
+
+    got = max_and_rms(field, [np.arange(21.0), np.array([5.0]), np.array([-2.0])], between)
+    assert REFINE_STARTS == 4
+    first = asked[0].reshape(REFINE_STARTS, 7**3, 3)[:, (7**3 - 1) // 2]  # offset (0, 0, 0)
+    np.testing.assert_allclose(first, [(x, 5.0, -2.0) for x in (8.0, 14.0, 11.0, 5.0)],
+                               rtol=0, atol=1e-12)
+    xs = np.linspace(0.0, 20.0, 200_001)
+    best = xs[int(np.argmax(bumps(xs)))]
+    assert best == pytest.approx(11.4, abs=0.01)
+    assert got["at"] == pytest.approx([best, 5.0, -2.0], abs=1e-3)
+    assert got["max"] == pytest.approx(float(bumps(np.array([best]))[0]), rel=1e-7)
+    np.testing.assert_allclose(got["e"], field(got["points"]), rtol=0, atol=0)
+
+
+def test_max_and_rms_refines_along_an_axis_of_two_nodes() -> None:
+    """|e| = 1 − ((x − 4)/10)² on the two nodes x = 0 and 10 mm (0.84, 0.64): the refinement
+    spans the one interval (± its width) and ends at the peak x = 4, |e| = 1; the RMS of the
+    quadratic |e| (its square a quartic) is the 2-point rule's, written out."""
+
+    def field(p: np.ndarray) -> np.ndarray:
+        return np.column_stack([1.0 - ((p[:, 0] - 4.0) / 10.0) ** 2, np.zeros((len(p), 2))])
+
+    got = max_and_rms(field, [np.array([0.0, 10.0]), np.array([1.0]), np.array([2.0])])
+    # the last level's positions are 10 mm / 3⁸ apart: within 7.6e-4 mm of the peak, so
+    # |e| within (7.6e-4 / 10)² = 5.8e-9 of 1
+    assert got["max"] == pytest.approx(1.0, abs=6e-9)
+    assert got["at"] == pytest.approx([4.0, 1.0, 2.0], abs=8e-4)
+    g = 5.0 / math.sqrt(3.0)
+    e = field(np.array([[5.0 - g, 1.0, 2.0], [5.0 + g, 1.0, 2.0]]))[:, 0]
+    assert got["rms"] == pytest.approx(math.sqrt(np.mean(e**2)), rel=1e-12)
+    assert got["nodes"] == 2
