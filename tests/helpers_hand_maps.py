@@ -9,6 +9,8 @@ c (P_k(u) − P_k(u_ref)), u = 2 (q − lo) / (hi − lo) − 1 (app/errormap/mo
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from app.errormap.identify import ErrorMap
@@ -35,3 +37,13 @@ def map_of(values: dict[str, float], var: dict[str, float] | None = None,
         C[at[p], at[q]] = C[at[q], at[p]] = v
     # a fit whose χ² test passed (χ² 10 for 20 dof): no lack-of-fit term in the volumetric u
     return ErrorMap(KIN, degree, params, coef, C, {}, np.zeros((0, 3)), 10.0, 20)
+
+
+def composite_gauss(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Composite 2-point Gauss-Legendre over the intervals between the nodes ``q`` from
+    ``numpy.polynomial.legendre.leggauss(2)``: on [a, b] its points mapped by
+    x ↦ (a + b)/2 + (b − a)/2 · x and its weights × (b − a)/2, interval after interval."""
+    x, w = np.polynomial.legendre.leggauss(2)
+    pairs = list(itertools.pairwise(np.asarray(q, float)))
+    return (np.concatenate([(a + b) / 2 + (b - a) / 2 * x for a, b in pairs]),
+            np.concatenate([(b - a) / 2 * w for a, b in pairs]))

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers_hand_maps import PITCH, map_of
+from helpers_hand_maps import PITCH, composite_gauss, map_of
 
 from app.errormap.datum import (
     datum_free_with_u,
@@ -46,12 +46,15 @@ REGION = {"X": (100.0, 1400.0), "Y": (200.0, 1000.0), "Z": (-900.0, -100.0)}
 L = {a: hi - lo for a, (lo, hi) in REGION.items()}
 V = {a: v**2 / 12.0 for a, v in L.items()}
 CENTRE = [(lo + hi) / 2 for lo, hi in REGION.values()]
+COARSE = {"X": 325.0, "Y": 200.0, "Z": 200.0}
 
 
-def shear(s: float, i: str, j: str) -> tuple[float, float, float]:
-    """(max |e'|, RMS e', ω_k / s) of e_i = −s d_j after its rigid motion (module docstring)."""
-    vi, vj = V[i], V[j]
-    mx = abs(s) * math.sqrt(vi**2 * (L[j] / 2) ** 2 + vj**2 * (L[i] / 2) ** 2) / (vi + vj)
+def shear(s: float, i: str, j: str, region: dict | None = None) -> tuple[float, float, float]:
+    """(max |e'|, RMS e', ω_k / s) of e_i = −s d_j after its rigid motion over ``region``
+    (default REGION; module docstring)."""
+    ext = {a: hi - lo for a, (lo, hi) in (region or REGION).items()}
+    vi, vj = ext[i] ** 2 / 12.0, ext[j] ** 2 / 12.0
+    mx = abs(s) * math.sqrt(vi**2 * (ext[j] / 2) ** 2 + vj**2 * (ext[i] / 2) ** 2) / (vi + vj)
     return mx, abs(s) * math.sqrt(vi * vj / (vi + vj)), vj / (vi + vj)
 
 
@@ -395,3 +398,118 @@ def test_a_straightness_has_no_slope_over_the_travel_whatever_the_line() -> None
     # integers as floats: the same lines (no truncation of the sampled positions)
     m = map_of({"ECX[P1]": 30e-6, "EYX[P2]": 4e-3}, {"ECX[P1]": 1e-12})
     assert line_squareness(m, (601, 300, -400)) == line_squareness(m, (601.0, 300.0, -400.0))
+
+
+def test_datum_free_u_is_the_law_of_propagation_by_finite_differences() -> None:
+    """GUM 5.2.2 written out: u² = Σ_jk (∂F/∂θ_j) C_jk (∂F/∂θ_k) with ∂F/∂θ_j by central
+    differences of the figure F itself (the map re-evaluated with θ_j ± h: max refined, rigid
+    fit redone), for the datum-free max, RMS and the rigid part's translation and rotation, on
+    a map of four correlated parameters at a tool offset (EXX[P2] peaks inside, EC0Y shears,
+    the roll EAZ[P1] acts through t, EYX[P2] bends): independent of the module's gradients
+    (eq. 2, A' θ with the rigid fit in the linearisation). The max is at one place (a unique
+    peak), so its derivative is the partial there; the rigid part is linear in θ. A coarse
+    pitch (325, 200, 200 mm over the region) keeps the nine evaluations fast."""
+    labels = ["EXX[P2]", "EC0Y", "EAZ[P1]", "EYX[P2]"]
+    theta = np.array([6e-3, 20e-6, 5e-6, -3e-3])
+    sd = np.array([0.3e-3, 1e-6, 0.5e-6, 0.2e-3])
+    corr = np.array([[1.0, 0.4, -0.2, 0.1], [0.4, 1.0, 0.3, -0.5], [-0.2, 0.3, 1.0, 0.2],
+                     [0.1, -0.5, 0.2, 1.0]])
+    C = corr * np.outer(sd, sd)
+    t = (20.0, -30.0, -150.0)
+
+    def figures(th: np.ndarray) -> dict:
+        m = map_of(dict(zip(labels, th, strict=True)),
+                   {lab: C[i, i] for i, lab in enumerate(labels)},
+                   {(labels[i], labels[j]): C[i, j] for i in range(4) for j in range(i + 1, 4)})
+        return datum_free_with_u(m, COARSE, REGION, t=t)
+
+    f = figures(theta)
+
+    def flat(d: dict) -> np.ndarray:
+        r = d["rigid"]
+        return np.array([d["max_um"], d["rms_um"], *r["translation_um"], *r["rotation_urad"]])
+
+    grad = []
+    for j in range(4):
+        h = np.zeros(4)
+        h[j] = 1e-3 * abs(theta[j])
+        grad.append((flat(figures(theta + h)) - flat(figures(theta - h))) / (2 * h[j]))
+    grad = np.array(grad)  # (4 parameters, 8 figures)
+    u = np.sqrt(np.einsum("jf,jk,kf->f", grad, C, grad))
+    r = f["rigid"]
+    stated = np.array([f["u_max_um"], f["u_rms_um"], *r["u_translation_um"],
+                       *r["u_rotation_urad"]])
+    np.testing.assert_allclose(stated, u, rtol=1e-5, atol=1e-9)
+    assert np.delete(u, 6).min() > 1e-3  # all have a u but the rotation about y (none)
+
+
+def test_kept_datum_free_figures_are_those_of_their_own_map_pitch_region_and_tool_offset(
+        monkeypatch) -> None:
+    """With the figures kept in the process (app/errormap/memo; on here even where mutation
+    testing switches it off), each call gets the figure of its own map, pitch, region and tool
+    offset, by hand as above: the shear EC0Y over REGION and over another region; its rigid
+    part's centre c + t; EXX[P2] = c, whose datum-free RMS (the sd of f, 1.5 |c| √(4/45)) less
+    the Gauss rule's h⁴ term depends on the pitch (100 mm or the default 150 mm)."""
+    monkeypatch.delenv("VOLMAP_NO_MEMO", raising=False)
+    s, c = 20e-6, 4e-3
+    sq = map_of({"EC0Y": s}, {"EC0Y": 1e-12})
+    bend = map_of({"EXX[P2]": c}, {"EXX[P2]": 1e-8})
+    other = {"X": (300.0, 900.0), "Y": (0.0, 1200.0), "Z": (-500.0, 0.0)}
+    quartic = (1.5 * c) ** 2 * 24.0 * (2.0 / 1500.0) ** 4 / 4320.0  # × h⁴
+    t = (10.0, -20.0, -200.0)
+    for _ in range(2):  # the second round is served from what the first kept
+        for region in (REGION, other):
+            got = datum_free_with_u(sq, PITCH, region)
+            assert got["max_um"] == pytest.approx(shear(s, "X", "Y", region)[0] * 1e3,
+                                                  rel=1e-9)
+        got = datum_free_with_u(sq, PITCH, REGION, t=t)
+        assert got["rigid"]["centre_mm"] == pytest.approx(
+            [CENTRE[0] + 10.0, CENTRE[1] - 20.0, CENTRE[2] - 200.0], abs=1e-9)
+        assert datum_free_with_u(sq, PITCH, REGION)["rigid"]["centre_mm"] == pytest.approx(
+            CENTRE, abs=1e-9)
+        for pitch, h in ((PITCH, 100.0), (None, 150.0)):
+            assert datum_free_with_u(bend, pitch)["rms_um"] == pytest.approx(
+                math.sqrt((1.5 * c) ** 2 * 4.0 / 45.0 - quartic * h**4) * 1e3, rel=1e-9)
+
+
+def test_the_reference_moves_a_roll_through_the_tool_offset_by_hand() -> None:
+    """The roll EAX[P1] = a of X (lever arm r_X = (0, y, z) + t) with the reference moved to r:
+    EAX'(x) = 2 a (x − r_x) / 1500 (zero at r_x) and the constant 2 a r_x / 1500 a rigid
+    rotation about x of p + t, so the reference-based field is e = EAX'(x) (0, −(z + t_z),
+    y + t_y), |e| = |EAX'(x)| · hypot(y + t_y, z + t_z), largest on the region's bounds: with
+    X 300..1500 (centre 900) |x − r_x| ≤ 600 at the centre and 1200 at every corner. A rotation
+    taken about p instead of p + t would leave a translation of ~16 % of that."""
+    a = 10e-6
+    m = map_of({"EAX[P1]": a}, {"EAX[P1]": 1e-12})
+    region = {"X": (300.0, 1500.0), "Y": (200.0, 1000.0), "Z": (-900.0, -100.0)}
+    t = (0.0, 50.0, -150.0)
+    arm = max(math.hypot(y + t[1], z + t[2]) for y in (200.0, 1000.0) for z in (-900.0, -100.0))
+    got = reference_spread(m, PITCH, region, t)
+    assert got["at_centre_um"] == pytest.approx(2 * a * 600.0 / 1500.0 * arm * 1e3, rel=1e-9)
+    assert got["min_um"] == pytest.approx(got["at_centre_um"], rel=1e-12)
+    assert got["max_um"] == pytest.approx(2 * a * 1200.0 / 1500.0 * arm * 1e3, rel=1e-9)
+    assert got["references"] == 9
+
+
+def test_the_quadrature_is_the_tensor_product_of_the_gauss_rules() -> None:
+    """The datum-free figures' quadrature over the box of the node axes: every combination of
+    the axes' 2-point Gauss-Legendre points (numpy's leggauss(2) on each interval:
+    helpers_hand_maps.composite_gauss, X slowest),
+    weights the product of the intervals' half-widths, normalized to Σ w = 1; it averages
+    x y² z³ exactly (degree ≤ 3 per axis: the product of the three 1-D means); an axis of one
+    node is that position."""
+    from app.errormap.datum import _quadrature
+
+    axes = [np.array([0.0, 1.0, 3.0]), np.array([-2.0, 2.0]), np.array([1.0, 1.5, 4.0])]
+    points, w = _quadrature(axes)
+    one = [composite_gauss(q) for q in axes]
+    want = [(px, py, pz) for px in one[0][0] for py in one[1][0] for pz in one[2][0]]
+    want_w = [wx * wy * wz for wx in one[0][1] for wy in one[1][1] for wz in one[2][1]]
+    np.testing.assert_allclose(points, want, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(w, np.array(want_w) / (3.0 * 4.0 * 3.0), rtol=1e-13, atol=0)
+    mean = (3.0**2 / 2 / 3.0) * ((2.0**3 + 2.0**3) / 3 / 4.0) * ((4.0**4 - 1.0) / 4 / 3.0)
+    assert w @ (points[:, 0] * points[:, 1] ** 2 * points[:, 2] ** 3) == pytest.approx(
+        mean, rel=1e-13)
+    points, w = _quadrature([axes[0], np.array([7.0]), axes[2]])
+    assert points.shape == (4 * 4, 3) and np.all(points[:, 1] == 7.0)
+    assert w.sum() == pytest.approx(1.0, rel=1e-15)

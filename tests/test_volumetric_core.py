@@ -20,12 +20,11 @@ the module (docs/testing.md).
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 import pytest
-from helpers_hand_maps import PITCH, TRAVEL, map_of
+from helpers_hand_maps import PITCH, TRAVEL, composite_gauss, map_of
 from scipy.integrate import quad
 
 from app.errormap.volumetric import (
@@ -302,9 +301,7 @@ def test_gauss_legendre_is_numpys_two_point_rule_on_every_interval() -> None:
     from app.errormap.volumetric import _gauss_legendre
 
     q = np.array([-3.0, -1.0, 0.5, 4.0, 4.25])
-    x, w = np.polynomial.legendre.leggauss(2)
-    want_p = np.concatenate([(a + b) / 2 + (b - a) / 2 * x for a, b in itertools.pairwise(q)])
-    want_w = np.concatenate([(b - a) / 2 * w for a, b in itertools.pairwise(q)])
+    want_p, want_w = composite_gauss(q)
     points, weights = _gauss_legendre(q)
     np.testing.assert_allclose(points, want_p, rtol=0, atol=1e-15)
     np.testing.assert_allclose(weights, want_w, rtol=0, atol=1e-15)
