@@ -384,3 +384,77 @@ def test_max_and_rms_refines_along_an_axis_of_two_nodes() -> None:
     e = field(np.array([[5.0 - g, 1.0, 2.0], [5.0 + g, 1.0, 2.0]]))[:, 0]
     assert got["rms"] == pytest.approx(math.sqrt(np.mean(e**2)), rel=1e-12)
     assert got["nodes"] == 2
+
+
+def test_max_and_rms_over_three_axes_of_unequal_nodes() -> None:
+    """Nodes asked in C order (X slowest, Z fastest) over axes of 3, 3 and 2 unequal nodes; the
+    quadrature's points, weights and e aligned: |e|² = x² y² + z² + 1 for e = (x y, z, 1) is
+    of degree 2 per axis, so the RMS is exact, √(E[x²] E[y²] + E[z²] + 1) = √(3 · 1 + 7 + 1)
+    over X 0..3, Y −1..2, Z 1..4 (uniform), with X and Y intervals of unequal widths."""
+    axes = [np.array([0.0, 1.0, 3.0]), np.array([-1.0, 1.5, 2.0]), np.array([1.0, 4.0])]
+    asked: list[np.ndarray] = []
+
+    def error(p: np.ndarray) -> np.ndarray:
+        asked.append(np.array(p))
+        return np.column_stack([p[:, 0] * p[:, 1], p[:, 2], np.ones(len(p))])
+
+    got = max_and_rms(error, axes)
+    want = [(x, y, z) for x in axes[0] for y in axes[1] for z in axes[2]]
+    np.testing.assert_allclose(asked[0], want, rtol=0, atol=0)
+    assert got["rms"] == pytest.approx(math.sqrt(11.0), rel=1e-12)
+    np.testing.assert_allclose(got["e"], error(got["points"]), rtol=0, atol=0)
+    # the max at the corner (3, 2, 4): |(6, 4, 1)| (|e| is convex in each coordinate)
+    assert got["max"] == pytest.approx(math.sqrt(53.0), rel=1e-12)
+    assert got["at"] == pytest.approx([3.0, 2.0, 4.0], abs=1e-12)
+
+
+def _narrow(x: np.ndarray, centre: float, amp: float, width: float) -> np.ndarray:
+    return amp * np.exp(-(((x - centre) / width) ** 2))
+
+
+def test_a_local_maximum_of_the_nodes_is_one_against_its_adjacent_nodes_only() -> None:
+    """Along X (nodes 0..10 mm) bumps of width 0.35 mm on the nodes 3 and 7 (1.0) and one of
+    1.2 at 5.3 mm, between them: the node 5 (0.575) is a local maximum against its adjacent
+    nodes 4 and 6 (~0), though the nodes two away are larger, so the refinement starts there
+    too and finds the true max 1.2 (not 1.0 of the nodes 3 and 7)."""
+
+    def line(x: np.ndarray) -> np.ndarray:
+        return _narrow(x, 3.0, 1.0, 0.35) + _narrow(x, 5.3, 1.2, 0.35) + _narrow(x, 7.0, 1.0,
+                                                                                  0.35)
+
+    def error(p: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.zeros(len(p)), np.zeros(len(p)), line(p[:, 0])])
+
+    nodes = line(np.arange(11.0))
+    assert nodes[5] == pytest.approx(0.575, abs=0.001) and max(nodes[4], nodes[6]) < 0.03
+    got = max_and_rms(error, [np.arange(11.0), np.array([0.0]), np.array([0.0])])
+    assert got["max"] == pytest.approx(1.2, rel=1e-6)
+    assert got["at"][0] == pytest.approx(5.3, abs=1e-3)
+
+
+def test_local_maxima_of_the_nodes_are_taken_in_three_dimensions() -> None:
+    """A ridge rising along Z to its top on the node (3, ·, 4) and a narrow bump 0.95 at
+    (7.5, ·, 2) between the X nodes: in 3-D the nodes have two local maxima (3, 4) and (7, 2)
+    and the refinement from the second finds the true max (~1.02 at x ≈ 7.5). Taken along the
+    flattened node list instead, every X line's last node (z = 4) would be a "peak" (it exceeds
+    its neighbours in the list, the line's z = 3 and the next line's z = 0), and the ridge's
+    four largest would crowd the bump's node out of the REFINE_STARTS starts."""
+
+    def field(p: np.ndarray) -> np.ndarray:
+        x, z = p[:, 0], p[:, 2]
+        ridge = np.exp(-(((x - 3.0) / 3.0) ** 2)) * (0.5 + 0.1 * z)
+        bump = 0.95 * np.exp(-(((x - 7.5) / 0.5) ** 2) - ((z - 2.0) / 0.5) ** 2)
+        return np.column_stack([ridge + bump, np.zeros(len(p)), np.zeros(len(p))])
+
+    axes = [np.arange(11.0), np.array([0.0]), np.arange(5.0)]
+    got = max_and_rms(field, axes)
+    best = np.array([5.0, 2.0])  # a grid search, then finer ones around its best
+    for span in (5.0, 0.05, 0.0005):
+        xs, zs = (g.ravel() for g in np.meshgrid(
+            np.clip(best[0] + np.linspace(-span, span, 201), 0.0, 10.0),
+            np.clip(best[1] + np.linspace(-span, span, 201), 0.0, 4.0), indexing="ij"))
+        dense = field(np.column_stack([xs, np.zeros(xs.size), zs]))[:, 0]
+        best = np.array([xs[int(np.argmax(dense))], zs[int(np.argmax(dense))]])
+    assert dense.max() > 1.0 > 0.9  # the ridge's top node is 0.9
+    assert got["max"] == pytest.approx(dense.max(), rel=1e-7)
+    assert got["at"][0] == pytest.approx(best[0], abs=1e-3)
