@@ -513,3 +513,42 @@ def test_the_quadrature_is_the_tensor_product_of_the_gauss_rules() -> None:
     points, w = _quadrature([axes[0], np.array([7.0]), axes[2]])
     assert points.shape == (4 * 4, 3) and np.all(points[:, 1] == 7.0)
     assert w.sum() == pytest.approx(1.0, rel=1e-15)
+
+
+@pytest.mark.parametrize("basis, degree, spans", [("legendre", 2, 4), ("legendre", 8, 4),
+                                                  ("bspline", 3, 5)])
+def test_rereferencing_is_the_same_field_up_to_a_rigid_motion_off_its_grid(
+        basis: str, degree: int, spans: int) -> None:
+    """Every parameter of a map set at random (µm-sized errors, µrad-sized angles), the
+    reference moved to r, at a tool offset t: θ' and ρ of ``_rereference`` (the one right-hand
+    side of reference_spread) give at 300 random positions of the travel (none on its grid)
+    the map's error, A_ref'(p) θ' + G(p + t) ρ = A(p) θ, to 1e-9 of the field (the
+    function's own bound), with the re-referenced components zero at r. Degree 8 has 9
+    functions per axis and 5 B-spline spans 8: a grid of fewer nodes per axis would leave the
+    fit exact on its nodes but not between them."""
+    from app.adjustment.model import rigid_motion_basis
+    from app.errormap.datum import _rereference
+    from app.errormap.identify import ErrorMap
+    from app.errormap.model import Kinematics, evaluate, parameters
+
+    travel = {"X": (0.0, 1500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
+    kin = Kinematics(("X", "Y", "Z"), (), travel, (0.0, 0.0, 0.0), basis, spans)
+    params = parameters(degree, kin=kin)
+    rng = np.random.default_rng(degree * 10 + spans)
+    angular = np.array([p.name[1] in "ABC" or p.name.startswith("R") for p in params])
+    coef = rng.normal(size=len(params)) * np.where(angular, 1e-6, 1e-3)
+    m = ErrorMap(kin, degree, params, coef, np.eye(len(params)) * 1e-14, {},
+                 np.zeros((0, 3)), 10.0, 20)
+    r, t = (437.0, 911.0, -263.0), np.array([15.0, -25.0, -120.0])
+    new_kin, use, theta, rho = _rereference(m, r, t, operator=False)
+    assert new_kin.reference == r and new_kin.basis == basis and new_kin.spans == spans
+    kept = [params[j] for j in use]
+    assert [q.name for q in kept if q.name.startswith(("TX", "TY", "TZ", "RX", "RY", "RZ"))
+            ] == []
+    p = rng.uniform([0.0, 0.0, -1000.0], [1500.0, 1200.0, 0.0], size=(300, 3))
+    tt = np.broadcast_to(t, p.shape)
+    e = m.error(p, t)
+    G = rigid_motion_basis(p + t, np.zeros(3), 1000.0)
+    back = evaluate(new_kin, kept, theta, p, tt) + G @ rho
+    assert np.abs(back - e).max() < 1e-9 * np.abs(e).max()
+    assert np.abs(G @ rho).max() > 1e-3 * np.abs(e).max()  # the reference did move the field
