@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers_hand_maps import PITCH, composite_gauss, map_of
+from helpers_hand_maps import PITCH, TRAVEL, composite_gauss, map_of
 
 from app.errormap.datum import (
     datum_free_with_u,
@@ -552,3 +552,80 @@ def test_rereferencing_is_the_same_field_up_to_a_rigid_motion_off_its_grid(
     back = evaluate(new_kin, kept, theta, p, tt) + G @ rho
     assert np.abs(back - e).max() < 1e-9 * np.abs(e).max()
     assert np.abs(G @ rho).max() > 1e-3 * np.abs(e).max()  # the reference did move the field
+
+
+def _rigid_field(tau: np.ndarray, omega: np.ndarray, q: np.ndarray, t: np.ndarray):
+    """The rigid motion τ + ω × (p + t − q) of the reflector at p + t, as a field of the
+    commanded p (n, 3) mm -> (n, 3) mm."""
+    return lambda p: tau + np.cross(omega, np.asarray(p, float) + t - q)
+
+
+def test_rigid_free_figures_of_any_field_by_hand() -> None:
+    """``rigid_free_figures`` of the shear e = (−s y, 0, 0) plus a rigid motion τ₀ + ω₀ ×
+    (p + t − q) of the reflector, at a tool offset t: the rigid motion goes (the figures are
+    the shear's, module docstring: max at a corner, RMS |s| √(V_x V_y/(V_x + V_y))), and what
+    is removed is, about the centroid c = centre + t of the reflector positions, the
+    translation −s ȳ x̂ + τ₀ + ω₀ × (c − q) and the rotation (0, 0, s V_y/(V_x + V_y)) + ω₀,
+    per ROTATION_SCALE_MM (1000 mm). Without the rigid motion, the same figures."""
+    from app.errormap.datum import rigid_free_figures
+    from app.errormap.volumetric import region_axes_of
+
+    s, t = 20e-6, np.array([10.0, -20.0, -200.0])
+    tau, omega, q = np.array([3e-3, -2e-3, 1e-3]), np.array([4e-6, -6e-6, 5e-6]), np.array(
+        [300.0, 2000.0, -70.0])
+    rigid = _rigid_field(tau, omega, q, t)
+
+    def field(p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, float)
+        return np.stack([-s * p[:, 1], 0 * p[:, 1], 0 * p[:, 1]], axis=1) + rigid(p)
+
+    axes = region_axes_of(TRAVEL, PITCH, REGION)
+    mx, rms, w = shear(s, "X", "Y")
+    c = np.array(CENTRE) + t
+    for f, tr, rot in ((field, np.array([-s * CENTRE[1], 0, 0]) + rigid(c[None, :] - t)[0],
+                        np.array([0, 0, s * w]) + omega),
+                       (lambda p: field(p) - rigid(p), [-s * CENTRE[1], 0, 0], [0, 0, s * w])):
+        got = rigid_free_figures(f, axes, t)
+        assert got["max"] == pytest.approx(mx, rel=1e-9)
+        assert got["rms"] == pytest.approx(rms, rel=1e-9)
+        assert [abs(got["at"][k] - CENTRE[k]) for k in range(2)] == pytest.approx(
+            [L["X"] / 2, L["Y"] / 2], abs=1e-9)
+        np.testing.assert_allclose(got["centre"], c, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got["rigid"][:3], tr, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got["rigid"][3:] / 1000.0, rot, rtol=0, atol=1e-15)
+
+
+def test_residual_free_figures_of_a_map_less_a_field_by_hand() -> None:
+    """``residual_free_with_u`` of the EC0Y = s ± σ map less ``other`` = β × its own shear
+    plus a rigid motion: the residual field is (1 − β) × the shear (module docstring), so the
+    max and RMS are (1 − β) × the shear's, and their u, the gradient of |r'| in θ at the
+    fixed ``other``, are σ/|s| × the shear's whatever β; with the fit's χ² test rejected
+    (χ² 100 for 20 dof) the lack of fit, max 3 µm / √3 and RMS 1 µm / √3, in quadrature."""
+    from app.errormap.datum import residual_free_with_u
+    from app.errormap.volumetric import region_axes
+
+    s, ss, beta, t = 20e-6, 0.5e-6, 0.25, np.array([0.0, 0.0, -150.0])
+    m = map_of({"EC0Y": s}, {"EC0Y": ss**2})
+    rigid = _rigid_field(np.array([3e-3, -2e-3, 1e-3]), np.array([4e-6, -6e-6, 5e-6]),
+                         np.array([300.0, 2000.0, -70.0]), t)
+
+    def other(p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, float)
+        return beta * np.stack([-s * p[:, 1], 0 * p[:, 1], 0 * p[:, 1]], axis=1) + rigid(p)
+
+    axes = region_axes(m, PITCH, REGION)
+    mx, rms, _ = shear(s, "X", "Y")
+    got = residual_free_with_u(m, axes, t, other)
+    assert got["max"] == pytest.approx((1 - beta) * mx, rel=1e-9)
+    assert got["rms"] == pytest.approx((1 - beta) * rms, rel=1e-9)
+    assert got["u_max"] == pytest.approx(mx * ss / s, rel=1e-9)
+    assert got["u_rms"] == pytest.approx(rms * ss / s, rel=1e-9)
+    assert [abs(got["at"][k] - CENTRE[k]) for k in range(2)] == pytest.approx(
+        [L["X"] / 2, L["Y"] / 2], abs=1e-9)
+    rejected = dataclasses.replace(m, chi2=100.0, residual_max_mm=3e-3, residual_rms_mm=1e-3)
+    assert not rejected.residuals_explained
+    got = residual_free_with_u(rejected, axes, t, other)
+    assert got["u_max"] == pytest.approx(math.hypot(mx * ss / s, 3e-3 / math.sqrt(3)),
+                                         rel=1e-9)
+    assert got["u_rms"] == pytest.approx(math.hypot(rms * ss / s, 1e-3 / math.sqrt(3)),
+                                         rel=1e-9)

@@ -458,3 +458,58 @@ def test_local_maxima_of_the_nodes_are_taken_in_three_dimensions() -> None:
     assert dense.max() > 1.0 > 0.9  # the ridge's top node is 0.9
     assert got["max"] == pytest.approx(dense.max(), rel=1e-7)
     assert got["at"][0] == pytest.approx(best[0], abs=1e-3)
+
+
+def test_a_rejected_fit_adds_its_lack_of_fit_and_lack_of_fit_false_leaves_it_out() -> None:
+    """EXX[P2] = c ± σ_c (u of the max 1.5 σ_c, of the RMS RMS · σ_c/|c|, as above) with the
+    fit's χ² test rejected (χ² 100 for 20 dof) and residuals max 3 µm, RMS 1 µm: u² = g C gᵀ
+    + (3 µm/√3)² for the max and + (1 µm/√3)² for the RMS, the covariance part kept beside;
+    ``lack_of_fit=False`` gives the covariance part alone; a rejected fit whose residuals are
+    not recorded: the covariance part, "unknown"."""
+    import dataclasses
+
+    c, sc = -8e-3, 0.4e-3
+    m = map_of({"EXX[P2]": c}, {"EXX[P2]": sc**2})
+    rejected = dataclasses.replace(m, chi2=100.0, residual_max_mm=3e-3, residual_rms_mm=1e-3)
+    v = volumetric_with_u(rejected, PITCH)
+    u_max, u_rms = 1.5 * sc * 1e3, _rms_by_quad(c, 0.0, 1500.0, h=100.0) * sc / abs(c) * 1e3
+    assert v["max_um"] == pytest.approx(1.5 * abs(c) * 1e3, rel=1e-9)
+    assert v["u_max_um"] == pytest.approx(math.hypot(u_max, 3.0 / math.sqrt(3)), rel=1e-9)
+    assert v["u_rms_um"] == pytest.approx(math.hypot(u_rms, 1.0 / math.sqrt(3)), rel=1e-9)
+    assert v["u_max_cov_um"] == pytest.approx(u_max, rel=1e-9)
+    assert v["u_rms_cov_um"] == pytest.approx(u_rms, rel=1e-9)
+    assert v["u_lof_max_um"] == pytest.approx(3.0 / math.sqrt(3), rel=1e-12)
+    assert v["u_lof_rms_um"] == pytest.approx(1.0 / math.sqrt(3), rel=1e-12)
+    assert v["lack_of_fit"] == "included"
+    alone = volumetric_with_u(rejected, PITCH, lack_of_fit=False)
+    assert alone["u_max_um"] == pytest.approx(u_max, rel=1e-9)
+    assert alone["u_rms_um"] == pytest.approx(u_rms, rel=1e-9)
+    assert alone["max_um"] == v["max_um"] and "lack_of_fit" not in alone
+    unknown = volumetric_with_u(dataclasses.replace(
+        m, chi2=100.0, residual_max_mm=None, residual_rms_mm=None), PITCH)
+    assert unknown["lack_of_fit"] == "unknown" and unknown["u_lof_max_um"] is None
+    assert unknown["u_max_um"] == pytest.approx(u_max, rel=1e-9)
+
+
+def test_an_object_that_is_not_a_map_is_computed_with_its_own_pitch_region_and_offset() -> None:
+    """An object with a map's kinematics, parameters, coefficients and covariance but no
+    fingerprint (no degree, no ``lack_of_fit_u``) gets the figures computed, not kept: those
+    of the map, by hand as above — the roll EAZ[P1] = r at t = (0, 0, −200) over Z −900..−50
+    (largest at z = −900: 2 r · 900 · 200 / 1000, u from σ_r), 5 × 11 × 10 nodes of the
+    region at the 100 mm pitch, no lack of fit."""
+    from types import SimpleNamespace
+
+    r, sr, tz = 5e-6, 0.5e-6, -200.0
+    m = map_of({"EAZ[P1]": r}, {"EAZ[P1]": sr**2})
+    duck = SimpleNamespace(kinematics=m.kinematics, params=m.params, coef=m.coef, cov=m.cov)
+    region = {"X": (100.0, 500.0), "Y": (250.0, 1150.0), "Z": (-900.0, -50.0)}
+    v = volumetric_with_u(duck, PITCH, region, t=(0.0, 0.0, tz))
+    assert v["max_um"] == pytest.approx(2.0 * r * 900.0 * abs(tz) / 1000.0 * 1e3, rel=1e-12)
+    assert v["u_max_um"] == pytest.approx(2.0 * sr * 900.0 * abs(tz) / 1000.0 * 1e3, rel=1e-9)
+    assert v["at_mm"][2] == pytest.approx(-900.0, abs=1e-9)
+    assert v["nodes"] == 5 * 11 * 10 and v["region_mm"] == {a: list(b) for a, b in
+                                                             region.items()}
+    assert v["tool_offset_mm"] == [0.0, 0.0, tz] and v["lack_of_fit"] == "explained"
+    want = volumetric_with_u(m, PITCH, region, t=(0.0, 0.0, tz))
+    for key in ("max_um", "u_max_um", "rms_um", "u_rms_um"):
+        assert v[key] == pytest.approx(want[key], rel=1e-12), key
