@@ -513,3 +513,55 @@ def test_an_object_that_is_not_a_map_is_computed_with_its_own_pitch_region_and_o
     want = volumetric_with_u(m, PITCH, region, t=(0.0, 0.0, tz))
     for key in ("max_um", "u_max_um", "rms_um", "u_rms_um"):
         assert v[key] == pytest.approx(want[key], rel=1e-12), key
+
+
+def _dome(p0: np.ndarray):
+    """|e| = exp(−Q(p − p0)), Q = dᵀ H d with H = [[1, .3, .2], [.3, 2, −.4], [.2, −.4, 1.5]]
+    (positive definite, every pair of axes coupled): one peak, 1 exactly at p0."""
+    H = np.array([[1.0, 0.3, 0.2], [0.3, 2.0, -0.4], [0.2, -0.4, 1.5]])
+
+    def field(p: np.ndarray) -> np.ndarray:
+        d = np.asarray(p, float) - p0
+        g = np.exp(-np.einsum("ni,ij,nj->n", d, H, d))
+        return np.column_stack([0.6 * g, -0.8 * g, np.zeros(len(p))])
+
+    return field
+
+
+def test_the_refinement_moves_each_axis_by_its_own_amount() -> None:
+    """A dome whose top p0 = (5.37, 2.61, 1.78) mm is off the nodes by unequal amounts along
+    each axis (+0.37, −0.39, −0.22 from the node (5, 3, 2)): the refinement ends on it, max
+    1 to 1e-7 (the last step 1/3⁸ mm) and at p0 to 1e-4 mm, which needs every combination of
+    the three axes' 7 offsets (a set of offsets that moves two axes together cannot get
+    there)."""
+    p0 = np.array([5.37, 2.61, 1.78])
+    got = max_and_rms(_dome(p0), [np.arange(11.0), np.arange(6.0), np.arange(4.0)])
+    assert got["max"] == pytest.approx(1.0, rel=1e-7)  # measured 1 − 1.2e-8
+    np.testing.assert_allclose(got["at"], p0, rtol=0, atol=1e-4)
+
+
+def test_each_zoom_samples_seven_positions_over_one_step_of_the_level_before() -> None:
+    """REFINE_LEVELS' rule: the first zoom samples 7 positions per axis over ± one node spacing
+    (1 mm here) around the start, each later one 7 over ± one step (a third of the span) of
+    the one before, around its best: at level k the positions are 3^−(k+1) mm apart over
+    ±3^−k mm, so the last step is 1/3⁸ of the pitch. One peak (the dome along X at 5.37 mm,
+    Y and Z single positions): one start, the node 5."""
+    from app.errormap.volumetric import REFINE_LEVELS
+
+    asked: list[np.ndarray] = []
+    field = _dome(np.array([5.37, 0.0, 0.0]))
+
+    def between(p: np.ndarray) -> np.ndarray:
+        asked.append(np.array(p))
+        return field(p)
+
+    got = max_and_rms(field, [np.arange(11.0), np.array([0.0]), np.array([0.0])], between)
+    assert len(asked) == REFINE_LEVELS == 8
+    centre = 5.0
+    for k, p in enumerate(asked):
+        x = np.unique(p[:, 0])
+        step = 3.0 ** -(k + 1)
+        np.testing.assert_allclose(x, centre + step * np.arange(-3, 4), rtol=0, atol=1e-12)
+        centre = x[np.argmax(np.linalg.norm(field(np.column_stack(
+            [x, np.zeros(7), np.zeros(7)])), axis=1))]
+    assert got["at"][0] == pytest.approx(5.37, abs=3.0**-8)
