@@ -11,7 +11,11 @@ from scipy.stats import chi2, norm
 
 from app.adjustment.statistics import (
     BAARDA_CRITICAL,
+    REJECTED_CAUSE,
     GlobalTest,
+    adjustment_statistics,
+    flag_test,
+    flagged,
     global_test,
     normalized_residuals,
 )
@@ -71,3 +75,55 @@ def test_normalized_residuals_are_f_over_root_r_and_nan_when_uncontrolled() -> N
     assert np.isnan(w[2]) and np.isnan(w[4])
     assert w[3] == pytest.approx(0.5 / np.sqrt(2e-8), rel=1e-12)
     assert f.tolist() == [1.0, -2.0, 3.0, 0.5, 4.0]  # the input is not changed
+
+
+@pytest.mark.parametrize("where", ["lower", "upper", "below", "above"])
+def test_adjustment_statistics_scales_only_above_the_interval(where) -> None:
+    """χ² placed 1e-9 inside or 1e-6 outside the 95 % interval of χ²(20) (scipy): above it the
+    covariance scale is σ0² = χ²/20 and the warning names σ0 to 3 decimals and the cause;
+    below it the a-priori covariance is kept (scale 1) with its own warning; inside no
+    warning; w = f / √r in every case."""
+    dof = 20
+    lo, hi = chi2.ppf(0.025, dof), chi2.ppf(0.975, dof)
+    value = {"lower": lo * (1 + 1e-9), "upper": hi * (1 - 1e-9),
+             "below": lo * (1 - 1e-6), "above": hi * (1 + 1e-6)}[where]
+    f = np.zeros(24)
+    f[:2] = np.sqrt(value / 2)
+    r = np.full(24, 0.25)
+    st = adjustment_statistics(f, r, dof)
+    s0 = np.sqrt(value / dof)
+    assert st.test.chi2 == pytest.approx(value, rel=1e-12)
+    np.testing.assert_allclose(st.normalized_residual, f / 0.5, rtol=1e-12)
+    if where == "above":
+        assert st.covariance_scale == pytest.approx(value / dof, rel=1e-12)
+        assert st.warnings == [f"global test rejected: sigma0 = {s0:.3f} > 1; the covariance is "
+                               f"scaled by sigma0^2 ({REJECTED_CAUSE})"]
+        assert REJECTED_CAUSE == "the instrument sigma is too optimistic or there are blunders"
+        other = adjustment_statistics(f, r, dof, cause="the model is incomplete")
+        assert other.warnings[0].endswith("(the model is incomplete)")
+    else:
+        assert st.covariance_scale == 1.0
+        assert st.warnings == ([] if where in ("lower", "upper") else [
+            f"global test: sigma0 = {s0:.3f} < 1; the instrument sigma is pessimistic "
+            "(covariance kept a priori)"])
+
+
+def test_adjustment_statistics_without_redundancy_scales_nothing() -> None:
+    """dof 0 (no test: NaN bounds): whatever χ², scale 1 and no warning."""
+    for f in (np.full(4, 10.0), np.zeros(4)):
+        st = adjustment_statistics(f, np.full(4, 0.5), 0)
+        assert st.covariance_scale == 1.0 and st.warnings == []
+
+
+def test_flags_are_w_over_the_root_of_the_scale_beyond_3_29() -> None:
+    """Baarda at scale 1: |w| > 3.29 (3.2899 not, 3.2901 and −3.2901 flagged, exactly 3.29
+    not), NaN (uncontrolled) never; Pope at scale σ0² = 4: |w| / 2 > 3.29, so 6.5 not and
+    6.59 flagged; the test's name in words for each."""
+    w = np.array([3.2899, 3.2901, -3.2901, 3.29, np.nan, 6.5, 6.59, -6.59])
+    assert flagged(w, 1.0).tolist() == [False, True, True, False, False, True, True, True]
+    assert flagged(w, 4.0).tolist() == [False] * 6 + [True, True]
+    assert BAARDA_CRITICAL == 3.29
+    assert flag_test(1.0) == "baarda |w| > 3.29"
+    assert flag_test(4.0) == ("pope |w| / sigma0 > 3.29 (the global test rejected the "
+                              "a-priori sigma)")
+    assert np.isnan(w[4])  # the input is not changed
