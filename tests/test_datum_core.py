@@ -595,37 +595,48 @@ def test_rigid_free_figures_of_any_field_by_hand() -> None:
         np.testing.assert_allclose(got["rigid"][3:] / 1000.0, rot, rtol=0, atol=1e-15)
 
 
-def test_residual_free_figures_of_a_map_less_a_field_by_hand() -> None:
-    """``residual_free_with_u`` of the EC0Y = s ± σ map less ``other`` = β × its own shear
-    plus a rigid motion: the residual field is (1 − β) × the shear (module docstring), so the
-    max and RMS are (1 − β) × the shear's, and their u, the gradient of |r'| in θ at the
-    fixed ``other``, are σ/|s| × the shear's whatever β; with the fit's χ² test rejected
-    (χ² 100 for 20 dof) the lack of fit, max 3 µm / √3 and RMS 1 µm / √3, in quadrature."""
+@pytest.mark.parametrize("label, i, j", [("EC0Y", "X", "Y"), ("EAZ[P1]", "Y", "Z")])
+def test_residual_free_figures_of_a_map_less_a_field_by_hand(label: str, i: str, j: str
+                                                             ) -> None:
+    """``residual_free_with_u`` at t = (0, 0, −150) of a map of one parameter θ ± σ whose
+    field is the shear e_i = −s p_j (EC0Y = s: x by y; the roll EAZ[P1] = r seen only
+    through t: y by z with s = 2 r t_z / 1000, module docstring) less ``other`` = β × that
+    shear plus a rigid motion: the residual field is (1 − β) × the shear, so the max and RMS
+    are (1 − β) × the shear's, and their u, the gradient of |r'| in θ at the fixed
+    ``other``, are σ/|θ| × the shear's whatever β; with the fit's χ² test rejected (χ² 100
+    for 20 dof) the lack of fit, max 3 µm / √3 and RMS 1 µm / √3, in quadrature. A map and
+    ``other`` of no error: figures and u 0 (no division by a zero max or RMS)."""
     from app.errormap.datum import residual_free_with_u
     from app.errormap.volumetric import region_axes
 
-    s, ss, beta, t = 20e-6, 0.5e-6, 0.25, np.array([0.0, 0.0, -150.0])
-    m = map_of({"EC0Y": s}, {"EC0Y": ss**2})
+    theta, sigma, beta, t = 20e-6, 0.5e-6, 0.25, np.array([0.0, 0.0, -150.0])
+    s = theta if label == "EC0Y" else 2.0 * theta * t[2] / 1000.0
+    m = map_of({label: theta}, {label: sigma**2})
     rigid = _rigid_field(np.array([3e-3, -2e-3, 1e-3]), np.array([4e-6, -6e-6, 5e-6]),
                          np.array([300.0, 2000.0, -70.0]), t)
+    ii, jj = "XYZ".index(i), "XYZ".index(j)
 
     def other(p: np.ndarray) -> np.ndarray:
         p = np.asarray(p, float)
-        return beta * np.stack([-s * p[:, 1], 0 * p[:, 1], 0 * p[:, 1]], axis=1) + rigid(p)
+        e = np.zeros_like(p)
+        e[:, ii] = -beta * s * p[:, jj]
+        return e + rigid(p)
 
     axes = region_axes(m, PITCH, REGION)
-    mx, rms, _ = shear(s, "X", "Y")
+    mx, rms, _ = shear(s, i, j)
     got = residual_free_with_u(m, axes, t, other)
     assert got["max"] == pytest.approx((1 - beta) * mx, rel=1e-9)
     assert got["rms"] == pytest.approx((1 - beta) * rms, rel=1e-9)
-    assert got["u_max"] == pytest.approx(mx * ss / s, rel=1e-9)
-    assert got["u_rms"] == pytest.approx(rms * ss / s, rel=1e-9)
-    assert [abs(got["at"][k] - CENTRE[k]) for k in range(2)] == pytest.approx(
-        [L["X"] / 2, L["Y"] / 2], abs=1e-9)
+    assert got["u_max"] == pytest.approx(mx * sigma / theta, rel=1e-9)
+    assert got["u_rms"] == pytest.approx(rms * sigma / theta, rel=1e-9)
+    assert [abs(got["at"][k] - CENTRE[k]) for k in (ii, jj)] == pytest.approx(
+        [L[i] / 2, L[j] / 2], abs=1e-9)
     rejected = dataclasses.replace(m, chi2=100.0, residual_max_mm=3e-3, residual_rms_mm=1e-3)
     assert not rejected.residuals_explained
     got = residual_free_with_u(rejected, axes, t, other)
-    assert got["u_max"] == pytest.approx(math.hypot(mx * ss / s, 3e-3 / math.sqrt(3)),
+    assert got["u_max"] == pytest.approx(math.hypot(mx * sigma / theta, 3e-3 / math.sqrt(3)),
                                          rel=1e-9)
-    assert got["u_rms"] == pytest.approx(math.hypot(rms * ss / s, 1e-3 / math.sqrt(3)),
+    assert got["u_rms"] == pytest.approx(math.hypot(rms * sigma / theta, 1e-3 / math.sqrt(3)),
                                          rel=1e-9)
+    nothing = residual_free_with_u(map_of({}, {label: sigma**2}), axes, t, np.zeros_like)
+    assert [nothing[k] for k in ("max", "u_max", "rms", "u_rms")] == [0.0, 0.0, 0.0, 0.0]
