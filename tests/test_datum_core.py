@@ -523,7 +523,8 @@ def test_rereferencing_is_the_same_field_up_to_a_rigid_motion_off_its_grid(
     reference moved to r, at a tool offset t: θ' and ρ of ``_rereference`` (the one right-hand
     side of reference_spread) give at 300 random positions of the travel (none on its grid)
     the map's error, A_ref'(p) θ' + G(p + t) ρ = A(p) θ, to 1e-9 of the field (the
-    function's own bound), with the re-referenced components zero at r. Degree 8 has 9
+    function's own bound), in the kinematics with the reference r (where model.basis makes
+    every component zero), frame terms dropped. Degree 8 has 9
     functions per axis and 5 B-spline spans 8: a grid of fewer nodes per axis would leave the
     fit exact on its nodes but not between them."""
     from app.adjustment.model import rigid_motion_basis
