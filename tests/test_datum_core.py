@@ -641,3 +641,33 @@ def test_residual_free_figures_of_a_map_less_a_field_by_hand(label: str, i: str,
                                          rel=1e-9)
     nothing = residual_free_with_u(map_of({}, {label: sigma**2}), axes, t, np.zeros_like)
     assert [nothing[k] for k in ("max", "u_max", "rms", "u_rms")] == [0.0, 0.0, 0.0, 0.0]
+
+
+def test_a_yaw_without_its_squareness_is_refused_beyond_1e_9_of_the_field() -> None:
+    """EXX[P1] = 0.05 mm (max |field| 2a = 0.1 mm over the travel) and the yaw ECX[P1] = k of
+    a map whose EC0Y was fixed (not among its parameters): moving the reference to r_x = 750
+    needs EC0Y' = 2 k r_x / 1500 = k (the first rereference test), so the shear −k y e_x is
+    left for a rigid motion, which takes only its antisymmetric half: between 100 k and
+    1000 k mm is left (¼ of k × the 1200 × 1500 mm travel; measured 466 k). ``_rereference``
+    refuses above 1e-9 of the field, 1e-10 mm: k = 3e-12 (≥ 3e-10 mm left) is refused with
+    the reference and what is left in the message, and datum_summary states the reason
+    instead of the spread; k = 3e-14 (≤ 3e-11 mm) is re-expressed."""
+    from app.errormap.datum import rereference
+
+    def without_ec0y(k: float):
+        m = map_of({"EXX[P1]": 0.05, "ECX[P1]": k}, {"EXX[P1]": 1e-8, "ECX[P1]": 1e-14})
+        keep = [j for j, p in enumerate(m.params) if p.label != "EC0Y"]
+        return dataclasses.replace(m, params=[m.params[j] for j in keep], coef=m.coef[keep],
+                                   cov=m.cov[np.ix_(keep, keep)])
+
+    ref = (750.0, 600.0, -500.0)
+    with pytest.raises(ValueError, match=r"^the reference \(750\.0, 600\.0, -500\.0\) changes "
+                       r"the model's span \((\d\.\d+e-(09|10)) mm left\)$") as err:
+        rereference(without_ec0y(3e-12), ref)
+    left = float(err.value.args[0].split("(")[-1].split()[0])
+    assert 3e-10 <= left <= 3e-9
+    moved = datum_summary(without_ec0y(3e-12), PITCH, None)[
+        "reference_based_max_mm_with_reference_in_region"]
+    assert moved["max"] is None and "changes the model's span" in moved["references"]
+    r = rereference(without_ec0y(3e-14), ref)
+    assert r.kinematics.reference == ref
