@@ -671,3 +671,20 @@ def test_a_yaw_without_its_squareness_is_refused_beyond_1e_9_of_the_field() -> N
     assert moved["max"] is None and "changes the model's span" in moved["references"]
     r = rereference(without_ec0y(3e-14), ref)
     assert r.kinematics.reference == ref
+
+
+@pytest.mark.parametrize("sigma", [3e-6, 1e-7])
+def test_a_rigid_part_of_no_variance_has_u_0_not_nan(sigma: float) -> None:
+    """EC0Y = s and the yaw ECX[P1] = k both rotate the field about z over REGION, by
+    (s + g k) V_y/(V_x + V_y) with g = 2 x̄ / 1500 = 1 (module docstring; x̄ = 750 mm), and
+    translate it in x by −ȳ (s + g k); with the covariance σ² [[1, −1], [−1, 1]] that
+    combination has no variance, so the rigid part's u is 0 (to rounding), never NaN: the
+    variances R C Rᵀ can round below 0 (at these σ they do, on this machine's BLAS) and are
+    clipped before the square root. The datum-free max still has a u (the yaw's x y term is
+    no rigid motion)."""
+    m = map_of({"EC0Y": 20e-6, "ECX[P1]": 10e-6}, {"EC0Y": sigma**2, "ECX[P1]": sigma**2},
+               {("EC0Y", "ECX[P1]"): -(sigma**2)})
+    f = datum_free_with_u(m, PITCH, REGION)
+    u = [*f["rigid"]["u_translation_um"], *f["rigid"]["u_rotation_urad"]]
+    assert all(math.isfinite(v) and 0.0 <= v < 1e-12 for v in u), u
+    assert f["u_max_um"] > 0.01
