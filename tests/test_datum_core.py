@@ -649,9 +649,10 @@ def test_a_yaw_without_its_squareness_is_refused_beyond_1e_9_of_the_field() -> N
     needs EC0Y' = 2 k r_x / 1500 = k (the first rereference test), so the shear −k y e_x is
     left for a rigid motion, which takes only its antisymmetric half: between 100 k and
     1000 k mm is left (¼ of k × the 1200 × 1500 mm travel; measured 466 k). ``_rereference``
-    refuses above 1e-9 of the field, 1e-10 mm: k = 3e-12 (≥ 3e-10 mm left) is refused with
-    the reference and what is left in the message, and datum_summary states the reason
-    instead of the spread; k = 3e-14 (≤ 3e-11 mm) is re-expressed."""
+    refuses above 1e-9 of the field, 1e-10 mm: k = 1e-12 (1e-10..1e-9 mm left; measured
+    4.7e-10, below 1e-9 of a 1 mm field, the floor of the bound) is refused with the
+    reference and what is left in the message, and datum_summary states the reason instead
+    of the spread; k = 3e-14 (≤ 3e-11 mm) is re-expressed."""
     from app.errormap.datum import rereference
 
     def without_ec0y(k: float):
@@ -663,10 +664,10 @@ def test_a_yaw_without_its_squareness_is_refused_beyond_1e_9_of_the_field() -> N
     ref = (750.0, 600.0, -500.0)
     with pytest.raises(ValueError, match=r"^the reference \(750\.0, 600\.0, -500\.0\) changes "
                        r"the model's span \((\d\.\d+e-(09|10)) mm left\)$") as err:
-        rereference(without_ec0y(3e-12), ref)
+        rereference(without_ec0y(1e-12), ref)
     left = float(err.value.args[0].split("(")[-1].split()[0])
-    assert 3e-10 <= left <= 3e-9
-    moved = datum_summary(without_ec0y(3e-12), PITCH, None)[
+    assert 1e-10 <= left <= 1e-9
+    moved = datum_summary(without_ec0y(1e-12), PITCH, None)[
         "reference_based_max_mm_with_reference_in_region"]
     assert moved["max"] is None and "changes the model's span" in moved["references"]
     r = rereference(without_ec0y(3e-14), ref)

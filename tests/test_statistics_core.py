@@ -109,10 +109,18 @@ def test_adjustment_statistics_scales_only_above_the_interval(where) -> None:
 
 
 def test_adjustment_statistics_without_redundancy_scales_nothing() -> None:
-    """dof 0 (no test: NaN bounds): whatever χ², scale 1 and no warning."""
+    """dof 0 (no test: NaN bounds): whatever χ², scale 1 and no warning; one degree of
+    freedom is a test (χ²(1) 95 % interval 0.00098..5.02): χ² 10 scales by 10, χ² 1e-4 warns
+    of a pessimistic sigma."""
     for f in (np.full(4, 10.0), np.zeros(4)):
         st = adjustment_statistics(f, np.full(4, 0.5), 0)
         assert st.covariance_scale == 1.0 and st.warnings == []
+    st = adjustment_statistics(np.array([np.sqrt(10.0), 0.0]), np.full(2, 0.5), 1)
+    assert st.covariance_scale == pytest.approx(10.0, rel=1e-12) and len(st.warnings) == 1
+    st = adjustment_statistics(np.array([1e-2, 0.0]), np.full(2, 0.5), 1)
+    assert st.covariance_scale == 1.0
+    assert st.warnings == ["global test: sigma0 = 0.010 < 1; the instrument sigma is "
+                           "pessimistic (covariance kept a priori)"]
 
 
 def test_flags_are_w_over_the_root_of_the_scale_beyond_3_29() -> None:
