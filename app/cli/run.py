@@ -366,6 +366,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         journal_damaged,
         measure_damaged,
     )
+    from app.cli.run_inputs import guard_session
     from app.journal import Journal, completed_keys, read_journal, used_segments
     from app.session import build_session
     from procedures.clock import SimulatorClock, run_clock
@@ -375,9 +376,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
 
     plan = load_plan(plan_path)
     journal_path = Journal.journal_path(session)
-    for what, path in (("--session", session), ("its journal", journal_path)):
-        if path.is_dir():
-            raise RunError(f"{what} {path}: is a folder, not a file")
+    # before anything is deleted or measured: never an input, --force only on a session
+    guard_session(session, journal_path, plan, resume=resume, force=force)
     ids = run_stations(plan, list(stations or []),
                        read_journal(journal_path, damaged_ok=drop_damaged)
                        if resume and journal_path.exists()
@@ -387,10 +387,6 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
     tracker = connect_tracker(tracker_url)
     if resume and not journal_path.exists():
         raise RunError(f"--resume: no journal {journal_path} to resume")
-    if not resume and not force:
-        for existing in (session, journal_path):
-            if existing.exists():
-                raise RunError(f"{existing} exists: --resume continues it, --force starts over")
     try:  # connect before anything is written: an unreachable device leaves no journal
         machine.connect()
         tracker.connect()
