@@ -161,14 +161,17 @@ def solvable_network(table: MeasurementTable, distance: str | None = None) -> Ne
     """
     from app.adjustment.checks import check_counts
     from app.adjustment.network import NetworkError
+    from app.adjustment.prune import leave_out_thin_points
+    from app.network_refusal import network_input_error
 
     mode = distance or table.distance_mode or "relative"
     net = table.to_network(relative=mode == "relative")
+    # as solve and map: points seen from too few stations are left out, the rest checked
+    checked, thin = leave_out_thin_points(net)
     try:
-        check_counts(net)
+        check_counts(checked)
     except NetworkError as exc:
-        line = None if exc.observation is None else int(net.obs_rows[exc.observation])
-        raise InputError(str(exc), path=table.path, line=line, column=exc.column) from None
+        raise network_input_error(exc, checked, table.path, False, thin) from None
     return net
 
 

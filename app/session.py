@@ -46,6 +46,9 @@ from app.measurements import (
 from app.paths import check_input, probe_read, written_here
 from app.textcheck import control_character, describe
 
+JOURNALED_TEXTS = ("plan_toml", "machine_toml")
+"""Fields of a run's start record that hold the plan and machine file verbatim (they become
+``/plan/toml`` and ``/machine/toml``, not metadata or an event's payload)."""
 SCHEMA = "volmap.session"
 SCHEMA_VERSION = 1
 """The session schema this software writes and the newest it reads."""
@@ -501,7 +504,9 @@ def build_session(journal_records: Iterable[dict], out_path: str | Path, machine
     header = records[0].get("header") if records and records[0].get("type") == "journal" else {}
     start = next((r for r in records if r.get("type") == "start"), None)
     started = {"started": _iso(start.get("time"))} if start and start.get("time") else {}
-    start_fields = {k: v for k, v in (start or {}).items() if k not in ("seq", "type", "time")}
+    # the plan and machine texts a run journals are the session's /plan and /machine groups
+    start_fields = {k: v for k, v in (start or {}).items()
+                    if k not in ("seq", "type", "time", *JOURNALED_TEXTS)}
     from app.machine_state import temperature_metadata
 
     meta = _metadata(header if isinstance(header, dict) else {}, start_fields, started,
@@ -511,8 +516,8 @@ def build_session(journal_records: Iterable[dict], out_path: str | Path, machine
         if r.get("type") == "reading":
             continue
         kind = r.get("kind") or r.get("status") or ""
-        payload = {k: v for k, v in r.items() if k not in ("seq", "time", "type", "kind",
-                                                           "message")}  # fmt: skip
+        skip = ("seq", "time", "type", "kind", "message", *JOURNALED_TEXTS)
+        payload = {k: v for k, v in r.items() if k not in skip}
         when = r.get("time")
         when = float(when) if isinstance(when, (int, float)) else math.nan
         events.append(_event(r.get("seq", -1), when, str(r.get("type")), str(kind),

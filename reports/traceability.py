@@ -100,7 +100,26 @@ def traceability_rows(d) -> list[list[str]]:
             ["machine serial", serial or "not recorded"],
             ["software (measurement)", str(d.s.software or _meta(d, "software")
                                           or "not recorded")],
-            ["software commit (measurement)", commit or "not recorded in this session"]]
+            ["software commit (measurement)", commit or "not recorded in this session"],
+            ["plan (SHA-256 of the text the run used)",
+             input_digest_text(d, "plan_sha256", str(getattr(d.s, "plan_text", "") or ""))],
+            ["machine file (SHA-256 of the text the run used)",
+             input_digest_text(d, "machine_sha256",
+                               str(getattr(d.s, "machine_text", "") or ""))]]
+
+
+def input_digest_text(d, key: str, held: str) -> str:
+    """The SHA-256 the run journaled of its plan or machine file (metadata ``key``), checked
+    against the text the session holds (review 4, finding 3: a session built from files
+    edited during the run judged against another tolerance)."""
+    import hashlib
+
+    recorded = _meta(d, key)
+    if not recorded:
+        return "not recorded by the run (a session of an older volmap, or imported)"
+    if hashlib.sha256(held.encode("utf-8")).hexdigest() != recorded:
+        return f"{recorded} (NOT the text this session holds)"
+    return recorded
 
 
 def air_compensation_text(d) -> str:

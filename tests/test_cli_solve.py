@@ -496,6 +496,20 @@ def _point_from_two(tmp: Path) -> Path:
                    and r["station"] in ("S1", "S2", "S3") else r)
 
 
+def test_a_point_seen_from_two_stations_is_left_out_and_named(tmp_path: Path, capsys) -> None:
+    """Review 4, finding 2: one point seen from 2 stations refused the whole network; it is
+    left out of the adjustment with a warning naming it and its readings, the rest solved."""
+    src = _point_from_two(tmp_path)
+    with pytest.raises(SystemExit) as info:
+        main(["solve", str(src), "--json"])
+    assert info.value.code in (0, None)
+    summary = json.loads(capsys.readouterr().out)
+    assert "left out: point P2-05 is seen from 2 stations (S4, S5), a point needs at least 3: " \
+        "its 2 readings are not used (S4/P2-05, S5/P2-05)" in summary["warnings"]
+    points = pd.read_csv(tmp_path / "in.solve" / "points.csv", comment="#")
+    assert "P2-05" not in set(points["point"]) and len(points) == summary["points"]
+
+
 def _one_obs_segment(tmp: Path) -> Path:
     src = write_sim(seed000(), tmp / "src.csv")
     return rewrite(src, tmp / "in.csv", lambda r: r | {"segment": "S4b"}
@@ -539,7 +553,6 @@ NETWORK_REFUSALS = [
      ["S5", "0 point", "single reading", "at least 5"], []),
     ("absolute-station-sees-3", _station_sees(3, "S2", relative=False), [],
      ["S2", "3 point", "at least 4"], []),
-    ("point-from-2-stations", _point_from_two, [], ["P2-05", "2 station"], []),
     ("4-stations-one-height", _sim(stations=_coplanar(4, False)), [],
      ["S1", "S2", "S3", "S4"], ["coplanar", "one height", "plane"]),
     ("5-stations-one-height", _sim(stations=_coplanar(5, False)), [],
@@ -574,7 +587,7 @@ def _check_message(err: str, phrases: list[str], any_of: list[str]) -> None:
 
 # refusals about one row's station or point name the line and column; the others (counts,
 # geometry, options) concern the whole network and name no line
-LOCATED = {"station-sees-4", "absolute-station-sees-3", "point-from-2-stations"}
+LOCATED = {"station-sees-4", "absolute-station-sees-3"}
 
 
 def _check_location(err: str, src: Path, located: bool) -> None:

@@ -43,7 +43,8 @@ def check_counts(net: Network) -> None:
         if count < need:
             kind = "relative" if net.relative else "absolute"
             left = "" if count else (" (none left: a dead-path segment of a single reading "
-                                     "carries no information and is left out)")
+                                     "carries no information, a point seen from too few "
+                                     "stations has no position: both are left out)")
             raise NetworkError(
                 f"station {net.station_ids[k]} sees {count} point(s){left}; a station with "
                 f"{kind} distances needs at least {need}",

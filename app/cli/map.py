@@ -205,7 +205,8 @@ def _component_rows(m, claims, travel, pitch):
 def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
              where: str, basis_kind: str = "legendre", spans: int = 4,
              direct_options=None, reject: bool = False, sigma=None,
-             scale_u_ppm: float | None = None, budget=None) -> tuple[dict, dict]:
+             scale_u_ppm: float | None = None, budget=None,
+             left_out: list[str] | tuple = ()) -> tuple[dict, dict]:
     """Identify the error map of an adjusted network and write components.csv, model.json,
     volumetric.csv and summary.json into ``out_dir``; returns (summary, model json).
 
@@ -218,7 +219,9 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
     ``uncertainty_contents`` (app/uncertainty_scope.py). ``budget`` (a
     :class:`app.cli.map_budget.Budget`): the further Type B inputs the plan and machine file
     state — the scales' expansion (the map is corrected to 20 °C), the reflector centring, the
-    tracker's MPE — and the readings' sample spread.
+    tracker's MPE — and the readings' sample spread. ``left_out``: the notes of the points
+    left out of ``net`` (:func:`app.adjustment.prune.leave_out_thin_points`), first among the
+    summary's warnings.
 
     Raises
     ------
@@ -346,7 +349,7 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
                                             t_vol, region_vol["u_lof_max_um"])
     not_determined = {k: v["reason"] for k, v in claims.components.items()
                       if not v["determined"]}
-    warnings = list(budget.warnings)  # the recorded machine temperature's (review 3, 2 / 4)
+    warnings = [*left_out, *budget.warnings]  # points left out; the machine temperature's
     if node_outside.any():
         extrapolated_axes = [a for a in AXES if claims.measured_range[a][0] > travel[a][0] + 1e-6
                              or claims.measured_range[a][1] < travel[a][1] - 1e-6]
@@ -700,13 +703,17 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
         reject=reject)
     if options.sigma_offset == 0 and options.sigma_ppm == 0:
         raise VolmapError("--sigma-offset and --sigma-ppm are both 0: observations need a sigma")
-    result = None
+    result, thin = None, []
     if not direct:
+        from app.adjustment.prune import leave_out_thin_points
+        from app.network_refusal import network_input_error
+
+        # points seen from too few stations (a stop skipped) are left out, with a note each
+        net, thin = leave_out_thin_points(net)
         try:
             result = adjust(net, options)
         except NetworkError as exc:
-            line = None if exc.observation is None else int(net.obs_rows[exc.observation])
-            raise InputError(str(exc), path=str(input), line=line, column=exc.column) from None
+            raise network_input_error(exc, net, str(input), is_session, thin) from None
         refuse_untestable(result, reject, str(input))
     summary, model = make_map(table, net, result, machine, degree, t_vol,
                               out_dir or input.parent / f"{input.stem}.map", str(input),
@@ -714,7 +721,7 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                               reject=reject, sigma=options,
                               scale_u_ppm=_scale_u_ppm(plan_text),
                               budget=Budget.of(plan_text, machine, str(input), table.metadata,
-                                               table.frame))
+                                               table.frame), left_out=thin)
     out_dir = Path(summary["files"][0]).parent
     remove_stale(out_dir, earlier, summary["files"])
     m_fit = summary["fit"]
@@ -761,7 +768,7 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                    f"p = {m_fit['p_value']:.2g})")
         for w in summary["warnings"]:
             if w.startswith(("extrapolated", "orders beyond", "machine temperature",
-                             "one machine temperature")):
+                             "one machine temperature", "left out: ")):
                 click.echo(f"  warning: {w}")
         if is_session:
             click.echo(f"  stored in {input} (/results/map" + (f", replacing the earlier map: "

@@ -264,6 +264,23 @@ def interactive_decide(screen: Screen):
     return decide
 
 
+def warn_thin_skips(decide, screen: Screen, thin):
+    """``decide`` that, after the technician's skip, warns at once when the skipped stop's
+    point is now seen from too few stations (``thin(key)``: the warning or ""), while the
+    tracker still stands at the station (review 4, finding 2)."""
+    from procedures.engine import Choice
+
+    def decided(fault):
+        choice = decide(fault)
+        if choice is Choice.SKIP and fault.key:
+            warning = thin(fault.key)
+            if warning:
+                screen.echo(f"warning: {warning}")
+        return choice
+
+    return decided
+
+
 class PlainProgress:
     """Progress lines for a log (no terminal): every :data:`PLAIN_EVERY_S` s, every
     :data:`PLAIN_EVERY_FRACTION` of the stops, at a new station and at the end."""
@@ -366,7 +383,14 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         journal_damaged,
         measure_damaged,
     )
-    from app.cli.run_inputs import guard_session
+    from app.cli.run_check import judge_session, thin_after_skip
+    from app.cli.run_inputs import (
+        changed_inputs,
+        check_unchanged,
+        guard_session,
+        input_fields,
+        session_texts,
+    )
     from app.journal import Journal, completed_keys, read_journal, used_segments
     from app.session import build_session
     from procedures.clock import SimulatorClock, run_clock
@@ -378,6 +402,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
     journal_path = Journal.journal_path(session)
     # before anything is deleted or measured: never an input, --force only on a session
     guard_session(session, journal_path, plan, resume=resume, force=force)
+    # the plan and machine file as this run uses them, for its start record (review 4, #3)
+    inputs = input_fields(plan) if not resume else {}
     ids = run_stations(plan, list(stations or []),
                        read_journal(journal_path, damaged_ok=drop_damaged)
                        if resume and journal_path.exists()
@@ -403,6 +429,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
         records = journal.recovered
         try:
             check_same_plan(plan, ids, records, journal_path)
+            check_unchanged(records, plan, journal_path)
         except BaseException:
             _close(machine, tracker)
             journal.close()
@@ -454,7 +481,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                         plan.machine.name, "plan": str(plan_path), "software":
                         f"volmap {__version__}", "distance": plan.measure.distance,
                         **({"stations": ids} if ids else {}),
-                        **traceability_fields(plan, identity)})
+                        **traceability_fields(plan, identity), **inputs})
 
     clock = run_clock(tracker, machine_url)  # settle times in the machine's seconds
     journal.append({"type": "event", "kind": "clock",
@@ -520,7 +547,9 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
 
             engine = RunEngine(
                 machine, tracker, journal,
-                decide=policy if yes else interactive_decide(screen),
+                decide=policy if yes else warn_thin_skips(
+                    interactive_decide(screen), screen, lambda key: thin_after_skip(
+                        plan, ids, read_journal(journal_path), key)),
                 prompt=prompt, place_station=place, completed=completed,
                 std_limit_mm=plan.measure.std_limit_mm, move_timeout_s=move_timeout,
                 mount_offset=mount if simulated else None, on_progress=progress,
@@ -559,32 +588,51 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                             "planned": _planned(plan, ids), "left": _left(plan, ids, done)})
         journal.close()
     records = read_journal(journal_path)
+    measured = {r.get("key") for r in records if r.get("type") == "reading"}
+    skips = sorted({r["key"] for r in records if r.get("type") == "event"
+                    and r.get("kind") in ("skip", "defer") and isinstance(r.get("key"), str)
+                    and r["key"] not in measured})  # skipped or deferred, not measured since
     metadata = {**({"operator": operator} if operator else {}),
                 **({"compensation": compensation} if compensation else {})} or None
-    build_session(records, session, Path(plan.machine_path).read_text(encoding="utf-8"),
-                  Path(plan_path).read_text(encoding="utf-8"), metadata=metadata,
+    # the plan and machine file as the run used them (its start record), not as on disk now
+    machine_text, plan_text = session_texts(
+        records, plan, lambda text: console.print(f"note: {text}", markup=False,
+                                                  highlight=False))
+    for changed in changed_inputs(records, plan):
+        console.print(f"note: {changed} changed on disk during the run; the session holds the "
+                      "text the run started with", markup=False, highlight=False)
+    build_session(records, session, machine_text, plan_text, metadata=metadata,
                   overwrite=True, source=journal_path)
     readings = len({r.get("key") for r in records if r.get("type") == "reading"})
     # a run that ends early is judged when it is resumed (which measures a stop alone in its
     # segment again): only a finished run's session is judged here
-    unusable, single = solvability(session, plan) if readings and status == "finished" \
-        else ("", 0)
+    # (a run with stops deferred is judged too: what the session as measured so far lacks)
+    judged = readings and (status == "finished" or (status == "incomplete" and skips))
+    unusable, single, thin = judge_session(session, plan, skipped=bool(skips)) if judged \
+        else ("", 0, [])
+    if status == "incomplete" and unusable:
+        thin = [*thin, f"as measured so far the session cannot be solved: {unusable} "
+                "(--resume measures the deferred stops)"]
     if status == "finished":  # every stop measured: can the session be solved? (finding 14)
         if unusable:
             status, reason = "incomplete", (
                 f"every planned stop is measured, but the session cannot be solved: {unusable}"
                 + (f" ({_plural(single, 'dead-path segment')} of a single reading, left out: "
                    "each re-home after a fault starts a new segment)" if single else "")
+                + (f" ({_plural(len(thin), 'point')} seen from too few stations after the "
+                   "skips left out)" if thin else "")
                 + "; volmap solve would refuse it: measure again (--force starts over; every "
-                "fault's re-home adds a dead path to solve for)")
+                "fault's re-home adds a dead path to solve for)"
+                + (f"; the {_plural(len(skips), 'skipped stop')} ({_shown(skips)}) are not "
+                   "measured by --resume (a skip is final); volmap map SESSION --direct, which "
+                   "positions no point on its own, may still identify the map" if skips else ""))
             with Journal.open(journal_path) as again:  # the session says so too (the report)
                 again.append({"type": "event", "kind": "unsolvable", "message": reason})
             records = read_journal(journal_path)
-            build_session(records, session, Path(plan.machine_path).read_text(encoding="utf-8"),
-                          Path(plan_path).read_text(encoding="utf-8"), metadata=metadata,
+            build_session(records, session, machine_text, plan_text, metadata=metadata,
                           overwrite=True, source=journal_path)
     return {"status": status, "reason": reason, "readings": readings, "session": str(session),
-            "lone_segments": single,
+            "lone_segments": single, "thin_points": thin,
             "not_remeasured": sum(r.get("kind") == "not_remeasured"
                                   and r.get("cause") != "deferred" for r in records),
             "left_out": sum(r.get("kind") == "not_remeasured" and r.get("cause") == "deferred"
@@ -689,6 +737,11 @@ def _recovered(records: list[dict]) -> int:
                and r.get("key") in measured for r in records)
 
 
+def _shown(keys: list[str], most: int = 5) -> str:
+    """``S1/P1:1, S2/P1:1 and 3 more``."""
+    return ", ".join(keys[:most]) + (f" and {len(keys) - most} more" if len(keys) > most else "")
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" + ("" if n == 1 else "s")
 
@@ -703,6 +756,9 @@ def finished_text(summary: dict) -> str:
     if summary.get("not_remeasured"):  # review 3, finding 1
         parts.append(_plural(summary["not_remeasured"], "damaged stop") + " of finished "
                      "stations dropped")
+    points = sum(n.startswith("left out: point") for n in summary.get("thin_points", ()))
+    if points:
+        parts.append(_plural(points, "point") + " seen from too few stations, left out")
     if summary.get("lone_segments"):
         parts.append(_plural(summary["lone_segments"], "segment") + " of a single reading, "
                      "not usable")
@@ -904,44 +960,6 @@ def _left(plan, ids, records: list[dict]) -> int:
     return sum(m.command == "measure" and m.key not in done for m in calibration(plan, ids))
 
 
-def solvability(session: Path, plan) -> tuple[str, int]:
-    """Whether ``volmap solve`` would refuse the session's observations, as it checks them:
-    dead-path segments of a single reading left out (their dead path absorbs the reading), the
-    counts (points per station, stations per point, observations against unknowns;
-    :func:`app.adjustment.checks.check_counts`) and the adjustment itself (its rank: a
-    geometry the segments no longer determine). Judged only where faults or resumes split a
-    station's readings into several segments (each a dead path to solve for) of a network that
-    passes the counts without the splits: a run without splits measured the plan's own network,
-    which ``volmap plan check`` judges (a plan may measure one station a session on purpose).
-
-    Returns (why solve would refuse, or ""; how many segments of a single reading it leaves out).
-    """
-    import dataclasses
-
-    from app.adjustment.checks import check_counts
-    from app.adjustment.network import NetworkError
-    from app.adjustment.solve import SolveOptions, adjust, drop_single_reading_segments
-    from app.session import session_to_table
-
-    relative = plan.measure.distance == "relative"
-    table = session_to_table(session)
-    net, left_out = drop_single_reading_segments(table.to_network(relative=relative))
-    if not relative or net.n_segments == net.n_stations:
-        return "", len(left_out)  # the plan's own network: plan check's to judge
-    whole = table.frame.assign(segment=table.frame["station"])  # no splits: as planned
-    try:
-        check_counts(dataclasses.replace(table, frame=whole).to_network(relative=True))
-    except NetworkError:
-        return "", len(left_out)  # unsolvable as planned (e.g. one station a session)
-    try:  # solvable as planned: do the splits the faults made leave it solvable?
-        check_counts(net)
-        adjust(net, SolveOptions(sigma_offset=plan.measure.sigma_offset_mm,
-                                 sigma_ppm=plan.measure.sigma_ppm, reject=False))
-    except NetworkError as exc:
-        return str(exc), len(left_out)
-    return "", len(left_out)
-
-
 def _completion(plan, ids, records: list[dict]) -> tuple[str, str]:
     """("finished", "") or ("incomplete", why) for a run that reached the plan's end."""
     left = _left(plan, ids, records)
@@ -1110,6 +1128,8 @@ def run_command(plan_path: Path, machine_url: str, tracker_url: str, session: Pa
                           stations=stations, move_timeout=move_timeout,
                           compensation=compensation, drop_damaged=drop_damaged)
     click.echo(f"volmap run: {finished_text(summary)}")
+    for note in summary.get("thin_points", ()):  # points solve and map leave out (review 4, #2)
+        click.echo(f"volmap run: warning: {note}", err=True)
     if summary["reason"]:
         click.echo(f"volmap run: {summary['status']}: {summary['reason']}", err=True)
     if summary["status"] == "interrupted":

@@ -5,6 +5,7 @@ built from them and a resume with edited files is refused (review 4, finding 3).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -105,3 +106,85 @@ def guard_session(session: Path, journal: Path, plan, *, resume: bool, force: bo
             )
         if not force:
             raise RunInputError(f"{path} exists: --resume continues it, --force starts over")
+
+
+def _sha256(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _read(path: Path, what: str) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise RunInputError(f"{what} {path}: cannot be read ({reason})") from None
+
+
+def input_fields(plan) -> dict[str, str]:
+    """The start record's copy of the run's inputs: the plan and the machine file verbatim,
+    with their SHA-256 (hex, of the UTF-8 text) and the machine file's path."""
+    plan_text = _read(plan.path, "the plan")
+    machine_text = _read(plan.machine_path, "the machine file")
+    return {"plan_toml": plan_text, "plan_sha256": _sha256(plan_text),
+            "machine_file": str(plan.machine_path), "machine_toml": machine_text,
+            "machine_sha256": _sha256(machine_text)}
+
+
+def _start(records: list[dict]) -> dict:
+    return next((r for r in records if r.get("type") == "start"), {})
+
+
+def journaled_texts(records: list[dict]) -> tuple[str, str] | None:
+    """(machine text, plan text) as the run's start record holds them, checked against their
+    SHA-256; None for a journal of a volmap that did not keep them."""
+    start = _start(records)
+    texts = [start.get("machine_toml"), start.get("plan_toml")]
+    if not all(isinstance(t, str) for t in texts):
+        return None
+    for text, key in zip(texts, ("machine_sha256", "plan_sha256"), strict=True):
+        if start.get(key) != _sha256(text):
+            raise RunInputError(f"the journal's start record: its copy of the "
+                                f"{key.split('_')[0]} file does not match its {key}")
+    return texts[0], texts[1]
+
+
+def changed_inputs(records: list[dict], plan) -> list[str]:
+    """The run's input files whose text on disk is not the one the start record holds, each as
+    ``plan.toml (SHA-256 1a2b3c4d5e6f at the start, 9f8e7d6c5b4a now)``; [] for a journal
+    without digests."""
+    start = _start(records)
+    changed = []
+    for key, path in (("plan_sha256", plan.path), ("machine_sha256", plan.machine_path)):
+        then = start.get(key)
+        if not isinstance(then, str):
+            continue
+        try:
+            now = _sha256(Path(path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError):
+            now = "unreadable"
+        if now != then:
+            changed.append(f"{path} (SHA-256 {then[:12]} at the start, {now[:12]} now)")
+    return changed
+
+
+def check_unchanged(records: list[dict], plan, journal: Path) -> None:
+    """Refuse to resume when the plan or the machine file differs from the one the run
+    started with (a tolerance, sigma or [conditions] edited in between would become the
+    session's without a word: review 4, finding 3)."""
+    changed = changed_inputs(records, plan)
+    if changed:
+        raise RunInputError(
+            f"--resume: {' and '.join(changed)} changed since the run of {journal} started: "
+            "resume with the files as they were (the journal's start record holds their text), "
+            "or start a new session")
+
+
+def session_texts(records: list[dict], plan, note) -> tuple[str, str]:
+    """(machine text, plan text) for the session: those the run journaled; for a journal
+    without them (an older volmap) the files as they are on disk now, said by ``note``."""
+    texts = journaled_texts(records)
+    if texts is not None:
+        return texts
+    note("the journal holds no copy of the plan and machine file (written by an older volmap): "
+         f"the session takes {plan.path} and {plan.machine_path} as they are on disk now")
+    return _read(plan.machine_path, "the machine file"), _read(plan.path, "the plan")

@@ -86,8 +86,10 @@ def solve_command(input: Path, distance: str | None, solver: str, svd_threshold:
     """
     from app.adjustment import Instrument, NetworkError, SolveOptions, adjust
     from app.adjustment.montecarlo import monte_carlo
+    from app.adjustment.prune import leave_out_thin_points
     from app.instruments import read_instruments
     from app.measurements import read_measurements
+    from app.network_refusal import network_input_error
     from app.output import json_safe, write_results
 
     if svd_threshold is not None and solver != "svd":
@@ -122,6 +124,8 @@ def solve_command(input: Path, distance: str | None, solver: str, svd_threshold:
     net = table.to_network(relative=mode == "relative")
     if air == "edlen":
         net = _with_refraction(table, net, wavelength, str(input))
+    # points seen from too few stations (a stop skipped) are left out, with a note each
+    net, thin = leave_out_thin_points(net)
     per_station = None
     if instruments is not None:
         per_station = read_instruments(instruments, net.station_ids,
@@ -141,9 +145,8 @@ def solve_command(input: Path, distance: str | None, solver: str, svd_threshold:
         replaced += [f"{input} /results/solve ({held})"] if held else []
         mc = monte_carlo(result, options, monte_carlo_runs, seed) if monte_carlo_runs else None
     except NetworkError as exc:
-        line = None if exc.observation is None else int(net.obs_rows[exc.observation])
-        raise InputError(str(exc), path=str(input), line=line, column=exc.column) from None
-    result.warnings[:0] = excluded
+        raise network_input_error(exc, net, str(input), session, thin) from None
+    result.warnings[:0] = excluded + thin
     summary = {"input": str(input), "volmap_version": __version__, **result.summary(),
                "sigma_offset_mm": sigma_offset, "sigma_ppm": sigma_ppm,
                "sigma_angle_arcsec": sigma_angle, "angle_weight": angle_weight,
