@@ -38,6 +38,7 @@ from drivers.base import (
     BeamBroken,
     DriverError,
     EStop,
+    ImplausibleReading,
     Machine,
     MachineFault,
     MachineState,
@@ -64,6 +65,11 @@ class Choice(StrEnum):
     SKIP = "skip"  # final: a resumed run does not measure the stop
     ABORT = "abort"
     DEFER = "defer"  # the unattended policy's skip: tried again at the end of the reflector block
+
+
+class StdAboveLimit(ImplausibleReading):
+    """Every reading of a stop had a sample std above the plan's ``std_limit_mm``: none is
+    kept (retry measures the stop again; the unattended policy retries, then defers)."""
 
 
 TECHNICIAN_CHOICES = (Choice.RETRY, Choice.REHOME, Choice.SKIP, Choice.ABORT)
@@ -146,7 +152,10 @@ class RunEngine:
     completed : set of str
         Keys of stops already in the journal (resume): they are not measured again.
     std_limit_mm : float
-        A reading whose std exceeds this is measured again (up to ``remeasure`` times).
+        A reading whose std exceeds this is measured again (up to ``remeasure`` times); still
+        above it after the last, nothing is journaled but a ``std_limit`` event, and
+        :class:`StdAboveLimit` is the stop's fault (the menu or the unattended policy decides;
+        review 4, finding 4).
     move_timeout_s : float
     on_progress : callable, optional
         Called with the :class:`Progress` after every checkpoint.
@@ -413,6 +422,14 @@ class RunEngine:
                 self.check(reading, a, self._station)  # ImplausibleReading: not journaled
             if not reading.std > self.std_limit_mm:  # NaN std (one sample) passes
                 break
+            if attempt == self.remeasure:  # the last attempt: a fault, nothing journaled
+                tries = self.remeasure + 1
+                self._event("std_limit", f"std {reading.std:.6f} mm > {self.std_limit_mm} mm "
+                            f"after {tries} readings: not kept", key=a["key"], std=reading.std)
+                raise StdAboveLimit(
+                    f"sample std {reading.std * 1e3:.3g} µm above the plan's std_limit_mm "
+                    f"({self.std_limit_mm * 1e3:g} µm) after {tries} readings (a vibrating "
+                    "stand, a reflector still settling?)")
             self._event("remeasure", f"std {reading.std:.6f} mm > {self.std_limit_mm} mm "
                         f"(attempt {attempt + 1})", key=a["key"])
         record = {"type": "reading", "key": a["key"], "station": self._station,

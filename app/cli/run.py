@@ -637,6 +637,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                                   and r.get("cause") != "deferred" for r in records),
             "left_out": sum(r.get("kind") == "not_remeasured" and r.get("cause") == "deferred"
                             for r in records),
+            "over_std_limit": len({r.get("key") for r in records if r.get("type") == "event"
+                                   and r.get("kind") == "std_limit"}),
             "journal": str(journal_path),
             "skipped": len(completed_keys(records) - completed_keys(records,
                                                                     include_skipped=False)),
@@ -756,6 +758,9 @@ def finished_text(summary: dict) -> str:
     if summary.get("not_remeasured"):  # review 3, finding 1
         parts.append(_plural(summary["not_remeasured"], "damaged stop") + " of finished "
                      "stations dropped")
+    if summary.get("over_std_limit"):  # review 4, finding 4
+        parts.append(_plural(summary["over_std_limit"], "stop") + " above std_limit_mm "
+                     "(those readings not kept)")
     points = sum(n.startswith("left out: point") for n in summary.get("thin_points", ()))
     if points:
         parts.append(_plural(points, "point") + " seen from too few stations, left out")
