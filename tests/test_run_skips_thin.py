@@ -135,3 +135,44 @@ def test_a_session_too_thin_to_solve_is_refused_naming_the_reading(skipped_run, 
     assert code == 2 and len(err.splitlines()) == 1, err
     assert re.search(rf"{re.escape(str(csv))}, line \d+, column 'station': station S5 sees 4 "
                      r"point\(s\)", err), err
+
+
+def test_skips_that_leave_a_station_too_few_points_end_incomplete(tmp_path) -> None:
+    """Four stops skipped at S5 (of a plan of 8 points a station): S5 sees 4 points, fewer than
+    the 5 a station needs; the run ends incomplete (exit 3) and says what is unsolvable, which
+    stops were skipped and what is left to do, as volmap solve then refuses."""
+    plan = write_plan(tmp_path)
+    plan.write_text(plan_text(planes=2, points=4, stations=STATIONS), encoding="utf-8")
+    session = tmp_path / "s.h5"
+    with World(seed=2, time_scale=TIME_SCALE) as world:
+        a = world.addresses
+        term = Terminal(["run", str(plan), "--machine", a.machine_url, "--tracker",
+                         a.tracker_url, "--session", str(session)])
+        try:
+            for station in ("S1", "S2", "S3", "S4", "S5"):
+                term.wait_for(rf"place the tracker at station {station}\b.*press Enter")
+                term.answer("")
+                term.wait_for(r"mount the reflector for offset T1.*then press Enter")
+                if station == "S5":
+                    world.tracker.set_fault("beam_break", 1.0, 1)
+                term.answer("")
+            for k in range(4):  # the first four stops of S5 skipped
+                term.wait_for(r"paused: BeamBroken.*(.*\n)*.*choice \[")
+                if k < 3:
+                    world.tracker.set_fault("beam_break", 1.0, 1)  # the next stop breaks too
+                term.answer("s")
+            term.wait_for(r"volmap run: (finished|incomplete)")
+            status = term.exit_status()
+        finally:
+            term.close()
+    shown = " ".join(term.seen.split())
+    assert status == 3, shown
+    assert "warning: with this skip" not in shown  # every point is still seen from 4 stations
+    assert "incomplete: every planned stop is measured, but the session cannot be solved: " \
+        "station S5 sees 4 point(s); a station with relative distances needs at least 5" \
+        in shown, shown
+    assert "the 4 skipped stops (S5/P1-01:1, S5/P1-02:1, S5/P1-03:1, S5/P1-04:1) are not " \
+        "measured by --resume (a skip is final); volmap map SESSION --direct" in shown, shown
+    with pytest.raises(SystemExit) as info:
+        main(["solve", str(session), "--out", str(tmp_path / "solve")])
+    assert info.value.code == 2  # the run's verdict is the solve's

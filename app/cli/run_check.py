@@ -49,10 +49,9 @@ def judge_session(session: Path, plan, *, skipped: bool) -> tuple[str, int, list
     counts of the rest (:func:`app.adjustment.checks.check_counts`) and the adjustment itself
     (its rank: a geometry the segments no longer determine). Judged where faults or resumes
     split a station's readings into several segments, or where stops were skipped or deferred
-    (``skipped``), of a network that passes the counts as planned (the segments merged, points
-    the plan itself sees from too few stations left out): a run without either measured the
-    plan's own network, which ``volmap plan check`` judges (a plan may measure one station a
-    session on purpose).
+    (``skipped``), of a network that passes the counts as planned (:func:`planned_solvable`):
+    a run without either measured the plan's own network, which ``volmap plan check`` judges
+    (a plan may measure one station a session on purpose).
 
     Returns
     -------
@@ -63,8 +62,6 @@ def judge_session(session: Path, plan, *, skipped: bool) -> tuple[str, int, list
     left_out : list of str
         The notes of the points solve and map would leave out (empty if not judged).
     """
-    import dataclasses
-
     from app.adjustment.checks import check_counts
     from app.adjustment.network import NetworkError
     from app.adjustment.prune import leave_out_thin_points
@@ -78,12 +75,7 @@ def judge_session(session: Path, plan, *, skipped: bool) -> tuple[str, int, list
     split = relative and net.n_segments != net.n_stations
     if not split and not skipped:
         return "", len(lone), []  # the plan's own network: plan check's to judge
-    whole = table.frame.assign(segment=table.frame["station"])  # no splits: as planned
-    try:
-        planned, _ = leave_out_thin_points(
-            dataclasses.replace(table, frame=whole).to_network(relative=relative))
-        check_counts(planned)
-    except NetworkError:
+    if not planned_solvable(plan, table, relative, skipped):
         return "", len(lone), []  # unsolvable as planned (e.g. one station a session)
     net, left_out = leave_out_thin_points(net)
     try:  # solvable as planned: do the splits and skips leave it solvable?
@@ -93,6 +85,28 @@ def judge_session(session: Path, plan, *, skipped: bool) -> tuple[str, int, list
     except NetworkError as exc:
         return str(exc), len(lone), _points(left_out)
     return "", len(lone), _points(left_out)
+
+
+def planned_solvable(plan, table, relative: bool, skipped: bool) -> bool:
+    """Whether the network the plan measures passes the counts: with stops skipped or
+    deferred, the plan's own readings (:func:`procedures.predict.solvability`, what ``volmap
+    plan check`` says: the session lacks the skipped ones); else the session's readings with
+    the segments merged into one per station (no splits)."""
+    import dataclasses
+
+    from app.adjustment.checks import check_counts
+    from app.adjustment.network import NetworkError
+
+    if skipped:
+        from procedures.predict import solvability
+
+        return solvability(plan).solvable
+    whole = table.frame.assign(segment=table.frame["station"])  # no splits: as planned
+    try:
+        check_counts(dataclasses.replace(table, frame=whole).to_network(relative=relative))
+    except NetworkError:
+        return False
+    return True
 
 
 def _points(notes: list[str]) -> list[str]:
