@@ -623,9 +623,11 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                    "skips left out)" if thin else "")
                 + "; volmap solve would refuse it: measure again (--force starts over; every "
                 "fault's re-home adds a dead path to solve for)"
-                + (f"; the {_plural(len(skips), 'skipped stop')} ({_shown(skips)}) are not "
-                   "measured by --resume (a skip is final); volmap map SESSION --direct, which "
-                   "positions no point on its own, may still identify the map" if skips else ""))
+                + (f"; the {_plural(len(skips), 'skipped stop')} ({_shown(skips)}) "
+                   f"{'is' if len(skips) == 1 else 'are'} not measured by --resume (a skip is "
+                   f"final); volmap map {session} --direct, "
+                   "which positions no point on its own, may still identify the map"
+                   if skips else ""))
             with Journal.open(journal_path) as again:  # the session says so too (the report)
                 again.append({"type": "event", "kind": "unsolvable", "message": reason})
             records = read_journal(journal_path)
