@@ -34,3 +34,12 @@ def network_input_error(exc, net, where: str, is_session: bool,
     return InputError(f"{message} (first at the reading of station {station}, segment "
                       f"{net.segment_ids[segment]}, point {net.point_ids[net.obs_point[i]]})",
                       path=where)
+
+
+def is_hdf5(path: str) -> bool:
+    """True if ``path`` starts with the HDF5 signature (a session, which has no lines)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == b"\x89HDF\r\n\x1a\n"
+    except (OSError, TypeError, ValueError):
+        return False

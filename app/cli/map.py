@@ -538,8 +538,9 @@ def _identify_direct(kin, net, commanded, offsets, degree: int, options, where: 
     try:
         d = identify_direct(kin, net, commanded, offsets, degree, options)
     except NetworkError as exc:
-        line = None if exc.observation is None else int(net.obs_rows[exc.observation])
-        raise InputError(str(exc), path=where, line=line, column=exc.column) from None
+        from app.network_refusal import is_hdf5, network_input_error
+
+        raise network_input_error(exc, net, where, is_hdf5(where)) from None
     except np.linalg.LinAlgError as exc:
         raise InputError(f"the error map cannot be identified: {exc}", path=where) from None
     refuse_untestable(d, options.reject, where)
