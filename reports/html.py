@@ -88,7 +88,7 @@ PRINT_STILLS = """<script type="text/javascript">
 HEADER_KEYS = {"machine", "started", "operator", "notes", "plan", "software", "compensation"}
 """Session metadata the report's header shows (not repeated below it)."""
 INTERRUPTIONS = {"interruption", "choice", "skip", "remeasure", "not_remeasured", "resume",
-                 "fault", "abort", "beam_break", "pause"}
+                 "fault", "abort", "beam_break", "pause", "std_limit"}
 
 
 def esc(text) -> str:
@@ -505,6 +505,29 @@ def _sec_verdict(d: _Data, v: dict | None) -> str:
     return "".join(parts)
 
 
+STD_LIMIT_DEFAULT_MM = 0.002
+"""The plan's ``[measure] std_limit_mm`` when it gives none (docs/plan-format.md)."""
+
+
+def std_limit_rows(s) -> list[list]:
+    """The setup rows of the readings' spread limit: the plan's ``std_limit_mm`` (µm) and the
+    stops whose readings stayed above it after the last re-measure, none kept (review 4,
+    finding 4); none for a session without a plan (an imported table)."""
+    import tomllib
+
+    try:
+        measure = tomllib.loads(s.plan_text or "").get("measure", {})
+    except tomllib.TOMLDecodeError:
+        return []
+    if not s.plan_text or not isinstance(measure, dict):
+        return []
+    limit = measure.get("std_limit_mm", STD_LIMIT_DEFAULT_MM)
+    over = {str(r.get("key")) for r in s.event_records() if r.get("kind") == "std_limit"}
+    return [["sample std limit (std_limit_mm), µm",
+             fmt(limit * 1e3, 3) if isinstance(limit, int | float) else str(limit)],
+            ["stops above it after the re-measures (readings not kept)", len(over)]]
+
+
 def _sec_setup(d: _Data) -> str:
     from reports import figures
 
@@ -534,7 +557,7 @@ def _sec_setup(d: _Data) -> str:
     info = [["observations", len(obs)], ["points", len(ids)],
             ["stations", obs["station"].nunique()], ["dead-path segments",
                                                      obs["segment"].nunique()],
-            ["reflector offsets", len(offsets)]]
+            ["reflector offsets", len(offsets)], *std_limit_rows(s)]
     off_rows = [[g, fmt(tt[0], 3), fmt(tt[1], 3), fmt(tt[2], 3)] for g, tt in offsets.items()]
     st_rows = [[n, fmt(p[0], 3), fmt(p[1], 3), fmt(p[2], 3)] for n, p in stations.items()]
     return ("".join(notes) + table(["in this session", "count"], info, {1})

@@ -18,6 +18,7 @@ from helpers_pty import Terminal
 from app.journal import Journal, read_journal
 from drivers.sim.world import World
 from tests.test_run import SMALL, TIME_SCALE, run_args, volmap, write_plan
+from tests.test_traceability import visible
 
 SHAKING_MM = 0.010  # per-sample noise of the vibrating stand, mm (the limit is 2 µm)
 
@@ -77,6 +78,11 @@ def test_attended_the_technician_chooses(world: World, tmp_path: Path) -> None:
     limits = [r for r in records if r.get("kind") == "std_limit"]
     assert [r["key"] for r in limits] == ["S1/P1-01:1", "S2/P1-01:1"]
     assert all(r["std"] > 0.002 for r in limits)
+    # the report's setup states the limit and the count
+    assert volmap("report", session, "-o", tmp_path / "r.html") == 0
+    text = visible((tmp_path / "r.html").read_text(encoding="utf-8"))
+    assert "sample std limit (std_limit_mm), µm 2.000" in text, text[:3000]
+    assert "stops above it after the re-measures (readings not kept) 2" in text
 
 
 def test_unattended_the_policy_retries_then_defers(world: World, tmp_path: Path,
