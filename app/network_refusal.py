@@ -11,19 +11,25 @@ LEFT_OUT_SHOWN = 5
 """Points named in a refusal after points were left out (the rest are counted)."""
 
 
-def network_input_error(exc, net, where: str, is_session: bool,
-                        left_out: list[str] | tuple = ()) -> InputError:
+def network_input_error(
+    exc, net, where: str, is_session: bool, left_out: list[str] | tuple = ()
+) -> InputError:
     """The :class:`InputError` for ``exc`` raised on ``net`` (the network that was checked),
     read from ``where``; ``left_out``: the notes of the points left out of ``net`` before
     (:func:`app.adjustment.prune.leave_out_thin_points`), summarized after the message."""
     message = str(exc)
-    points = [n.split("point ", 1)[1].split(" is seen", 1)[0] for n in left_out
-              if n.startswith("left out: point ")]
+    points = [
+        n.split("point ", 1)[1].split(" is seen", 1)[0]
+        for n in left_out
+        if n.startswith("left out: point ")
+    ]
     if points:
         shown = ", ".join(points[:LEFT_OUT_SHOWN]) + (
-            f" and {len(points) - LEFT_OUT_SHOWN} more" if len(points) > LEFT_OUT_SHOWN else "")
-        message += (f"; left out before: {len(points)} point(s) seen from fewer than 3 "
-                    f"stations ({shown})")
+            f" and {len(points) - LEFT_OUT_SHOWN} more" if len(points) > LEFT_OUT_SHOWN else ""
+        )
+        message += (
+            f"; left out before: {len(points)} point(s) seen from fewer than 3 stations ({shown})"
+        )
     i = exc.observation
     if i is None:
         return InputError(message, path=where, column=None if is_session else exc.column)
@@ -31,9 +37,11 @@ def network_input_error(exc, net, where: str, is_session: bool,
         return InputError(message, path=where, line=int(net.obs_rows[i]), column=exc.column)
     segment = net.obs_segment[i]
     station = net.station_ids[net.segment_station[segment]]
-    return InputError(f"{message} (first at the reading of station {station}, segment "
-                      f"{net.segment_ids[segment]}, point {net.point_ids[net.obs_point[i]]})",
-                      path=where)
+    return InputError(
+        f"{message} (first at the reading of station {station}, segment "
+        f"{net.segment_ids[segment]}, point {net.point_ids[net.obs_point[i]]})",
+        path=where,
+    )
 
 
 def is_hdf5(path: str) -> bool:

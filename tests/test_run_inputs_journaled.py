@@ -39,16 +39,27 @@ def world():
         w.stop()
 
 
-def test_files_edited_during_the_run_are_not_the_sessions(world: World, tmp_path: Path,
-                                                          capsys) -> None:
+def test_files_edited_during_the_run_are_not_the_sessions(
+    world: World, tmp_path: Path, capsys
+) -> None:
     plan = write_plan(tmp_path, **SMALL)  # 2 stations × 8 stops
     machine = tmp_path / "machine.toml"
     plan_before, machine_before = plan.read_text(), machine.read_text()
     assert "volumetric_max_um" in machine_before
     session = tmp_path / "s.h5"
     a = world.addresses
-    term = Terminal(["run", str(plan), "--machine", a.machine_url, "--tracker", a.tracker_url,
-                     "--session", str(session)])
+    term = Terminal(
+        [
+            "run",
+            str(plan),
+            "--machine",
+            a.machine_url,
+            "--tracker",
+            a.tracker_url,
+            "--session",
+            str(session),
+        ]
+    )
     try:
         term.wait_for(r"place the tracker at station S1.*press Enter")
         term.answer("")
@@ -56,10 +67,15 @@ def test_files_edited_during_the_run_are_not_the_sessions(world: World, tmp_path
         term.answer("")
         term.wait_for(r"place the tracker at station S2.*press Enter")
         # half the readings journaled: the tolerance widened, a [conditions] table added
-        machine.write_text(re.sub(r"volumetric_max_um = [0-9.]+", "volumetric_max_um = 400.0",
-                                  machine_before), encoding="utf-8")
-        plan.write_text(plan_before + "\n[conditions]\nmachine_temperature_c = 20.0\n"
-                        "machine_temperature_u_c = 0.01\n", encoding="utf-8")
+        machine.write_text(
+            re.sub(r"volumetric_max_um = [0-9.]+", "volumetric_max_um = 400.0", machine_before),
+            encoding="utf-8",
+        )
+        plan.write_text(
+            plan_before + "\n[conditions]\nmachine_temperature_c = 20.0\n"
+            "machine_temperature_u_c = 0.01\n",
+            encoding="utf-8",
+        )
         term.answer("")
         term.wait_for(r"mount the reflector for offset T1.*press Enter")
         term.answer("")
@@ -69,9 +85,11 @@ def test_files_edited_during_the_run_are_not_the_sessions(world: World, tmp_path
         term.close()
     assert status == 0, term.seen
     shown = " ".join(term.seen.split())
-    assert f"note: {plan} (SHA-256 {sha(plan_before)[:12]} at the start, " \
-        f"{sha(plan.read_text())[:12]} now) changed on disk during the run; the session holds " \
-        "the text the run started with" in shown, shown
+    assert (
+        f"note: {plan} (SHA-256 {sha(plan_before)[:12]} at the start, "
+        f"{sha(plan.read_text())[:12]} now) changed on disk during the run; the session holds "
+        "the text the run started with" in shown
+    ), shown
     assert f"note: {machine} (SHA-256 {sha(machine_before)[:12]} at the start" in shown, shown
     stored = read_session(session)
     assert stored.plan_text == plan_before and stored.machine_text == machine_before
@@ -99,30 +117,37 @@ def deferred_run(world: World, folder: Path, capsys) -> tuple[Path, Path]:
 
 
 @pytest.mark.parametrize("edited", ["plan.toml", "machine.toml"])
-def test_a_resume_with_an_edited_file_is_refused(world: World, tmp_path: Path, capsys,
-                                                 edited: str) -> None:
+def test_a_resume_with_an_edited_file_is_refused(
+    world: World, tmp_path: Path, capsys, edited: str
+) -> None:
     plan, session = deferred_run(world, tmp_path, capsys)
     journal = Journal.journal_path(session)
     path = tmp_path / edited
     original = path.read_text(encoding="utf-8")
     before = journal.read_bytes(), session.read_bytes()
     # an edit that moves no stop (check_same_plan compares the positions only)
-    path.write_text(original.replace("sigma_ppm = 0.15", "sigma_ppm = 1.5")
-                    if edited == "plan.toml" else original + "\n# edited\n", encoding="utf-8")
+    path.write_text(
+        original.replace("sigma_ppm = 0.15", "sigma_ppm = 1.5")
+        if edited == "plan.toml"
+        else original + "\n# edited\n",
+        encoding="utf-8",
+    )
     assert volmap(*run_args(world, plan, session, "--resume")) == 2
     out, err = capsys.readouterr()
     assert out == "" and len(err.splitlines()) == 1, err
     assert f"--resume: {path} (SHA-256 {sha(original)[:12]} at the start, " in err, err
-    assert f"changed since the run of {journal} started: resume with the files as they were" \
-        in err, err
+    assert (
+        f"changed since the run of {journal} started: resume with the files as they were" in err
+    ), err
     assert (journal.read_bytes(), session.read_bytes()) == before  # nothing measured or built
     path.write_text(original, encoding="utf-8")
     assert volmap(*run_args(world, plan, session, "--resume")) == 0
     assert read_session(session).plan_text == plan.read_text(encoding="utf-8")
 
 
-def test_an_old_journal_without_the_texts_resumes_with_a_note(world: World, tmp_path: Path,
-                                                               capsys) -> None:
+def test_an_old_journal_without_the_texts_resumes_with_a_note(
+    world: World, tmp_path: Path, capsys
+) -> None:
     """A journal of an older volmap (no texts, no digests in its start record): resumed, the
     session taken from the files on disk, and the run says so."""
     plan, session = deferred_run(world, tmp_path, capsys)
@@ -132,14 +157,26 @@ def test_an_old_journal_without_the_texts_resumes_with_a_note(world: World, tmp_
     old = Journal.create(journal, header=records[0].get("header"))
     for r in records[1:]:
         if r["type"] == "start":
-            r = {k: v for k, v in r.items() if k not in (
-                "plan_toml", "plan_sha256", "machine_toml", "machine_sha256", "machine_file")}
+            r = {
+                k: v
+                for k, v in r.items()
+                if k
+                not in (
+                    "plan_toml",
+                    "plan_sha256",
+                    "machine_toml",
+                    "machine_sha256",
+                    "machine_file",
+                )
+            }
         old.append(r)
     old.close()
     assert volmap(*run_args(world, plan, session, "--resume")) == 0
     _, err = capsys.readouterr()
-    assert "note: the journal holds no copy of the plan and machine file (written by an older " \
-        "volmap): the session takes" in " ".join(err.split()), err
+    assert (
+        "note: the journal holds no copy of the plan and machine file (written by an older "
+        "volmap): the session takes" in " ".join(err.split())
+    ), err
     stored = read_session(session)
     assert stored.plan_text == plan.read_text(encoding="utf-8")
     assert "plan_sha256" not in stored.metadata

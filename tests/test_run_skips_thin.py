@@ -38,8 +38,18 @@ def skipped_run(tmp_path_factory):
     session = folder / "skip.h5"
     with World(seed=3, time_scale=TIME_SCALE) as world:
         a = world.addresses
-        term = Terminal(["run", str(plan), "--machine", a.machine_url, "--tracker",
-                         a.tracker_url, "--session", str(session)])
+        term = Terminal(
+            [
+                "run",
+                str(plan),
+                "--machine",
+                a.machine_url,
+                "--tracker",
+                a.tracker_url,
+                "--session",
+                str(session),
+            ]
+        )
         try:
             for station in ("S1", "S2", "S3", "S4", "S5"):
                 term.wait_for(rf"place the tracker at station {station}\b.*press Enter")
@@ -48,8 +58,10 @@ def skipped_run(tmp_path_factory):
                 if station in ("S1", "S2", "S3"):
                     world.tracker.set_fault("beam_break", 1.0, 1)  # its first MEAS? breaks
                     term.answer("")
-                    term.wait_for(rf"paused: BeamBroken.*\(stop {station}/P1-01:1\)"
-                                  r"(.*\n)*.*choice \[")
+                    term.wait_for(
+                        rf"paused: BeamBroken.*\(stop {station}/P1-01:1\)"
+                        r"(.*\n)*.*choice \["
+                    )
                     term.answer("s")
                 else:
                     term.answer("")
@@ -71,24 +83,33 @@ def volmap(capsys, *args) -> tuple[int, str, str]:
 def test_the_skip_warns_at_once_and_the_end_names_the_point(skipped_run) -> None:
     _, _, screen, status, _ = skipped_run
     assert status == 0, screen
-    warning = ("warning: with this skip point P1-01 is seen from 2 of the plan's 5 stations "
-               "(S4, S5); a point needs at least 3: volmap solve and volmap map will leave it "
-               "out")
+    warning = (
+        "warning: with this skip point P1-01 is seen from 2 of the plan's 5 stations "
+        "(S4, S5); a point needs at least 3: volmap solve and volmap map will leave it "
+        "out"
+    )
     assert screen.count(warning) == 1, screen  # at the third skip only
     third = screen.index("(stop S3/P1-01:1)")
     assert third < screen.index(warning) < screen.index("place the tracker at station S4")
-    assert re.search(r"finished: 77 readings \(3 stops skipped, 1 point seen from too few "
-                     r"stations, left out\) in \S*skip\.h5", screen), screen
-    assert "warning: left out: point P1-01 is seen from 2 stations (S4, S5), a point needs at " \
-        "least 3: its 2 readings are not used (S4/P1-01, S5/P1-01)" in screen, screen
+    assert re.search(
+        r"finished: 77 readings \(3 stops skipped, 1 point seen from too few "
+        r"stations, left out\) in \S*skip\.h5",
+        screen,
+    ), screen
+    assert (
+        "warning: left out: point P1-01 is seen from 2 stations (S4, S5), a point needs at "
+        "least 3: its 2 readings are not used (S4/P1-01, S5/P1-01)" in screen
+    ), screen
 
 
 def test_solve_and_map_leave_the_point_out_and_name_it(skipped_run, capsys, tmp_path) -> None:
     folder, session, _, _, model = skipped_run
     copy = tmp_path / "skip.h5"
     copy.write_bytes(session.read_bytes())
-    note = ("left out: point P1-01 is seen from 2 stations (S4, S5), a point needs at least 3: "
-            "its 2 readings are not used (S4/P1-01, S5/P1-01)")
+    note = (
+        "left out: point P1-01 is seen from 2 stations (S4, S5), a point needs at least 3: "
+        "its 2 readings are not used (S4/P1-01, S5/P1-01)"
+    )
     code, out, err = volmap(capsys, "solve", copy, "--out", tmp_path / "solve", "--json")
     assert code == 0, err
     summary = json.loads(out)
@@ -112,8 +133,9 @@ def test_solve_and_map_leave_the_point_out_and_name_it(skipped_run, capsys, tmp_
     assert stored["warnings"][0] == note
 
 
-def test_a_session_too_thin_to_solve_is_refused_naming_the_reading(skipped_run, capsys,
-                                                                   tmp_path) -> None:
+def test_a_session_too_thin_to_solve_is_refused_naming_the_reading(
+    skipped_run, capsys, tmp_path
+) -> None:
     """What is left after the points are left out is still checked: a station that sees 4
     points is refused, and for a session the message names the session and the reading's
     station, segment and point, not a line; for the same readings as a CSV, the line."""
@@ -121,8 +143,9 @@ def test_a_session_too_thin_to_solve_is_refused_naming_the_reading(skipped_run, 
     records = read_journal(Journal.journal_path(session))
     s5 = [r["point"] for r in records if r["type"] == "reading" and r["station"] == "S5"]
     keep = set(s5[1:5])  # not P1-01, which is left out (seen from S4 and S5 only)
-    thin = [r for r in records if r["type"] != "reading" or r["station"] != "S5"
-            or r["point"] in keep]
+    thin = [
+        r for r in records if r["type"] != "reading" or r["station"] != "S5" or r["point"] in keep
+    ]
     thin_session = tmp_path / "thin.h5"
     build_session(thin, thin_session, "", read_session(session).plan_text)
     code, out, err = volmap(capsys, "solve", thin_session, "--out", tmp_path / "s")
@@ -133,8 +156,11 @@ def test_a_session_too_thin_to_solve_is_refused_naming_the_reading(skipped_run, 
     assert volmap(capsys, "export", thin_session, "-o", csv)[0] == 0
     code, out, err = volmap(capsys, "solve", csv, "--out", tmp_path / "c")
     assert code == 2 and len(err.splitlines()) == 1, err
-    assert re.search(rf"{re.escape(str(csv))}, line \d+, column 'station': station S5 sees 4 "
-                     r"point\(s\)", err), err
+    assert re.search(
+        rf"{re.escape(str(csv))}, line \d+, column 'station': station S5 sees 4 "
+        r"point\(s\)",
+        err,
+    ), err
 
 
 def test_skips_that_leave_a_station_too_few_points_end_incomplete(tmp_path) -> None:
@@ -146,8 +172,18 @@ def test_skips_that_leave_a_station_too_few_points_end_incomplete(tmp_path) -> N
     session = tmp_path / "s.h5"
     with World(seed=2, time_scale=TIME_SCALE) as world:
         a = world.addresses
-        term = Terminal(["run", str(plan), "--machine", a.machine_url, "--tracker",
-                         a.tracker_url, "--session", str(session)])
+        term = Terminal(
+            [
+                "run",
+                str(plan),
+                "--machine",
+                a.machine_url,
+                "--tracker",
+                a.tracker_url,
+                "--session",
+                str(session),
+            ]
+        )
         try:
             for station in ("S1", "S2", "S3", "S4", "S5"):
                 term.wait_for(rf"place the tracker at station {station}\b.*press Enter")
@@ -168,11 +204,14 @@ def test_skips_that_leave_a_station_too_few_points_end_incomplete(tmp_path) -> N
     shown = " ".join(term.seen.split())
     assert status == 3, shown
     assert "warning: with this skip" not in shown  # every point is still seen from 4 stations
-    assert "incomplete: every planned stop is measured, but the session cannot be solved: " \
-        "station S5 sees 4 point(s); a station with relative distances needs at least 5" \
-        in shown, shown
-    assert "the 4 skipped stops (S5/P1-01:1, S5/P1-02:1, S5/P1-03:1, S5/P1-04:1) are not " \
-        f"measured by --resume (a skip is final); volmap map {session} --direct" in shown, shown
+    assert (
+        "incomplete: every planned stop is measured, but the session cannot be solved: "
+        "station S5 sees 4 point(s); a station with relative distances needs at least 5" in shown
+    ), shown
+    assert (
+        "the 4 skipped stops (S5/P1-01:1, S5/P1-02:1, S5/P1-03:1, S5/P1-04:1) are not "
+        f"measured by --resume (a skip is final); volmap map {session} --direct" in shown
+    ), shown
     with pytest.raises(SystemExit) as info:
         main(["solve", str(session), "--out", str(tmp_path / "solve")])
     assert info.value.code == 2  # the run's verdict is the solve's

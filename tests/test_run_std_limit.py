@@ -25,8 +25,9 @@ SHAKING_MM = 0.010  # per-sample noise of the vibrating stand, mm (the limit is 
 
 def plan_of(folder: Path) -> Path:
     plan = write_plan(folder, **SMALL)  # 2 stations × 8 stops
-    text = plan.read_text(encoding="utf-8").replace("samples = 1\n", "samples = 5\n"
-                                                    "std_limit_mm = 0.002\n")
+    text = plan.read_text(encoding="utf-8").replace(
+        "samples = 1\n", "samples = 5\nstd_limit_mm = 0.002\n"
+    )
     assert "std_limit_mm = 0.002" in text
     plan.write_text(text, encoding="utf-8")
     return plan
@@ -47,8 +48,18 @@ def test_attended_the_technician_chooses(world: World, tmp_path: Path) -> None:
     calm = world.tracker.sigma_sample
     assert calm * 10 < 0.002  # the simulator's own noise passes the limit
     a = world.addresses
-    term = Terminal(["run", str(plan), "--machine", a.machine_url, "--tracker", a.tracker_url,
-                     "--session", str(session)])
+    term = Terminal(
+        [
+            "run",
+            str(plan),
+            "--machine",
+            a.machine_url,
+            "--tracker",
+            a.tracker_url,
+            "--session",
+            str(session),
+        ]
+    )
     try:
         for station, answer in (("S1", "r"), ("S2", "s")):
             term.wait_for(rf"place the tracker at station {station}.*press Enter")
@@ -58,9 +69,11 @@ def test_attended_the_technician_chooses(world: World, tmp_path: Path) -> None:
             term.answer("")
             screen = term.wait_for(r"choice \[r/h/s/q, \? = list\]:")
             world.tracker.sigma_sample = calm  # the stand steadied
-            assert re.search(r"paused: StdAboveLimit during measure: sample std \d+(\.\d+)? µm "
-                             r"above the plan's std_limit_mm \(2 µm\) after 3 readings",
-                             " ".join(screen.split())), screen
+            assert re.search(
+                r"paused: StdAboveLimit during measure: sample std \d+(\.\d+)? µm "
+                r"above the plan's std_limit_mm \(2 µm\) after 3 readings",
+                " ".join(screen.split()),
+            ), screen
             assert f"(stop {station}/P1-01:1)" in screen
             term.answer(answer)
         term.wait_for(r"volmap run: finished")
@@ -69,8 +82,11 @@ def test_attended_the_technician_chooses(world: World, tmp_path: Path) -> None:
         term.close()
     assert status == 0, term.seen
     shown = " ".join(term.seen.split())
-    assert re.search(r"finished: 15 readings \(1 stop skipped, 1 fault recovered, 2 stops above "
-                     r"std_limit_mm \(those readings not kept\)\)", shown), shown
+    assert re.search(
+        r"finished: 15 readings \(1 stop skipped, 1 fault recovered, 2 stops above "
+        r"std_limit_mm \(those readings not kept\)\)",
+        shown,
+    ), shown
     records = read_journal(Journal.journal_path(session))
     readings = [r for r in records if r["type"] == "reading"]
     assert len(readings) == 15 and all(r["std"] <= 0.002 for r in readings)
@@ -85,8 +101,7 @@ def test_attended_the_technician_chooses(world: World, tmp_path: Path) -> None:
     assert "stops above it after the re-measures (readings not kept) 2" in text
 
 
-def test_unattended_the_policy_retries_then_defers(world: World, tmp_path: Path,
-                                                   capsys) -> None:
+def test_unattended_the_policy_retries_then_defers(world: World, tmp_path: Path, capsys) -> None:
     """Every reading above the limit (the review's case): nothing is journaled as a reading, the
     stops are deferred after the policy's retries, and ten in a row abort the run."""
     plan, session = plan_of(tmp_path), tmp_path / "s.h5"
@@ -94,8 +109,10 @@ def test_unattended_the_policy_retries_then_defers(world: World, tmp_path: Path,
     code = volmap(*run_args(world, plan, session))
     out, err = capsys.readouterr()
     assert code == 1, (out, err)
-    assert "aborted: 0 readings (0 stops skipped, 10 stops above std_limit_mm (those readings " \
-        "not kept)" in out, out
+    assert (
+        "aborted: 0 readings (0 stops skipped, 10 stops above std_limit_mm (those readings "
+        "not kept)" in out
+    ), out
     assert "10 stops in a row could not be measured" in " ".join(err.split()), err
     records = read_journal(Journal.journal_path(session))
     assert not [r for r in records if r["type"] == "reading"]

@@ -36,9 +36,12 @@ def without_points(net: Network, drop: np.ndarray) -> Network:
     drop = np.asarray(drop, dtype=bool)
     reduced = net.subset(~drop[net.obs_point])
     new_index = np.cumsum(~drop) - 1
-    return replace(reduced, point_ids=[p for p, d in zip(net.point_ids, drop, strict=True)
-                                       if not d],
-                   nominal=net.nominal[~drop], obs_point=new_index[reduced.obs_point])
+    return replace(
+        reduced,
+        point_ids=[p for p, d in zip(net.point_ids, drop, strict=True) if not d],
+        nominal=net.nominal[~drop],
+        obs_point=new_index[reduced.obs_point],
+    )
 
 
 def leave_out_thin_points(net: Network) -> tuple[Network, list[str]]:
@@ -84,10 +87,14 @@ def _note(net: Network, i: int) -> str:
     rows = np.unique(net.obs_rows[mine])
     specs = sorted({f"{net.station_ids[k]}/{net.point_ids[i]}" for k in net.obs_station[mine]})
     shown = ", ".join(specs[:SHOWN_READINGS]) + (
-        f" and {len(specs) - SHOWN_READINGS} more" if len(specs) > SHOWN_READINGS else "")
+        f" and {len(specs) - SHOWN_READINGS} more" if len(specs) > SHOWN_READINGS else ""
+    )
     seen = f"{len(stations)} station" + ("" if len(stations) == 1 else "s")
-    return (f"left out: point {net.point_ids[i]} is seen from {seen}"
-            + (f" ({', '.join(stations)})" if stations else "")
-            + f", a point needs at least {MIN_STATIONS_PER_POINT}: its {len(rows)} reading"
-            + (" is" if len(rows) == 1 else "s are") + " not used"
-            + (f" ({shown})" if specs else ""))
+    return (
+        f"left out: point {net.point_ids[i]} is seen from {seen}"
+        + (f" ({', '.join(stations)})" if stations else "")
+        + f", a point needs at least {MIN_STATIONS_PER_POINT}: its {len(rows)} reading"
+        + (" is" if len(rows) == 1 else "s are")
+        + " not used"
+        + (f" ({shown})" if specs else "")
+    )

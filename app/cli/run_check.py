@@ -34,10 +34,12 @@ def thin_after_skip(plan, ids, records: list[dict], key: str) -> str:
     seen = [s for s in stations if any(f"{s}/{point}:{r}" not in skipped for r in repeats)]
     if len(stations) < MIN_STATIONS_PER_POINT or len(seen) >= MIN_STATIONS_PER_POINT:
         return ""
-    return (f"with this skip point {point} is seen from {len(seen)} of the plan's "
-            f"{len(stations)} stations ({', '.join(seen) or 'none'}); a point needs at least "
-            f"{MIN_STATIONS_PER_POINT}: volmap solve and volmap map will leave it out (the map "
-            "has one point less)")
+    return (
+        f"with this skip point {point} is seen from {len(seen)} of the plan's "
+        f"{len(stations)} stations ({', '.join(seen) or 'none'}); a point needs at least "
+        f"{MIN_STATIONS_PER_POINT}: volmap solve and volmap map will leave it out (the map "
+        "has one point less)"
+    )
 
 
 def judge_session(session: Path, plan, *, skipped: bool) -> tuple[str, int, list[str]]:
@@ -80,8 +82,14 @@ def judge_session(session: Path, plan, *, skipped: bool) -> tuple[str, int, list
     net, left_out = leave_out_thin_points(net)
     try:  # solvable as planned: do the splits and skips leave it solvable?
         check_counts(net)
-        adjust(net, SolveOptions(sigma_offset=plan.measure.sigma_offset_mm,
-                                 sigma_ppm=plan.measure.sigma_ppm, reject=False))
+        adjust(
+            net,
+            SolveOptions(
+                sigma_offset=plan.measure.sigma_offset_mm,
+                sigma_ppm=plan.measure.sigma_ppm,
+                reject=False,
+            ),
+        )
     except NetworkError as exc:
         return str(exc), len(lone), _points(left_out)
     return "", len(lone), _points(left_out)

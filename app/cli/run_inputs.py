@@ -125,9 +125,13 @@ def input_fields(plan) -> dict[str, str]:
     with their SHA-256 (hex, of the UTF-8 text) and the machine file's path."""
     plan_text = _read(plan.path, "the plan")
     machine_text = _read(plan.machine_path, "the machine file")
-    return {"plan_toml": plan_text, "plan_sha256": _sha256(plan_text),
-            "machine_file": str(plan.machine_path), "machine_toml": machine_text,
-            "machine_sha256": _sha256(machine_text)}
+    return {
+        "plan_toml": plan_text,
+        "plan_sha256": _sha256(plan_text),
+        "machine_file": str(plan.machine_path),
+        "machine_toml": machine_text,
+        "machine_sha256": _sha256(machine_text),
+    }
 
 
 def _start(records: list[dict]) -> dict:
@@ -143,8 +147,10 @@ def journaled_texts(records: list[dict]) -> tuple[str, str] | None:
         return None
     for text, key in zip(texts, ("machine_sha256", "plan_sha256"), strict=True):
         if start.get(key) != _sha256(text):
-            raise RunInputError(f"the journal's start record: its copy of the "
-                                f"{key.split('_')[0]} file does not match its {key}")
+            raise RunInputError(
+                f"the journal's start record: its copy of the "
+                f"{key.split('_')[0]} file does not match its {key}"
+            )
     return texts[0], texts[1]
 
 
@@ -176,7 +182,8 @@ def check_unchanged(records: list[dict], plan, journal: Path) -> None:
         raise RunInputError(
             f"--resume: {' and '.join(changed)} changed since the run of {journal} started: "
             "resume with the files as they were (the journal's start record holds their text), "
-            "or start a new session")
+            "or start a new session"
+        )
 
 
 def session_texts(records: list[dict], plan, note) -> tuple[str, str]:
@@ -185,6 +192,8 @@ def session_texts(records: list[dict], plan, note) -> tuple[str, str]:
     texts = journaled_texts(records)
     if texts is not None:
         return texts
-    note("the journal holds no copy of the plan and machine file (written by an older volmap): "
-         f"the session takes {plan.path} and {plan.machine_path} as they are on disk now")
+    note(
+        "the journal holds no copy of the plan and machine file (written by an older volmap): "
+        f"the session takes {plan.path} and {plan.machine_path} as they are on disk now"
+    )
     return _read(plan.machine_path, "the machine file"), _read(plan.path, "the plan")
