@@ -107,11 +107,13 @@ def test_files_edited_during_the_run_are_not_the_sessions(
 
 
 def deferred_run(world: World, folder: Path, capsys) -> tuple[Path, Path]:
-    """An unattended run whose first stop is deferred (exit 3: a resume measures it)."""
+    """An unattended run that aborts before its first reading (the beam breaks at every
+    reading: ten stops deferred in a row); ``--resume`` continues it."""
     plan = write_plan(folder, **SMALL)
     session = folder / "s.h5"
-    world.tracker.set_fault("beam_break", 1.0, count=4)  # 1 + 3 retries: deferred
-    assert volmap(*run_args(world, plan, session)) == 3
+    world.tracker.set_fault("beam_break", 1.0)
+    assert volmap(*run_args(world, plan, session)) == 1
+    world.tracker.set_fault("beam_break", 0.0)  # the beam path cleared
     capsys.readouterr()
     return plan, session
 

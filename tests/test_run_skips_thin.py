@@ -209,8 +209,8 @@ def test_skips_that_leave_a_station_too_few_points_end_incomplete(tmp_path) -> N
         "station S5 sees 4 point(s); a station with relative distances needs at least 5" in shown
     ), shown
     assert (
-        "the 4 skipped stops (S5/P1-01:1, S5/P1-02:1, S5/P1-03:1, S5/P1-04:1) are not "
-        f"measured by --resume (a skip is final); volmap map {session} --direct" in shown
+        "the 4 stops skipped or left out after faults (S5/P1-01:1, S5/P1-02:1, S5/P1-03:1, "
+        f"S5/P1-04:1) are not measured by --resume; volmap map {session} --direct" in shown
     ), shown
     with pytest.raises(SystemExit) as info:
         main(["solve", str(session), "--out", str(tmp_path / "solve")])

@@ -103,17 +103,22 @@ def test_attended_the_technician_chooses(world: World, tmp_path: Path) -> None:
 
 def test_unattended_the_policy_retries_then_defers(world: World, tmp_path: Path, capsys) -> None:
     """Every reading above the limit (the review's case): nothing is journaled as a reading, the
-    stops are deferred after the policy's retries, and ten in a row abort the run."""
+    stops are deferred after the policy's retries (and tried once more at the end of their
+    reflector block), and ten deferrals in a row abort the run."""
     plan, session = plan_of(tmp_path), tmp_path / "s.h5"
     world.tracker.sigma_sample = SHAKING_MM
     code = volmap(*run_args(world, plan, session))
     out, err = capsys.readouterr()
     assert code == 1, (out, err)
-    assert (
-        "aborted: 0 readings (0 stops skipped, 10 stops above std_limit_mm (those readings "
-        "not kept)" in out
-    ), out
-    assert "10 stops in a row could not be measured" in " ".join(err.split()), err
     records = read_journal(Journal.journal_path(session))
     assert not [r for r in records if r["type"] == "reading"]
-    assert len([r for r in records if r.get("kind") == "defer"]) == 9
+    over = {r["key"] for r in records if r.get("kind") == "std_limit"}
+    defers = [r["key"] for r in records if r.get("kind") == "defer"]
+    assert len(defers) == 9 and set(defers) <= over  # the tenth aborts
+    assert over == {f"S1/P{p}:1" for p in ("1-01", "1-02", "1-03", "1-04", "2-01", "2-02",
+                                           "2-03", "2-04")}, over  # S1's 8 stops
+    assert (
+        f"aborted: 0 readings (0 stops skipped, {len(over)} stops above std_limit_mm (those "
+        "readings not kept)" in out
+    ), out
+    assert "10 stops in a row could not be measured" in " ".join(err.split()), err

@@ -623,9 +623,9 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                    "skips left out)" if thin else "")
                 + "; volmap solve would refuse it: measure again (--force starts over; every "
                 "fault's re-home adds a dead path to solve for)"
-                + (f"; the {_plural(len(skips), 'skipped stop')} ({_shown(skips)}) "
-                   f"{'is' if len(skips) == 1 else 'are'} not measured by --resume (a skip is "
-                   f"final); volmap map {session} --direct, "
+                + (f"; the {_plural(len(skips), 'stop')} skipped or left out after faults "
+                   f"({_shown(skips)}) {'is' if len(skips) == 1 else 'are'} not measured by "
+                   f"--resume; volmap map {session} --direct, "
                    "which positions no point on its own, may still identify the map"
                    if skips else ""))
             with Journal.open(journal_path) as again:  # the session says so too (the report)
