@@ -508,6 +508,19 @@ def test_a_point_seen_from_two_stations_is_left_out_and_named(tmp_path: Path, ca
         "its 2 readings are not used (S4/P2-05, S5/P2-05)" in summary["warnings"]
     points = pd.read_csv(tmp_path / "in.solve" / "points.csv", comment="#")
     assert "P2-05" not in set(points["point"]) and len(points) == summary["points"]
+    # import takes what solve takes: the session keeps the readings, its solve leaves them out
+    session = tmp_path / "s.h5"
+    with pytest.raises(SystemExit) as info:
+        main(["import", str(src), "-o", str(session)])
+    assert info.value.code in (0, None)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main(["solve", str(session), "--out", str(tmp_path / "s.solve"), "--json"])
+    assert info.value.code in (0, None)
+    again = json.loads(capsys.readouterr().out)
+    assert "left out: point P2-05 is seen from 2 stations (S4, S5), a point needs at least 3: " \
+        "its 2 readings are not used (S4/P2-05, S5/P2-05)" in again["warnings"]
+    assert again["points"] == summary["points"]
 
 
 def _one_obs_segment(tmp: Path) -> Path:
