@@ -5,7 +5,14 @@ demo's stages and records the CPU time (``time.process_time``: every thread of t
 the simulators' included) spent in each, exclusive of the nested stages: the imports before the
 command starts, the acquisition (``volmap run`` against the simulators), the solve, found −
 true, the map, the demo's own table figures, the five writers, the report, the verdict, and
-the rest. The parent adds the child's total CPU (user + sys, from ``os.wait4``).
+the rest. The stages' functions are wrapped when the command imports their modules, not
+before, so the imports happen in the command's own order. The parent adds the child's total
+CPU (user + sys, from ``os.wait4``), and then runs the plain command (``python -m app.cli
+demo``, nothing wrapped) for the figure ``/usr/bin/time -f %U+%S`` would give.
+
+With ``--base REV`` (e.g. ``main``) the baseline is REV's own code (``git archive`` into a
+temporary tree, this venv's packages) run in the same invocation, alternating with this
+tree's demos so that both sides see the same load; the least of ``--runs`` per stage counts.
 
 With ``--before DIR`` (default ``/tmp/demo-before``): when DIR does not exist yet the demo is
 run into it first (the baseline; its figures go to ``DIR.cpu.json``); then the demo is run into
@@ -22,11 +29,12 @@ run into it first (the baseline; its figures go to ``DIR.cpu.json``); then the d
 
 after masking what differs between any two runs: the output folder's path, timestamps
 (ISO 8601 and "YYYY-MM-DD HH:MM:SS UTC", the journal's and the session's host times and
-elapsed seconds), 40-digit commit hashes and plotly's random element ids. Exit status 1 when a
+elapsed seconds), 40-digit commit hashes, plotly's random element ids and the report's derived
+id (``volmap-`` and 12 hex digits of the session file's digest). Exit status 1 when a
 file differs. Wall time is printed but means little on a shared machine; compare CPU.
 
-Usage: ``.venv/bin/python bench/demo_time.py [--seed 1] [--before DIR] [--out DIR]
-[--runs N] [--json]``; ``--compare A B`` only compares two folders.
+Usage: ``.venv/bin/python bench/demo_time.py [--seed 1] [--base REV] [--before DIR]
+[--out DIR] [--runs N] [--json]``; ``--compare A B`` only compares two folders.
 
 Measured 2026-12-22 on the shared 2-core machine (load 20-27), least of 2, CPU s: total 11.36
 (commit d7317a8) -> 7.62; acquisition 3.36 -> 2.85, the demo's table figures 0.89 -> 0.18, the
@@ -61,16 +69,17 @@ STAGES = (
     ("app.cli.demo", "_verdict", "verdict"),
 )
 ORDER = ["imports", *(s for *_, s in STAGES), "rest of the demo", "forked children",
-         "interpreter exit", "outside the stages", "total (user+sys)"]
+         "interpreter exit", "outside the stages", "total (user+sys)",
+         "plain volmap demo (user+sys)"]
 
 
-def child(out: str, seed: int, record: str) -> None:
-    """Run the demo in this process with the stages wrapped; write the CPU per stage."""
+def child(out: str, seed: int, record: str, root: str) -> None:
+    """Run the demo in this process with the stages wrapped; write the CPU per stage. ``root``:
+    the source tree whose volmap runs (this one, or ``--base``'s)."""
     start = time.process_time()
-    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, root)
     import importlib
-
-    from app.cli.group import main
+    import importlib.abc
 
     stack: list[list[float]] = []  # per open stage: [start, time in nested stages]
     spent: dict[str, float] = {}
@@ -88,10 +97,42 @@ def child(out: str, seed: int, record: str) -> None:
                     stack[-1][1] += total
         return timed
 
+    targets: dict[str, list[tuple[str, str]]] = {}
     for module, name, stage in STAGES:
-        mod = importlib.import_module(module)
-        setattr(mod, name, wrap(getattr(mod, name), stage))
-    spent = {"imports": time.process_time() - start}  # the CLI and the stages' modules
+        targets.setdefault(module, []).append((name, stage))
+
+    def patch(mod) -> None:
+        for name, stage in targets.get(mod.__name__, ()):
+            if hasattr(mod, name):  # a stage an older tree does not have is not timed
+                setattr(mod, name, wrap(getattr(mod, name), stage))
+
+    class WrapOnLoad(importlib.abc.MetaPathFinder):
+        """Wraps a stage's function when the CLI itself imports its module: importing them
+        here first would load them (scipy's, pandas', plotly's imports) before the command
+        starts, in another order than ``volmap demo`` does (session 7: scipy's OpenBLAS, loaded
+        after the CLI limited BLAS to one thread, ran two; the eager imports here hid it)."""
+
+        def find_spec(self, name, path, target=None):
+            if name not in targets:
+                return None
+            for finder in sys.meta_path:
+                if finder is self:
+                    continue
+                spec = finder.find_spec(name, path, target)
+                if spec is not None:
+                    exec_module = spec.loader.exec_module
+
+                    def exec_and_patch(mod, exec_module=exec_module):
+                        exec_module(mod)
+                        patch(mod)
+                    spec.loader.exec_module = exec_and_patch
+                    return spec
+            return None
+
+    sys.meta_path.insert(0, WrapOnLoad())
+    from app.cli.group import main
+
+    spent["imports"] = time.process_time() - start  # the CLI's own imports (app.cli.group)
     demo = importlib.import_module("app.cli.demo")
     demo.run_demo = wrap(demo.run_demo, "rest of the demo")
     try:
@@ -107,12 +148,14 @@ def child(out: str, seed: int, record: str) -> None:
     Path(record).write_text(json.dumps(spent), encoding="utf-8")
 
 
-def run(out: Path, seed: int) -> dict:
-    """One demo into ``out`` in a child process: CPU per stage and the child's total, s."""
+def run(out: Path, seed: int, root: Path = ROOT) -> dict:
+    """One demo into ``out`` in a child process: CPU per stage and the child's total, s; then
+    the same demo as the plain command (``python -m app.cli demo``, nothing wrapped): its
+    user + sys CPU, the figure ``/usr/bin/time`` gives."""
     record = out.with_name(out.name + ".stages.json")
     t0 = time.monotonic()
     proc = subprocess.Popen([sys.executable, __file__, "--child", str(out), str(seed),
-                             str(record)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                             str(record), str(root)], cwd=root, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.monotonic() - t0
@@ -128,22 +171,51 @@ def run(out: Path, seed: int) -> dict:
     spent["outside the stages"] = total - sum(spent.values())
     spent["total (user+sys)"] = total
     spent["wall"] = wall
+    plain = out.with_name(out.name + ".plain")
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "demo", "--out", str(plain),
+                             "--seed", str(seed), "--force"], cwd=root,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(proc.pid, 0)
+    if os.waitstatus_to_exitcode(status):
+        sys.exit(f"the plain demo into {plain} failed:\n{proc.stderr.read()[-3000:]}")
+    shutil.rmtree(plain)
+    spent["plain volmap demo (user+sys)"] = usage.ru_utime + usage.ru_stime
     return spent
 
 
-def best(out: Path, seed: int, runs: int) -> dict:
+def best(out: Path, seed: int, runs: int, root: Path = ROOT) -> dict:
     """Per stage the smallest CPU time of ``runs`` demos into ``out`` (the last one stays)."""
-    results = [run(out, seed) for _ in range(runs)]
+    results = [run(out, seed, root) for _ in range(runs)]
+    return least(results)
+
+
+def least(results: list[dict]) -> dict:
+    """Per stage the smallest of the runs' figures."""
     return {k: min(r.get(k, 0.0) for r in results) for k in {k for r in results for k in r}}
+
+
+def base_tree(rev: str, into: Path) -> Path:
+    """The source tree of git revision ``rev`` (``git archive``) in ``into``: the baseline
+    runs its own code, with this venv's packages."""
+    if into.exists():
+        shutil.rmtree(into)
+    into.mkdir(parents=True)
+    archive = subprocess.run(["git", "archive", rev], cwd=ROOT, check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    return into
 
 
 # ---- the comparison ---------------------------------------------------------------------
 
 _MASKS = [
     (re.compile(r"\d{4}-\d\d-\d\d[T ]\d\d:\d\d:\d\d(\.\d+)?( UTC|Z)?"), "<TIME>"),
+    (re.compile(r"\b\d\d:\d\d:\d\d UTC"), "<TIME>"),  # the end of a span ("… – 10:05:35 UTC")
     (re.compile(r"\b[0-9a-f]{40}\b(\+modified)?"), "<COMMIT>"),
     (re.compile(r"not available \(not run from a git work tree[^)]*\)"), "<COMMIT>"),
     (re.compile(r"\b[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}\b"), "<UUID>"),
+    # the derived report id: a digest of the session file, whose readings carry host times
+    (re.compile(r"\bvolmap-[0-9a-f]{12}\b"), "<REPORT-ID>"),
 ]
 #: JSON keys whose values are host times or durations (journal records, demo.json; a reading's
 #: ``settle_s`` is the simulated time that passed while it settled, host time × the clock).
@@ -348,12 +420,14 @@ def compare(a: Path, b: Path, rtol: float) -> tuple[dict[str, str], list[str]]:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        child(sys.argv[2], int(sys.argv[3]), sys.argv[4])
+        child(sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5])
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--before", type=Path, default=Path("/tmp/demo-before"))
     ap.add_argument("--out", type=Path, default=Path("/tmp/demo-after"))
+    ap.add_argument("--base", metavar="REV", help="run the baseline from git revision REV "
+                    "(e.g. main) in this run, alternating with this tree's demos")
     ap.add_argument("--runs", type=int, default=1, help="demos per side; the least CPU counts")
     ap.add_argument("--rtol", type=float, default=1e-12)
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"))
@@ -365,14 +439,23 @@ def main() -> None:
             print(f"{v:28s} {name}")
         print("\n".join(details))
         sys.exit(1 if details else 0)
-    record = args.before.with_name(args.before.name + ".cpu.json")
-    if not args.before.exists():
-        before = best(args.before, args.seed, args.runs)
-        record.write_text(json.dumps(before, indent=1), encoding="utf-8")
-    before = json.loads(record.read_text(encoding="utf-8")) if record.exists() else {}
     if args.out.exists():
         shutil.rmtree(args.out)
-    after = best(args.out, args.seed, args.runs)
+    if args.base:
+        tree = base_tree(args.base, args.before.with_name(args.before.name + ".tree"))
+        if args.before.exists():
+            shutil.rmtree(args.before)
+        pairs = [(run(args.before, args.seed, tree), run(args.out, args.seed))
+                 for _ in range(args.runs)]  # alternating: the same load on both sides
+        before, after = least([b for b, _ in pairs]), least([a for _, a in pairs])
+        shutil.rmtree(tree)
+    else:
+        record = args.before.with_name(args.before.name + ".cpu.json")
+        if not args.before.exists():
+            before = best(args.before, args.seed, args.runs)
+            record.write_text(json.dumps(before, indent=1), encoding="utf-8")
+        before = json.loads(record.read_text(encoding="utf-8")) if record.exists() else {}
+        after = best(args.out, args.seed, args.runs)
     verdicts, details = compare(args.before, args.out, args.rtol)
     if args.json:
         print(json.dumps({"before": before, "after": after, "files": verdicts,
@@ -380,10 +463,11 @@ def main() -> None:
     else:
         print(f"volmap demo --seed {args.seed}: CPU s per stage (process_time, exclusive), "
               f"least of {args.runs}")
-        print(f"{'stage':36s} {'before':>8s} {'after':>8s}")
+        side = f"base {args.base}" if args.base else "before"
+        print(f"{'stage':36s} {side:>12s} {'after':>8s}")
         for k in [*ORDER, "wall"]:
             b, a = before.get(k), after.get(k)
-            print(f"{k:36s} {'' if b is None else f'{b:8.2f}':>8s} "
+            print(f"{k:36s} {'' if b is None else f'{b:8.2f}':>12s} "
                   f"{'' if a is None else f'{a:8.2f}':>8s}")
         print(f"\nfiles of {args.out} against {args.before}:")
         for name, v in verdicts.items():

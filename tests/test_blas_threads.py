@@ -11,10 +11,13 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# scipy.linalg is imported after the limit, as a command imports it (inside the command): it
+# loads scipy's own OpenBLAS, which threadpoolctl's limit, set before, does not reach
 PROBE = ("import json, numpy\nfrom threadpoolctl import threadpool_info\n"
          "from app.cli.group import _one_blas_thread\n_one_blas_thread()\n"
-         "print(json.dumps([i['num_threads'] for i in threadpool_info()"
-         " if i['user_api'] == 'blas']))\n")
+         "import scipy.linalg\n"
+         "print(json.dumps(sorted(i['num_threads'] for i in threadpool_info()"
+         " if i['user_api'] == 'blas')))\n")
 
 
 def _blas_threads(env: dict) -> list[int]:
@@ -24,8 +27,13 @@ def _blas_threads(env: dict) -> list[int]:
 
 
 def test_the_command_limits_blas_to_one_thread_unless_told() -> None:
+    """Every BLAS of the process on one thread, numpy's and the one scipy.linalg loads later
+    (this venv's wheels bring one each; without the variable set for the libraries loaded
+    later scipy's ran OpenBLAS's default, one thread per core: [1, 2] on 2 cores, session 7).
+    On a one-core machine the default is one thread too, and the first check cannot fail."""
     env = {k: v for k, v in os.environ.items()
            if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     env["PYTHONPATH"] = str(ROOT)
-    assert _blas_threads(env) == [1]
-    assert _blas_threads({**env, "OPENBLAS_NUM_THREADS": "2"}) == [2]  # the user's choice
+    limited = _blas_threads(env)
+    assert limited and set(limited) == {1}
+    assert set(_blas_threads({**env, "OPENBLAS_NUM_THREADS": "2"})) == {2}  # the user's choice

@@ -54,14 +54,22 @@ def _one_blas_thread() -> None:
     products are small (a few hundred parameters), and OpenBLAS's threads spin-wait: with its
     default two threads ``volmap demo`` took 10.4–11.8 s of CPU on busy cores, with one
     5.8–6.3 s (bench/cpu_tree.py, session 6); the outputs differ in the 12th digit
-    (3e-12 relative: the order of floating-point sums)."""
+    (3e-12 relative: the order of floating-point sums).
+
+    Two OpenBLAS libraries are in play: numpy's, loaded with numpy (before this runs), and
+    scipy's own, loaded only when ``scipy.linalg`` is first imported, later, inside a command.
+    threadpoolctl limits the libraries loaded when it is called; the variable, which OpenBLAS
+    reads when it is loaded, sets the later ones (and those of the processes the command
+    starts). Without it scipy's ran two threads: ``datum_summary``'s 27 ``gelsy`` solves of
+    the demo took ~0.12 s of CPU each instead of 2 ms (bench/demo_time.py, session 7)."""
     import os
 
     if "OPENBLAS_NUM_THREADS" in os.environ or _BLAS_LIMIT:
         return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # the libraries loaded from now on
     from threadpoolctl import threadpool_limits
 
-    _BLAS_LIMIT.append(threadpool_limits(limits=1, user_api="blas"))
+    _BLAS_LIMIT.append(threadpool_limits(limits=1, user_api="blas"))  # those loaded already
 
 
 def main(argv: list[str] | None = None) -> None:
