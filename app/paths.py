@@ -235,6 +235,8 @@ the bytes) as they were just written (:func:`written_here`)."""
 
 
 def _signature(path: str | os.PathLike[str]) -> tuple[str, tuple] | None:
+    """(resolved path, (device, inode, size, mtime ns, blake2b digest of the bytes)) of a
+    regular file, or None (not one, or unreadable)."""
     import hashlib
 
     try:  # O_NONBLOCK: a FIFO put in the file's place must not block the open
@@ -247,6 +249,9 @@ def _signature(path: str | os.PathLike[str]) -> tuple[str, tuple] | None:
                                            digest)
     except (OSError, ValueError, RuntimeError):
         return None
+
+
+file_signature = _signature
 
 
 _PROBED: dict[str, tuple] = {}

@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from app import __version__
+from app.errormap.memo import Memo
 from app.errors import InputError
 from app.lock import session_lock
 from app.measurements import (
@@ -43,7 +44,7 @@ from app.measurements import (
     NOMINAL_TOL,
     MeasurementTable,
 )
-from app.paths import check_input, probe_read, written_here
+from app.paths import check_input, file_signature, probe_read, written_here
 from app.textcheck import control_character, describe
 
 SCHEMA = "volmap.session"
@@ -688,13 +689,29 @@ def read_session(path: str | Path) -> Session:
         Not a file, not HDF5, not a volmap session (schema name), a schema version newer than
         this software supports or unknown, or a missing part; the message names the file.
     """
-    try:
-        probe_read(path, lambda: _read_session(path))  # a read that never ends: refused
-        return _read_session(path)
-    except InputError:
-        raise
-    except Exception as exc:  # h5py, numpy and KeyError alike: a damaged file
-        raise _corrupt(path, exc) from None
+    sig = file_signature(path)
+
+    def read() -> Session:
+        try:
+            probe_read(path, lambda: _read_session(path))  # a read that never ends: refused
+            return _read_session(path)
+        except InputError:
+            raise
+        except Exception as exc:  # h5py, numpy and KeyError alike: a damaged file
+            raise _corrupt(path, exc) from None
+
+    if sig is None:  # not a regular file: read (and refused) as it is
+        return read()
+    return _SESSIONS.get((str(path), sig), read)
+
+
+_SESSIONS = Memo(size=2)
+"""Sessions this process read, by the path as given and the file's signature (resolved path,
+device, inode, size, modification time and a digest of its bytes, :func:`app.paths.
+file_signature`): a file read again unchanged (the demo reads its session 17 times: the map,
+the five exports' provenance, the report, the verdict) is handed out as a deep copy of the
+first read instead of HDF5 reading it again; a changed byte, size or time is a new key, a
+read that raised is not kept. ``VOLMAP_NO_MEMO=1`` keeps nothing (app/errormap/memo.py)."""
 
 
 def _corrupt(path: str | Path, exc: BaseException) -> InputError:

@@ -70,7 +70,7 @@ STAGES = (
 )
 ORDER = ["imports", *(s for *_, s in STAGES), "rest of the demo", "forked children",
          "interpreter exit", "outside the stages", "total (user+sys)",
-         "plain volmap demo (user+sys)"]
+         "plain volmap demo (user+sys)", "plain volmap demo (wall)"]
 
 
 def child(out: str, seed: int, record: str, root: str) -> None:
@@ -156,7 +156,7 @@ def run(out: Path, seed: int, root: Path = ROOT) -> dict:
     t0 = time.monotonic()
     proc = subprocess.Popen([sys.executable, __file__, "--child", str(out), str(seed),
                              str(record), str(root)], cwd=root, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, env=_env())
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.monotonic() - t0
     err = proc.stderr.read() if proc.stderr else ""
@@ -170,17 +170,35 @@ def run(out: Path, seed: int, root: Path = ROOT) -> dict:
     # interpreter start-up, click, this script's own imports and wrappers
     spent["outside the stages"] = total - sum(spent.values())
     spent["total (user+sys)"] = total
-    spent["wall"] = wall
+    spent["wall (the wrapped demo)"] = wall
     plain = out.with_name(out.name + ".plain")
+    t0 = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "demo", "--out", str(plain),
                              "--seed", str(seed), "--force"], cwd=root,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=_env())
     _, status, usage = os.wait4(proc.pid, 0)
+    spent["plain volmap demo (wall)"] = time.monotonic() - t0
     if os.waitstatus_to_exitcode(status):
         sys.exit(f"the plain demo into {plain} failed:\n{proc.stderr.read()[-3000:]}")
     shutil.rmtree(plain)
     spent["plain volmap demo (user+sys)"] = usage.ru_utime + usage.ru_stime
     return spent
+
+
+def _env() -> dict[str, str]:
+    """The demos' environment: this one without ``PYTHONDONTWRITEBYTECODE``, so that both
+    trees run from the bytecode :func:`compiled` wrote, as an installed volmap does (session 8:
+    with the variable set, every run compiled volmap's 108 modules again, 1.1 s CPU each)."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def compiled(root: Path) -> None:
+    """Byte-compile the tree ``root``'s packages (``__pycache__``, git-ignored) before the
+    timed runs: the first run of a side then does not pay for it."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", "-j", "1",
+                    *[str(root / d) for d in ("app", "drivers", "procedures", "reports")]],
+                   check=True, stdout=subprocess.DEVNULL, env=_env())
 
 
 def best(out: Path, seed: int, runs: int, root: Path = ROOT) -> dict:
@@ -443,6 +461,8 @@ def main() -> None:
         shutil.rmtree(args.out)
     if args.base:
         tree = base_tree(args.base, args.before.with_name(args.before.name + ".tree"))
+        compiled(tree)
+        compiled(ROOT)
         if args.before.exists():
             shutil.rmtree(args.before)
         pairs = [(run(args.before, args.seed, tree), run(args.out, args.seed))
@@ -450,6 +470,7 @@ def main() -> None:
         before, after = least([b for b, _ in pairs]), least([a for _, a in pairs])
         shutil.rmtree(tree)
     else:
+        compiled(ROOT)
         record = args.before.with_name(args.before.name + ".cpu.json")
         if not args.before.exists():
             before = best(args.before, args.seed, args.runs)
@@ -462,10 +483,11 @@ def main() -> None:
                           "differences": details}))
     else:
         print(f"volmap demo --seed {args.seed}: CPU s per stage (process_time, exclusive), "
-              f"least of {args.runs}")
+              f"least of {args.runs}; load average now "
+              f"{', '.join(f'{x:.1f}' for x in os.getloadavg())} (1, 5, 15 min)")
         side = f"base {args.base}" if args.base else "before"
         print(f"{'stage':36s} {side:>12s} {'after':>8s}")
-        for k in [*ORDER, "wall"]:
+        for k in [*ORDER, "wall (the wrapped demo)"]:
             b, a = before.get(k), after.get(k)
             print(f"{k:36s} {'' if b is None else f'{b:8.2f}':>12s} "
                   f"{'' if a is None else f'{a:8.2f}':>8s}")

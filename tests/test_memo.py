@@ -334,3 +334,81 @@ def test_fingerprint_is_the_maps_numbers(a_map) -> None:
     moved = dataclasses.replace(a_map, kinematics=dataclasses.replace(
         kin, reference=(1.0, 0.0, 0.0)))
     assert memo.fingerprint(moved) != memo.fingerprint(a_map)
+
+
+def test_datum_free_figures_do_not_depend_on_the_kept_design_matrices(a_map, monkeypatch
+                                                                      ) -> None:
+    """Bit for bit: the datum-free figures, the tables' residual with its u, the region
+    squareness and the reference spread at two tool offsets computed with every design matrix
+    by :func:`design` itself (nothing shared), cold (nothing kept yet), and warm (the region's
+    node and quadrature designs left by another map of the same machine)."""
+    from app.errormap import datum
+    from app.errormap.model import _DESIGNS
+
+    axes = volumetric.region_axes(a_map, PITCH, REGION)
+
+    def other(p):  # a fixed field (what tables describe), mm
+        return 1e-3 * np.column_stack([np.sin(p[:, 0] / 300.0), p[:, 1] / 1200.0,
+                                       np.cos(p[:, 2] / 250.0)])
+
+    def figures(m) -> list:
+        return [[datum._datum_free(m, PITCH, REGION, t),
+                 datum.residual_free_with_u(m, axes, t, other),
+                 datum._reference_spread(m, PITCH, REGION, t)]
+                for t in ((0.0, 0.0, -100.0), (0.0, 0.0, 0.0))] + [
+            datum.region_squareness(m, PITCH, REGION)]
+
+    with monkeypatch.context() as mp:
+        mp.setattr(volumetric, "shared_design", design)
+        afresh = figures(a_map)
+    _DESIGNS.clear()
+    cold = figures(a_map)
+    assert _DESIGNS.hits > 0  # the region's grids were shared between the calls
+    figures(changed(a_map, by=2e-5))
+    warm = figures(a_map)
+
+    def same(a, b) -> None:
+        if isinstance(a, dict):
+            assert a.keys() == b.keys()
+            for k in a:
+                same(a[k], b[k])
+        elif isinstance(a, tuple | list):
+            assert len(a) == len(b)
+            for x, y in zip(a, b, strict=True):
+                same(x, y)
+        elif isinstance(a, np.ndarray):
+            assert a.dtype.kind == "f" and a.tobytes() == b.tobytes()
+        else:
+            assert a == b or (a != a and b != b)
+
+    same(cold, afresh)
+    same(warm, afresh)
+
+
+def test_a_kept_largest_u_and_reference_spread_are_the_ones_computed_afresh(a_map) -> None:
+    from app.errormap import datum
+
+    volumetric._FIGURES.clear()
+    datum._FIGURES.clear()
+    for _ in range(2):
+        u = volumetric.largest_u(a_map, PITCH, REGION)
+        spread = datum.reference_spread(a_map, PITCH, REGION)
+        spread["max_um"] = -1.0  # a caller's copy
+    assert volumetric._FIGURES.hits == 1 and datum._FIGURES.hits == 1
+    assert u == volumetric._largest_u(a_map, PITCH, REGION, (0.0, 0.0, 0.0))
+    assert (datum.reference_spread(a_map, PITCH, REGION)
+            == datum._reference_spread(a_map, PITCH, REGION, (0.0, 0.0, 0.0)))
+    # another map, covariance, pitch, region or tool offset is another figure
+    cov = a_map.cov.copy()
+    cov[5, 5] *= 9.0
+    wider = dataclasses.replace(a_map, cov=cov)
+    assert volumetric.largest_u(wider, PITCH, REGION) == volumetric._largest_u(
+        wider, PITCH, REGION, (0.0, 0.0, 0.0)) != u
+    for args in [(changed(a_map, by=2e-5), PITCH, REGION), (a_map, {**PITCH, "Z": 50.0}, REGION),
+                 (a_map, PITCH, {**REGION, "Z": (-800.0, -100.0)})]:
+        assert volumetric.largest_u(*args) == volumetric._largest_u(*args, (0.0, 0.0, 0.0))
+        assert (datum.reference_spread(*args)
+                == datum._reference_spread(*args, (0.0, 0.0, 0.0)))
+    t = (0.0, 0.0, -100.0)
+    assert volumetric.largest_u(a_map, PITCH, REGION, t) == volumetric._largest_u(
+        a_map, PITCH, REGION, t) != u

@@ -695,3 +695,46 @@ def test_import_command_from_table(tmp_path: Path) -> None:
     import hashlib
 
     assert s.event_records()[0]["sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
+
+
+def test_a_session_read_again_unchanged_is_the_one_read_afresh(tmp_path: Path, monkeypatch
+                                                              ) -> None:
+    """The kept copy of a session file (app.session._SESSIONS): equal, to the value, to a read
+    of the file itself; never shared with a caller (a change to what one read returned does
+    not reach the next); a changed file, or the same bytes under another path name, is read
+    again."""
+    path = build(tmp_path)
+    write_results(path, "solve", {"points": np.arange(12.0).reshape(4, 3)}, {"sigma0": 1.02})
+    session_mod._SESSIONS.clear()
+    first = read_session(path)
+    assert session_mod._SESSIONS.misses == 1
+    fresh = session_mod._read_session(path)  # HDF5 itself, nothing kept
+    for _ in range(2):  # what a caller does with its copy does not reach the next one
+        first.observations.loc[0, "distance"] = -1.0
+        first.results["solve"].arrays["points"][0, 0] = -1.0
+        first.metadata["operator"] = "someone else"
+        first = read_session(path)
+    assert session_mod._SESSIONS.hits == 2
+    for s in (first, read_session(path)):
+        pd.testing.assert_frame_equal(s.observations, fresh.observations)
+        pd.testing.assert_frame_equal(s.events, fresh.events)
+        pd.testing.assert_frame_equal(s.extra, fresh.extra)
+        assert s.metadata == fresh.metadata and s.path == fresh.path == str(path)
+        assert (s.results["solve"].arrays["points"].tobytes()
+                == fresh.results["solve"].arrays["points"].tobytes())
+        assert s.results["solve"].attrs == fresh.results["solve"].attrs
+    # a new result (the file replaced): read again, with it
+    write_results(path, "map", {"grid": np.ones(5)}, {"kind": "legendre"})  # reads it (a hit)
+    assert set(read_session(path).results) == {"solve", "map"}
+    assert session_mod._SESSIONS.misses == 2
+    # changed in place, same size (the digest of the bytes, not only size and time)
+    st, data = path.stat(), path.read_bytes()
+    assert b"Ana" in data  # the operator (the metadata attribute, the start event)
+    path.write_bytes(data.replace(b"Ana", b"Bob"))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert (path.stat().st_size, path.stat().st_mtime_ns) == (st.st_size, st.st_mtime_ns)
+    assert read_session(path).metadata["operator"] == "Bob"
+    # the same file named otherwise: its Session names it as the caller did
+    monkeypatch.chdir(tmp_path)
+    assert read_session(Path("run.h5")).path == "run.h5"
+    assert read_session(path).path == str(path)

@@ -98,7 +98,7 @@ class RigidFree:
         self.model, self.t = model, np.broadcast_to(np.asarray(t, float), 3)
         self.points, w = _quadrature(axes)
         points = self.points
-        self.A_quad, self.use = _machine_design(model, points, self.t)
+        self.A_quad, self.use = _machine_design(model, points, self.t, shared=True)
         A = self.A_quad
         self.centre = w @ (points + self.t)
         G = self._rigid(points)
@@ -148,10 +148,11 @@ def _datum_free(model, pitch, region, t) -> dict:
     coef, C = model.coef[rf.use], model.cov[np.ix_(rf.use, rf.use)]
     rho = rf.rigid_of @ coef
 
-    def error(p: np.ndarray) -> np.ndarray:  # e'(p) = A(p) θ − G(p + t) ρ (eq. 1)
-        return _machine_design(model, p, t)[0] @ coef - rf._rigid(p) @ rho
+    def error(p: np.ndarray, shared: bool = False) -> np.ndarray:  # e'(p) = A θ − G(p + t) ρ
+        return _machine_design(model, p, t, shared)[0] @ coef - rf._rigid(p) @ rho  # (eq. 1)
 
-    found = max_and_rms(error, axes)
+    # the nodes and quadrature points: the region's shared design (the refinement's own)
+    found = max_and_rms(lambda p: error(p, shared=True), axes, error)
     e, w, rms = found["e"], found["weights"], found["rms"]
     # the RMS's gradient Σ w e'ᵀ A' / RMS (eq. 2) = Σ w e'ᵀ A / RMS: Σ w e'ᵀ G = 0 (LS)
     assert np.array_equal(found["points"], rf.points)  # the same quadrature: A kept
@@ -176,7 +177,8 @@ def _datum_free(model, pitch, region, t) -> dict:
                                           for v in u_rho[3:]]}}
 
 
-def rigid_free_figures(error, axes: list[np.ndarray], t=(0.0, 0.0, 0.0)) -> dict:
+def rigid_free_figures(error, axes: list[np.ndarray], t=(0.0, 0.0, 0.0), between=None
+                       ) -> dict:
     """Max and RMS of |error| over the box the node ``axes`` span (mm) after its least-squares
     rigid motion there is removed, for any error function ``error``: commanded (n, 3) mm ->
     (n, 3) mm, with the rigid motion acting on the reflector at p + ``t``.
@@ -185,7 +187,8 @@ def rigid_free_figures(error, axes: list[np.ndarray], t=(0.0, 0.0, 0.0)) -> dict
     (which this equals for a map's own error, without its u): what a map of the field
     ``error`` states as its datum-free figure, whatever reference and frame it was taken in
     (reports/export/tables.py: what tables leave, as a re-check map shows it; review 2,
-    finding 25).
+    finding 25). ``between``: the same field for the positions of the refinement between the
+    nodes (default ``error``), as :func:`app.errormap.volumetric.max_and_rms` takes it.
 
     Returns
     -------
@@ -204,10 +207,11 @@ def rigid_free_figures(error, axes: list[np.ndarray], t=(0.0, 0.0, 0.0)) -> dict
     N = np.einsum("n,nia,nib->ab", w, G, G)
     rho = np.linalg.solve(N, np.einsum("n,nia,ni->a", w, G, np.asarray(error(points), float)))
 
-    def free(p: np.ndarray) -> np.ndarray:
-        return np.asarray(error(p), float) - rigid(p) @ rho
+    def free(p: np.ndarray, field=error) -> np.ndarray:
+        return np.asarray(field(p), float) - rigid(p) @ rho
 
-    found = max_and_rms(free, axes)
+    found = max_and_rms(free, axes, None if between is None else
+                        lambda p: free(p, between))
     return {"max": found["max"], "rms": found["rms"], "at": found["at"], "rigid": rho,
             "centre": centre}
 
@@ -231,13 +235,14 @@ def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
     # the Birge factor out where the lack of fit goes in (figure_model; finding 15)
     coef, C = model.coef[rf.use], figure_model(model).cov[np.ix_(rf.use, rf.use)]
 
-    def field(p: np.ndarray) -> np.ndarray:
-        return _machine_design(model, p, t3)[0] @ coef - np.asarray(other(p), float)
+    def field(p: np.ndarray, shared: bool = False) -> np.ndarray:
+        return _machine_design(model, p, t3, shared)[0] @ coef - np.asarray(other(p), float)
 
-    found = rigid_free_figures(field, axes, t3)
+    # the nodes and quadrature points: the region's shared design (the refinement's own)
+    found = rigid_free_figures(lambda p: field(p, shared=True), axes, t3, field)
     assert np.allclose(found["centre"], rf.centre)  # the same quadrature and rigid basis
     points, w = _quadrature(axes)
-    r = field(points) - rf._rigid(points) @ found["rigid"]  # r' at the quadrature points
+    r = field(points, shared=True) - rf._rigid(points) @ found["rigid"]  # r' at the points
     rms, best, peak = found["rms"], np.asarray(found["at"], float), found["max"]
     g_rms = (np.einsum("n,ni,nij->j", w, r, rf.A_quad) / rms if rms > 0
              else np.zeros(len(coef)))  # Σ w r'ᵀ G = 0 (LS), so Σ w r'ᵀ A' = Σ w r'ᵀ A
@@ -255,7 +260,7 @@ def region_squareness(model, pitch: dict | None = None, region: dict | None = No
     trajectories over ``region`` (tool offset 0), eq. 3 of the module docstring: independent
     of the reference position. Returns {name: (value rad, 1σ rad)} for EC0Y, EB0Z, EA0Z."""
     points, w = _quadrature(region_axes(model, pitch, region))
-    A, use = _machine_design(model, points, (0.0, 0.0, 0.0))
+    A, use = _machine_design(model, points, (0.0, 0.0, 0.0), shared=True)
     c = w @ points
     H = np.column_stack([np.ones(len(points)), points - c])  # 1, x − cx, y − cy, z − cz
     L = np.linalg.solve(H.T @ (H * w[:, None]), (H * w[:, None]).T)  # (4, n) LS operator
@@ -360,13 +365,21 @@ def reference_spread(model, pitch: dict | None = None, region: dict | None = Non
     {"min_um", "max_um", "at_centre_um", "references": 9}. How far the choice of a reference
     inside the measured region moves that figure (sampled there, not bounded: a reference
     outside the region can move it further). The re-referenced field is e(p) − G(p + t) ρ
-    (:func:`rereference`), so the map's design is evaluated once."""
+    (:func:`rereference`), so the map's design is evaluated once. Computed once per map
+    (:func:`app.errormap.memo.fingerprint`), pitch, region and t in a process (``volmap map``,
+    the report's verdict and the demo's state it for one map)."""
+    t3 = tuple(float(v) for v in np.broadcast_to(np.asarray(t, float), 3))
+    key = ("reference_spread", fingerprint(model), items(pitch), items(region), t3)
+    return _FIGURES.get(key, lambda: _reference_spread(model, pitch, region, t3))
+
+
+def _reference_spread(model, pitch, region, t) -> dict:
     box = region or model.kinematics.travel
     lo, hi = (np.array([box[a][k] for a in AXES], float) for k in (0, 1))
     corners = np.array(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij")).reshape(3, -1).T
     nodes = np.stack(np.meshgrid(*region_axes(model, pitch, region), indexing="ij"),
                      axis=-1).reshape(-1, 3)
-    A, use = _machine_design(model, nodes, t)
+    A, use = _machine_design(model, nodes, t, shared=True)
     e = A @ model.coef[use]
     G = rigid_motion_basis(nodes + np.asarray(t, float), np.zeros(3), ROTATION_SCALE_MM)
     values = []

@@ -36,12 +36,16 @@ def _machine_params(model) -> list[int]:
     return [j for j, q in enumerate(model.params) if q.name not in FRAME]
 
 
-def _machine_design(model, p: np.ndarray, t=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, list[int]]:
+def _machine_design(model, p: np.ndarray, t=(0.0, 0.0, 0.0), shared: bool = False
+                    ) -> tuple[np.ndarray, list[int]]:
     """d error / d parameter at commanded p (n, 3) with tool offset t (3,), frame terms
-    excluded: (n, 3, P') and the parameter indices."""
+    excluded: (n, 3, P') and the parameter indices. ``shared``: from :func:`.model.
+    shared_design` (read-only, kept for the next call with the same positions: the node grid
+    and quadrature points of a region, which do not depend on the map's coefficients)."""
     use = _machine_params(model)
     tt = np.broadcast_to(np.asarray(t, float), p.shape)
-    return design(model.kinematics, [model.params[j] for j in use], p, tt), use
+    return (shared_design if shared else design)(model.kinematics,
+                                                 [model.params[j] for j in use], p, tt), use
 
 
 def region_axes(model, pitch: dict | None = None, region: dict | None = None
@@ -285,10 +289,22 @@ def largest_u(model, pitch: dict | None = None, region: dict | None = None,
     quotient), so the u of the volumetric max (:func:`volumetric_with_u`) is at most this
     wherever the max falls, and after compensation by the map the error left at p is unknown
     by this much.
+
+    Computed once per map (:func:`app.errormap.memo.fingerprint`), pitch, region and t in a
+    process: the demo's five export folders and the report state it for one map.
     """
+    try:
+        t3 = tuple(float(v) for v in np.broadcast_to(np.asarray(t, float), 3))
+        key = ("largest_u", fingerprint(model), items(pitch), items(region), t3)
+    except (AttributeError, TypeError, ValueError):  # not a map's numbers: nothing kept
+        return _largest_u(model, pitch, region, t)
+    return _FIGURES.get(key, lambda: _largest_u(model, pitch, region, t))
+
+
+def _largest_u(model, pitch, region, t) -> tuple[float, list[float]]:
     axes = region_axes(model, pitch, region)
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    A, use = _machine_design(model, nodes, t)
+    A, use = _machine_design(model, nodes, t, shared=True)
     sigma = np.einsum("nij,jk,nlk->nil", A, model.cov[np.ix_(use, use)], A)
     lam = np.linalg.eigvalsh(sigma)[:, -1]
     k = int(np.argmax(lam))
