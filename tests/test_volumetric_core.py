@@ -31,6 +31,7 @@ from app.errormap.volumetric import (
     grid_nodes,
     largest_u,
     max_and_rms,
+    neighbourhood_max,
     region_axes_of,
     travel_axes,
     volumetric_with_u,
@@ -291,3 +292,20 @@ def test_a_maximum_between_the_nodes_in_two_axes_at_once() -> None:
     v = volumetric_with_u(m, {"X": 100.0, "Y": 400.0, "Z": 250.0})
     assert v["max_um"] == pytest.approx(1.5 * math.hypot(c1, c2) * 1e3, rel=1e-8)  # < 1 nm
     assert v["at_mm"][:2] == pytest.approx([750.0, 600.0], abs=0.1)
+
+
+@pytest.mark.parametrize("shape", [(7, 6, 5), (1, 4, 3), (2, 1, 1), (1, 1, 1), (16, 13, 21)])
+def test_the_neighbourhood_max_is_scipys_maximum_filter(shape) -> None:
+    """The discrete local maxima of the volumetric max's nodes: the same array as
+    scipy.ndimage.maximum_filter(size=3, mode="nearest") gives, bit for bit, ties and flat
+    regions included (rounded values), on grids with single-node axes too."""
+    from scipy.ndimage import maximum_filter
+
+    rng = np.random.default_rng(sum(shape))
+    for cube in (rng.normal(size=shape), np.round(rng.normal(size=shape), 1),
+                 np.full(shape, 2.5)):
+        got = neighbourhood_max(cube)
+        want = maximum_filter(cube, size=3, mode="nearest")
+        assert got.shape == want.shape and got.tobytes() == want.tobytes()
+        peaks = cube >= got
+        assert peaks.any() and np.array_equal(peaks, cube >= want)

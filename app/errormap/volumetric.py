@@ -103,8 +103,6 @@ def max_and_rms(error, axes: list[np.ndarray], between=None) -> dict:
 
     Returns {"max", "at" (3,), "rms", "nodes", "weights" (n,), "e" (n, 3), "points" (n, 3)}
     in the error's unit; "points", "weights" and "e" are the RMS quadrature's."""
-    from scipy.ndimage import maximum_filter
-
     shape = tuple(len(q) for q in axes)
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     e = np.asarray(error(nodes), float)
@@ -119,7 +117,7 @@ def max_and_rms(error, axes: list[np.ndarray], between=None) -> dict:
     e_quad = np.asarray(error(quad), float)
     # discrete local maxima of the nodes (≥ every neighbour), the largest first
     cube = mag.reshape(shape)
-    peaks = np.flatnonzero((cube >= maximum_filter(cube, size=3, mode="nearest")).ravel())
+    peaks = np.flatnonzero((cube >= neighbourhood_max(cube)).ravel())
     peaks = peaks[np.argsort(-mag[peaks])][:REFINE_STARTS]
     box = np.array([(q[0], q[-1]) for q in axes], float)
     spacing = np.array([np.diff(q).max() if len(q) > 1 else 0.0 for q in axes])
@@ -130,6 +128,23 @@ def max_and_rms(error, axes: list[np.ndarray], between=None) -> dict:
     rms = float(np.sqrt(w @ np.einsum("ni,ni->n", e_quad, e_quad)))
     return {"max": best_mag, "at": best, "rms": rms,
             "nodes": len(nodes), "weights": w, "e": e_quad, "points": quad, "box": box}
+
+
+def neighbourhood_max(cube: np.ndarray) -> np.ndarray:
+    """The largest value of each node's 3 × 3 × 3 neighbourhood in ``cube`` (the node itself
+    and every neighbour along and across the axes), the edges repeated beyond the grid: what
+    ``scipy.ndimage.maximum_filter(cube, size=3, mode="nearest")`` gives, one axis at a time
+    (a max is exact in any order), without importing scipy.ndimage for it (0.2 s)."""
+    out = np.asarray(cube, float)
+    for axis in range(out.ndim):
+        pad = [(0, 0)] * out.ndim
+        pad[axis] = (1, 1)
+        padded = np.pad(out, pad, mode="edge")
+        n = out.shape[axis]
+        out = np.maximum(np.maximum(padded.take(range(0, n), axis=axis),
+                                    padded.take(range(1, n + 1), axis=axis)),
+                         padded.take(range(2, n + 2), axis=axis))
+    return out
 
 
 def _gauss_legendre(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

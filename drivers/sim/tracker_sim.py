@@ -259,7 +259,8 @@ class TrackerModel:
                 reply = self._dispatch(text)
             except Exception as exc:  # a simulator bug must not kill the connection
                 reply = f"ERR {ERR_INTERNAL} internal fault: {type(exc).__name__}"
-            reply = "".join(c if c.isascii() and c.isprintable() else "?" for c in reply)
+            if not (reply.isascii() and reply.isprintable()):  # (every reply of a command)
+                reply = "".join(c if c.isascii() and c.isprintable() else "?" for c in reply)
             if not text.upper().startswith("SIM:") and self._fires("garbled"):
                 return self._garble(reply)
             return frame(reply)
