@@ -200,6 +200,11 @@ class ModbusMachine:
         ``client_factory(host, port, timeout)`` returning a pymodbus-style sync client (tests).
     temperature : TemperatureSensor, optional
         The machine's scale temperature sensor (:meth:`read_temperature`); None: it has none.
+    time_scale : float
+        The machine's seconds per host second: 1 for a real machine; a simulator's N
+        (``volmap sim --time-scale N``: ``volmap run`` sets it from the simulator's
+        ``SIM:CLOCK?``), so that :meth:`poll_delay` waits the time still to go at the feed in
+        host seconds.
     """
 
     def __init__(
@@ -221,8 +226,12 @@ class ModbusMachine:
         move_timeout: float = 120.0,
         client_factory: Callable[[str, int, float], Any] | None = None,
         temperature: TemperatureSensor | None = None,
+        time_scale: float = 1.0,
     ) -> None:
         self.host, self.port = host, int(port)
+        if not (math.isfinite(time_scale) and time_scale > 0):
+            raise ValueError(f"time_scale must be a positive number, not {time_scale!r}")
+        self.time_scale = float(time_scale)
         self.temperature = temperature
         self.travel = _check_travel(travel)
         if word_order not in ("big", "little"):
@@ -404,10 +413,11 @@ class ModbusMachine:
 
         Doubling from :data:`MIN_POLL` (a fast or simulated machine is seen in position soon
         after it arrives), never longer than the time still to go at the feed
-        (|target − position| / feed: a slow machine is seen soon after it arrives too) nor
+        (|target − position| / feed / :attr:`time_scale`, host seconds: a slow machine is seen
+        soon after it arrives too, and a simulated one on a fast clock) nor
         :attr:`poll_interval`, and never shorter than :data:`MIN_POLL`.
         """
-        to_go = math.dist(position, target) / self.feed
+        to_go = math.dist(position, target) / self.feed / self.time_scale
         return max(MIN_POLL, min(self.poll_interval, MIN_POLL * 2.0 ** min(polls, 30), to_go))
 
     def stop(self) -> None:

@@ -8,6 +8,7 @@ No test asserts a wall-clock time: the host sleeps are counted through a wrapper
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -155,3 +156,40 @@ def test_run_against_a_fast_simulator_settles_in_simulated_time(tmp_path: Path,
     # not wait 20 h; a second, shorter sleep per stop is allowed where the host woke early
     assert max(asked) <= SETTLE_S / SCALE * (1 + 1e-9)
     assert sum(asked) <= 2 * 120 * SETTLE_S / SCALE
+
+
+POLL_SCALE = 100.0
+
+
+def test_a_run_polls_a_fast_simulator_no_longer_than_its_moves_take(tmp_path: Path,
+                                                                      monkeypatch) -> None:
+    """Against ``volmap sim --time-scale N`` a move of L mm at the feed takes L / feed / N host
+    seconds: the run gives the machine driver N (from ``SIM:CLOCK?``), so that its status polls
+    wait the time still to go in host seconds (test_sim_clock.py holds poll_delay's
+    arithmetic); before, the doubling waits, capped at the time to go in the machine's
+    seconds, overshot arrivals by up to half a move (a 540-stop run at N = 100: 36.7 s, 8.4 s
+    of it the moves). The polls' waits in all are at most Σ L / feed / N plus the floor
+    (MIN_POLL) per poll."""
+    from drivers.modbus_machine import MIN_POLL, ModbusMachine
+
+    waits: list[float] = []
+    moves: list[float] = []
+    real_delay, real_move = ModbusMachine.poll_delay, ModbusMachine.move_to
+
+    def poll_delay(self, polls, position, target):
+        waits.append(real_delay(self, polls, position, target))
+        return waits[-1]
+
+    def move_to(self, x, y, z, timeout):
+        start = self.status().position
+        moves.append(math.dist(start, (x, y, z)) / self.feed / POLL_SCALE)
+        assert self.time_scale == POLL_SCALE
+        return real_move(self, x, y, z, timeout)
+
+    monkeypatch.setattr(ModbusMachine, "poll_delay", poll_delay)
+    monkeypatch.setattr(ModbusMachine, "move_to", move_to)
+    plan_path = write_plan(tmp_path)
+    with World(seed=1, time_scale=POLL_SCALE) as world:
+        assert volmap(*run_args(world, plan_path, tmp_path / "s.h5")) == 0
+    assert len(moves) == 120 and sum(moves) > 0.5  # host seconds of moving
+    assert sum(waits) <= sum(moves) + len(waits) * MIN_POLL + 1e-9

@@ -114,3 +114,13 @@ def test_poll_delay_doubles_from_the_minimum_and_never_waits_past_the_arrival() 
     assert m.poll_delay(10_000, far, target) == 0.02  # capped at poll_interval, no overflow
     assert m.poll_delay(8, (99.5, 0.0, 0.0), target) == pytest.approx(0.005)  # 5 ms to go
     assert m.poll_delay(8, target, target) == MIN_POLL  # arrived or stopped: the floor
+    # a simulator at N = 100: the 1 s to go at the feed is 10 ms of host time
+    fast = ModbusMachine("127.0.0.1", 1, travel=DEFAULT_TRAVEL, feed=100.0, poll_interval=0.02,
+                         time_scale=100.0)
+    assert [fast.poll_delay(k, far, target) for k in range(6)] == pytest.approx(
+        [0.001, 0.002, 0.004, 0.008, 0.01, 0.01])
+    assert fast.poll_delay(3, (99.5, 0.0, 0.0), target) == MIN_POLL  # 50 µs to go: the floor
+    assert fast.poll_delay(3, (80.0, 0.0, 0.0), target) == pytest.approx(0.002)  # 2 ms to go
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="time_scale"):
+            ModbusMachine("127.0.0.1", 1, travel=DEFAULT_TRAVEL, time_scale=bad)

@@ -461,6 +461,8 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                         **traceability_fields(plan, identity)})
 
     clock = run_clock(tracker, machine_url)  # settle times in the machine's seconds
+    if isinstance(clock, SimulatorClock) and hasattr(machine, "time_scale"):
+        machine.time_scale = clock.scale  # its moves' time still to go, in host seconds
     journal.append({"type": "event", "kind": "clock",
                     "message": f"settle times waited on the {clock.describe()} clock"})
     policy = UnattendedPolicy()
