@@ -39,7 +39,8 @@ Usage: ``.venv/bin/python bench/demo_time.py [--seed 1] [--base REV] [--before D
 Measured 2026-12-22 on the shared 2-core machine (load 20-27), least of 2, CPU s: total 11.36
 (commit d7317a8) -> 7.62; acquisition 3.36 -> 2.85, the demo's table figures 0.89 -> 0.18, the
 five writers 1.24 -> 0.34, the report 2.53 -> 1.25, the verdict 0.21 -> 0.07, forked session
-probes 0.42 -> 0.01; every output file unchanged.
+probes 0.42 -> 0.01; every output file unchanged. Session 8 (``--base main --runs 3 --rtol 0``,
+load 8-17): the plain command 8.26 -> 4.35 s (docs/testing.md, "Session 8").
 """
 
 from __future__ import annotations
