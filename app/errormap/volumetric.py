@@ -36,12 +36,16 @@ def _machine_params(model) -> list[int]:
     return [j for j, q in enumerate(model.params) if q.name not in FRAME]
 
 
-def _machine_design(model, p: np.ndarray, t=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, list[int]]:
+def _machine_design(model, p: np.ndarray, t=(0.0, 0.0, 0.0), shared: bool = False
+                    ) -> tuple[np.ndarray, list[int]]:
     """d error / d parameter at commanded p (n, 3) with tool offset t (3,), frame terms
-    excluded: (n, 3, P') and the parameter indices."""
+    excluded: (n, 3, P') and the parameter indices. ``shared``: from :func:`.model.
+    shared_design` (read-only, kept for the next call with the same positions: the node grid
+    and quadrature points of a region, which do not depend on the map's coefficients)."""
     use = _machine_params(model)
     tt = np.broadcast_to(np.asarray(t, float), p.shape)
-    return design(model.kinematics, [model.params[j] for j in use], p, tt), use
+    return (shared_design if shared else design)(model.kinematics,
+                                                 [model.params[j] for j in use], p, tt), use
 
 
 def region_axes(model, pitch: dict | None = None, region: dict | None = None
@@ -99,8 +103,6 @@ def max_and_rms(error, axes: list[np.ndarray], between=None) -> dict:
 
     Returns {"max", "at" (3,), "rms", "nodes", "weights" (n,), "e" (n, 3), "points" (n, 3)}
     in the error's unit; "points", "weights" and "e" are the RMS quadrature's."""
-    from scipy.ndimage import maximum_filter
-
     shape = tuple(len(q) for q in axes)
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     e = np.asarray(error(nodes), float)
@@ -115,7 +117,7 @@ def max_and_rms(error, axes: list[np.ndarray], between=None) -> dict:
     e_quad = np.asarray(error(quad), float)
     # discrete local maxima of the nodes (≥ every neighbour), the largest first
     cube = mag.reshape(shape)
-    peaks = np.flatnonzero((cube >= maximum_filter(cube, size=3, mode="nearest")).ravel())
+    peaks = np.flatnonzero((cube >= neighbourhood_max(cube)).ravel())
     peaks = peaks[np.argsort(-mag[peaks])][:REFINE_STARTS]
     box = np.array([(q[0], q[-1]) for q in axes], float)
     spacing = np.array([np.diff(q).max() if len(q) > 1 else 0.0 for q in axes])
@@ -126,6 +128,23 @@ def max_and_rms(error, axes: list[np.ndarray], between=None) -> dict:
     rms = float(np.sqrt(w @ np.einsum("ni,ni->n", e_quad, e_quad)))
     return {"max": best_mag, "at": best, "rms": rms,
             "nodes": len(nodes), "weights": w, "e": e_quad, "points": quad, "box": box}
+
+
+def neighbourhood_max(cube: np.ndarray) -> np.ndarray:
+    """The largest value of each node's 3 × 3 × 3 neighbourhood in ``cube`` (the node itself
+    and every neighbour along and across the axes), the edges repeated beyond the grid: what
+    ``scipy.ndimage.maximum_filter(cube, size=3, mode="nearest")`` gives, one axis at a time
+    (a max is exact in any order), without importing scipy.ndimage for it (0.2 s)."""
+    out = np.asarray(cube, float)
+    for axis in range(out.ndim):
+        pad = [(0, 0)] * out.ndim
+        pad[axis] = (1, 1)
+        padded = np.pad(out, pad, mode="edge")
+        n = out.shape[axis]
+        out = np.maximum(np.maximum(padded.take(range(0, n), axis=axis),
+                                    padded.take(range(1, n + 1), axis=axis)),
+                         padded.take(range(2, n + 2), axis=axis))
+    return out
 
 
 def _gauss_legendre(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -285,10 +304,22 @@ def largest_u(model, pitch: dict | None = None, region: dict | None = None,
     quotient), so the u of the volumetric max (:func:`volumetric_with_u`) is at most this
     wherever the max falls, and after compensation by the map the error left at p is unknown
     by this much.
+
+    Computed once per map (:func:`app.errormap.memo.fingerprint`), pitch, region and t in a
+    process: the demo's five export folders and the report state it for one map.
     """
+    try:
+        t3 = tuple(float(v) for v in np.broadcast_to(np.asarray(t, float), 3))
+        key = ("largest_u", fingerprint(model), items(pitch), items(region), t3)
+    except (AttributeError, TypeError, ValueError):  # not a map's numbers: nothing kept
+        return _largest_u(model, pitch, region, t)
+    return _FIGURES.get(key, lambda: _largest_u(model, pitch, region, t))
+
+
+def _largest_u(model, pitch, region, t) -> tuple[float, list[float]]:
     axes = region_axes(model, pitch, region)
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    A, use = _machine_design(model, nodes, t)
+    A, use = _machine_design(model, nodes, t, shared=True)
     sigma = np.einsum("nij,jk,nlk->nil", A, model.cov[np.ix_(use, use)], A)
     lam = np.linalg.eigvalsh(sigma)[:, -1]
     k = int(np.argmax(lam))
