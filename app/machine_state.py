@@ -12,9 +12,9 @@ stored in a session likewise):
 - ``thermal``: ``corrected`` true — the map is of the machine at 20 °C (ISO 1), corrected from
   the scales' temperature T ± u(T) with the expansion coefficient α ± u(α)
   (app/errormap/thermal.py) — or false: the machine at its temperature during the run, which is
-  either recorded (an imported table's ``machine_temperature`` column, not corrected for) or
-  not recorded. A model.json without ``machine_state`` (an older volmap) reads as "not
-  recorded" for both.
+  either recorded (the run's readings or an imported table's ``machine_temperature`` column:
+  :func:`session_temperature`, the one record every stage uses) or not recorded. A model.json
+  without ``machine_state`` (an older volmap) reads as "not recorded" for both.
 
 Every text here is made from the validated fields (a fixed word, numbers), never from user
 text, and is ASCII (every controller file takes it). Pure: no I/O.
@@ -104,25 +104,6 @@ def thermal_of(expansion, recorded: Mapping[str, float] | None = None) -> Therma
 
 #: The columns of a measurement table that hold the machine's (scales') temperature, °C.
 MACHINE_TEMPERATURE_COLUMNS = ("machine_temperature", "scale_temperature")
-
-
-def recorded_temperature(columns: Mapping[str, object]) -> dict[str, float] | None:
-    """The machine temperature recorded with the readings: the mean of the first of
-    :data:`MACHINE_TEMPERATURE_COLUMNS` in ``columns`` (name -> values) that holds finite
-    numbers, °C, the same for every axis (one column); None if there is none."""
-    import numpy as np
-
-    for name in MACHINE_TEMPERATURE_COLUMNS:
-        if name not in columns:
-            continue
-        try:
-            v = np.asarray(columns[name], dtype=float)
-        except (TypeError, ValueError):
-            continue
-        v = v[np.isfinite(v)]
-        if len(v) and -50 <= v.mean() <= 100:
-            return {a: float(v.mean()) for a in AXES}
-    return None
 
 
 TEMPERATURE_EVENT = "machine_temperature"
@@ -216,6 +197,66 @@ def recorded_of(metadata: Mapping[str, object]) -> RecordedTemperature | None:
     return RecordedTemperature(mean, start, end, span, int(n),  # type: ignore[arg-type]
                                number("machine_temperature_u_c"),
                                str(metadata.get("machine_temperature_source", "")))
+
+
+COLUMN_SOURCE = "the table's {} column"
+"""The source of a machine temperature taken from an imported table's column (summary.json
+``thermal.temperature_source.source``)."""
+AGREE_K = 0.05
+"""Largest difference of a table's machine temperature column mean from its
+``# machine_temperature_mean_c:`` line, K, taken as the same record (the lines are written
+to 1 mK; a column of the same readings rounded to 0.1 K differs by up to 0.05 K)."""
+
+
+def recorded_of_columns(columns: Mapping[str, object],
+                        metadata: Mapping[str, object] | None = None
+                        ) -> RecordedTemperature | None:
+    """The machine temperature an imported table's column records (the first of
+    :data:`MACHINE_TEMPERATURE_COLUMNS` in ``columns`` holding finite numbers whose mean lies in
+    −50 … 100 °C): first and last finite value, mean, span (max − min), count, the u of a
+    ``# machine_temperature_u_c:`` line (None: not stated) and the column as its source."""
+    import numpy as np
+
+    u = None
+    if metadata is not None:
+        try:
+            u = float(str(metadata.get("machine_temperature_u_c", "")))
+        except ValueError:
+            u = None
+        u = u if u is not None and math.isfinite(u) and u >= 0 else None
+    for name in MACHINE_TEMPERATURE_COLUMNS:
+        if name not in columns:
+            continue
+        try:
+            v = np.asarray(columns[name], dtype=float)
+        except (TypeError, ValueError):
+            continue
+        v = v[np.isfinite(v)]
+        if len(v) and -50 <= v.mean() <= 100:
+            return RecordedTemperature(float(v.mean()), float(v[0]), float(v[-1]),
+                                       float(v.max() - v.min()), len(v), u,
+                                       COLUMN_SOURCE.format(name))
+    return None
+
+
+def session_temperature(metadata: Mapping[str, object], columns: Mapping[str, object] | None
+                        ) -> tuple[RecordedTemperature | None, str]:
+    """The session's machine temperature, one record for the map's correction, its U, the
+    verdict, the machine state and the exports (review 3, finding 9): the run's readings
+    (the session metadata :func:`temperature_metadata` wrote, or an imported table's
+    ``# machine_temperature_*`` lines), else an imported table's ``machine_temperature`` /
+    ``scale_temperature`` column (:func:`recorded_of_columns`). Returns (the record or None,
+    a warning when both are there and their means differ by more than :data:`AGREE_K`; "")."""
+    meta = recorded_of(metadata)
+    column = recorded_of_columns(columns, metadata) if columns is not None else None
+    if meta is None:
+        return column, ""
+    if column is not None and abs(column.mean_c - meta.mean_c) > AGREE_K:
+        return meta, (f"machine temperature: {column.source} (mean {column.mean_c:.2f} °C) "
+                      f"disagrees with the session's machine temperature record (mean "
+                      f"{meta.mean_c:.2f} °C, {meta.source or 'source not recorded'}): the "
+                      "record is used")
+    return meta, ""
 
 
 def state_of(data: Mapping, where: str = "") -> MachineState:
@@ -386,6 +427,8 @@ __all__ = [
     "compensation_text",
     "compensation_warning",
     "recorded_of",
+    "recorded_of_columns",
+    "session_temperature",
     "state_of",
     "temperature_metadata",
     "thermal_note",

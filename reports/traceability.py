@@ -155,8 +155,10 @@ def temperature_parts(d) -> list[str]:
         parts.append(thermal_text(thermal))
         return parts
     recorded = (thermal.get("temperature_source") or {}) if isinstance(thermal, dict) else {}
-    if recorded.get("kind") == "recorded":  # recorded by the run, not corrected (finding 2)
-        parts.append(f"Machine scale temperature recorded during the run "
+    if recorded.get("kind") == "recorded":  # recorded, not corrected (findings 2, 9)
+        when = ("with the readings" if str(recorded.get("source", "")).startswith(
+            "the table's") else "during the run")
+        parts.append(f"Machine scale temperature recorded {when} "
                      f"({recorded.get('source')}): {recorded_text(recorded)}. The map is not "
                      "corrected to 20 °C: "
                      f"{str(thermal.get('note', '')).removesuffix(': not corrected')}.")

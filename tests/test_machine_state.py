@@ -258,7 +258,9 @@ def test_the_report_states_a_recorded_machine_temperature(maps, capsys, tmp_path
         assert code == 0, err
         texts[key] = html.unescape((tmp_path / f"{key}.html").read_text(encoding="utf-8"))
     rec = texts["recorded"]
-    assert "Machine temperatures recorded: machine temperature 23" in rec
+    # the one record of finding 9 (review 3): the map's, the verdict's and the exports'
+    assert ("Machine scale temperature recorded with the readings (the table's "
+            "machine_temperature column): 120 readings, 23.000 °C at the start") in rec
     assert "Machine temperatures are not recorded" not in rec
     assert ("WARNING: the machine at its temperature during the run, 23.00 °C (recorded with "
             "the readings), NOT corrected to 20 °C: every value is of the machine at that "

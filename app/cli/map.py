@@ -330,12 +330,11 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
                                "extrapolated: 1 = outside the measured range of an axis"),
                               m, adjusted))
     model = to_json(m, machine.name, dict(machine.pitch), claims)
-    from app.machine_state import MachineState, compensation_of, recorded_temperature, thermal_of
+    from app.machine_state import MachineState, compensation_of, thermal_of
 
     model["machine_state"] = MachineState(  # findings 3, 4, 20: the state the map describes
-        compensation_of(table.metadata.get("compensation")),
-        thermal_of(budget.expansion, recorded_temperature(table.frame)
-                   or budget.recorded_mean())).as_dict()
+        compensation_of(table.metadata.get("compensation")),  # the budget's one record (9)
+        thermal_of(budget.expansion, budget.recorded_mean())).as_dict()
     (out_dir / "model.json").write_text(model_text(model), encoding="utf-8")
     frame_free = (correction - (m.error(commanded, offsets, frame=True)
                                 - m.error(commanded, offsets)))[seen]

@@ -139,9 +139,11 @@ class Budget:
         (the machine temperatures its run recorded: app/machine_state.py) state; the recorded
         machine temperature held against the air of the readings ``frame`` (its
         ``temperature`` column) and the plan's ``[conditions]`` (app/temperature_doubt.py)."""
-        from app.machine_state import recorded_of
+        from app.machine_state import session_temperature
 
-        recorded = recorded_of(metadata or {})
+        # one record of the machine temperature for the correction, U, verdict, machine state
+        # and exports: the run's readings, else an imported table's column (review 3, 9)
+        recorded, disagree = session_temperature(metadata or {}, frame)
         if not plan_text and recorded is None:
             return cls()
         from procedures.machine import TomlDoc
@@ -175,6 +177,7 @@ class Budget:
                     "expansion_ppm_per_k: not corrected")
         warnings, doubtful = _checked(recorded, source, conditions, thermometer_u, frame,
                                       expansion, note)
+        warnings = ((disagree,) if disagree else ()) + warnings
         return cls(expansion, note, source, centring, *mpe, warnings, doubtful)
 
 
@@ -221,8 +224,11 @@ def _scale_temperature(recorded, conditions, thermometer_u: float | None):
                            "sqrt(12) (GUM 4.3.7)",
                   "plan_conditions_used": False}
         if u is None:
-            return None, source, ("the run recorded the machine temperature as typed by the "
-                                  "technician, but the plan states no [conditions] "
+            typed = ("the run recorded the machine temperature as typed by the technician"
+                     if not recorded.source.startswith("the table's") else
+                     f"the machine temperature is recorded ({recorded.source}) with no u of "
+                     "its own (no '# machine_temperature_u_c:' line)")
+            return None, source, (f"{typed}, but the plan states no [conditions] "
                                   "thermometer_u_c for the thermometer: its u is unknown, not "
                                   "corrected")
         return PerAxis((recorded.mean_c,) * 3, (u,) * 3, (0, 0, 0)), source, ""
