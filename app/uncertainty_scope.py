@@ -165,8 +165,10 @@ def uncertainty_contents(sigma_offset_mm: float | None, sigma_ppm: float | None,
         excluded.pop(0)
         largest = float(scale_effect.get("volumetric_u_max_mm", float("nan"))) * 1e3
         included.append({"name": "tracker scale", "what": "Type B (GUM 4.3): the stated "
-                         f"standard uncertainty of the tracker's scale, {scale_u_ppm:g} ppm, "
-                         "propagated into the map's covariance by re-solving the map with the "
+                         f"standard uncertainty of the tracker's scale, {scale_u_ppm:g} ppm"
+                         + (f" (from {scale_effect['source']})" if scale_effect.get("source")
+                            else "")
+                         + ", propagated into the map's covariance by re-solving the map with the "
                          "distances × (1 + 1 ppm); its share of the volumetric u is at most "
                          f"{largest:.2f} µm in the measured region"})
     elif scale_u_ppm is not None:

@@ -81,12 +81,12 @@ def test_import_mapped_with_machine_shows_it_and_its_tolerances(plain_csv, tmp_p
     assert fields["Machine"].startswith(DEMO_MACHINE), fields
     assert "from the machine file the error map was made with" in fields["Machine"]
     # the demo machine's 15 µm volumetric tolerance is checked; the imported table has no plan,
-    # so no tracker scale u: no proof from that U (review 2, finding 1), though the machine
-    # temperature the demo recorded came along in the table's metadata lines
+    # but its metadata lines carry what the run recorded: the machine temperature and the
+    # tracker scale u (review 3, finding 10), so the demo's 30 µm is proven beyond 15 µm
     assert "NO TOLERANCES" not in fields["verdict"].upper(), fields["verdict"]
-    assert "UNDECIDED" in fields["verdict"] and "volumetric max" in fields["verdict"], fields
-    assert ("U incomplete (tracker scale u not stated ([tracker] scale_u_ppm)): volumetric max"
-            in fields["verdict"]), fields
+    assert "U incomplete" not in fields["verdict"], fields
+    assert "FAIL out of tolerance (proven): volumetric max" in " ".join(
+        fields["verdict"].split()), fields
     assert fields["Source"].startswith("csv ")
 
 
@@ -104,7 +104,7 @@ def test_import_with_machine_keeps_it(plain_csv, tmp_path) -> None:
     assert volmap("report", session, "-o", page)[0] == 0
     fields = header_fields(page)
     assert fields["Machine"] == DEMO_MACHINE, fields
-    assert "U incomplete (tracker scale u not stated" in fields["verdict"], fields
+    assert "U incomplete" not in fields["verdict"], fields  # its lines: finding 10
 
 
 def test_import_refuses_a_bad_machine_file(plain_csv, tmp_path) -> None:

@@ -10,6 +10,10 @@ and exported again.
   measured errors (app/errormap/thermal.py eq. 2), which the fit takes up exactly as a slope of
   EXX, EYY, EZZ; held against the demo's own map of the same readings (corrected with the
   20.004 °C the simulator recorded), the slopes differ by −α (T_column − T_demo).
+- Finding 10: the tracker scale u the run recorded (``tracker_scale_u_ppm``, a
+  ``# tracker_scale_u_ppm:`` line after the round trip) is the map's, with the plan as the
+  fallback. Truth: the demo's own map of the same readings with the plan's 0.15 ppm — the same
+  scale term in U to rounding.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from app.cli.map_budget import Budget
 from app.errormap.io import read_model
 from procedures.machine import load_machine
 
@@ -142,3 +147,64 @@ def test_the_runs_temperature_lines_come_before_a_disagreeing_column(exported,
     assert s["thermal"]["temperature_c"]["X"] == pytest.approx(20.004, abs=0.001)
     said = [w for w in s["warnings"] if "machine_temperature column" in w]
     assert len(said) == 1 and "22.00 °C" in said[0] and "the record is used" in said[0]
+
+
+def test_the_recorded_tracker_scale_u_survives_an_export_import_round_trip(exported,
+                                                                            tmp_path) -> None:
+    """The demo's table as exported, imported without a plan: the map's U has the 0.15 ppm
+    the run recorded, says where it came from, and its scale term is the demo map's."""
+    map_dir = table_with(exported, tmp_path)
+    s = summary_of(map_dir)
+    demo = summary_of(exported[2] / "map")
+    assert s["scale_type_b"]["u_ppm"] == demo["scale_type_b"]["u_ppm"] == 0.15
+    assert s["scale_type_b"]["source"].startswith("the session's record")
+    assert s["scale_type_b"]["volumetric_u_max_mm"] == pytest.approx(
+        demo["scale_type_b"]["volumetric_u_max_mm"], rel=1e-6)
+    assert not [g for g in s["decision_rule"]["missing"] if "scale" in g]
+    row = next(r for r in s["uncertainty_contents"]["included"] if r["name"] == "tracker scale")
+    assert "0.15 ppm (from the session's record" in row["what"]
+
+
+def test_a_table_without_the_line_has_no_scale_u(exported, tmp_path) -> None:
+    """Without the line (and no plan) nothing states it: the gap is named, no default."""
+    s = summary_of(table_with(exported, tmp_path, ("# tracker_scale_u_ppm",)))
+    assert "scale_type_b" not in s
+    assert "tracker scale u not stated ([tracker] scale_u_ppm)" in s["decision_rule"]["missing"]
+
+
+@pytest.mark.parametrize("value", ["abc", "-0.1", "150", "nan"])
+def test_a_bad_recorded_scale_u_is_refused_in_one_line(exported, tmp_path, value) -> None:
+    meta, body, demo = exported
+    meta = [ln if not ln.startswith("# tracker_scale_u_ppm") else
+            f"# tracker_scale_u_ppm: {value}" for ln in meta]
+    (tmp_path / "bad.csv").write_text("\n".join(meta + body) + "\n", encoding="utf-8")
+    assert volmap("import", tmp_path / "bad.csv", "-o", tmp_path / "bad.h5", "--machine",
+                  demo / "machine.toml")[0] == 0
+    code, out = volmap("map", tmp_path / "bad.h5", "--degree", 3)
+    assert code == 2 and out.count("\n") == 1 and "Traceback" not in out, out
+    assert out.startswith("volmap: error: ") and "tracker_scale_u_ppm" in out
+    assert not (tmp_path / "bad.map" / "summary.json").exists()
+
+
+def test_the_session_and_its_plan_disagreeing_uses_the_larger_and_warns(demo_run) -> None:
+    """A session whose record (0.15 ppm) and plan (0.40 ppm) differ — the run copies the plan
+    into its record, so only an edited session has this: the larger, 0.40 ppm, is in U, with
+    a warning naming both; the plan alone is the fallback."""
+    from app.session import read_session, session_to_table
+
+    run = demo_run(1)
+    stored = read_session(run.out / "session.h5")
+    table = session_to_table(run.out / "session.h5")
+    machine = load_machine(run.out / "machine.toml")
+    plan = stored.plan_text.replace("scale_u_ppm = 0.15", "scale_u_ppm = 0.40")
+    assert plan != stored.plan_text
+    b = Budget.of(plan, machine, "s.h5", table.metadata, table.frame)
+    assert b.scale.u_ppm == 0.40 and "0.15 ppm" in b.scale.source
+    said = [w for w in b.warnings if w.startswith("tracker scale u")]
+    assert said == ["tracker scale u: the session records 0.15 ppm, its plan's [tracker] "
+                    "scale_u_ppm states 0.4 ppm: the larger, 0.4 ppm, is in U (give the "
+                    "certificate's value in both)"]
+    meta = {k: v for k, v in table.metadata.items() if k != "tracker_scale_u_ppm"}
+    b = Budget.of(plan, machine, "s.h5", meta, table.frame)
+    assert b.scale.u_ppm == 0.40 and b.scale.source == "the plan's [tracker] scale_u_ppm"
+    assert not [w for w in b.warnings if w.startswith("tracker scale u")]

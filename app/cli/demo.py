@@ -237,7 +237,6 @@ def _map_and_export(session: Path, result, plan, out_dir: Path, truth) -> dict:
                               out_dir / "map", str(session),
                               sigma=SolveOptions(sigma_offset=plan.measure.sigma_offset_mm,
                                                  sigma_ppm=plan.measure.sigma_ppm),
-                              scale_u_ppm=plan.tracker.scale_u_ppm,
                               budget=Budget.of(plan.path.read_text(encoding="utf-8"),
                                                plan.machine, str(session), table.metadata,
                                                table.frame))

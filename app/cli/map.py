@@ -254,6 +254,8 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
     from app.cli.map_budget import Budget, with_thermal
 
     budget = budget if budget is not None else Budget()
+    if scale_u_ppm is None:  # the session's record, else its plan (review 3, finding 10)
+        scale_u_ppm = budget.scale.u_ppm
     # the map at 20 °C (app/errormap/thermal.py eq. 2) and the centring term per point
     shift, centring = budget.shift(commanded, kin), budget.centring_mm(offsets, direct_options)
     if direct_options is not None:
@@ -447,6 +449,7 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
         per_s = np.linalg.norm(dataclasses.replace(m, coef=scale_g).error(nodes, t_vol), axis=1)
         inner = per_s[~node_outside] if (~node_outside).any() else per_s
         scale_effect = {"u_ppm": scale_u_ppm, "propagated": True,
+                        "source": budget.scale.source or "given to make_map",
                         "method": "map re-solved with the distances x (1 + 1 ppm); "
                         "C_B = u_s^2 g g^T added to the map's covariance",
                         "volumetric_u_max_mm": float(inner.max() * scale_u_ppm * 1e-6),
@@ -610,18 +613,6 @@ def _slope(m, g, name: str, kin) -> float:
     return float((v[1] - v[0]) / (hi - lo))
 
 
-def _scale_u_ppm(plan_text: str) -> float | None:
-    """The plan's ``[tracker] scale_u_ppm`` (validated when the plan was loaded), or None."""
-    import tomllib
-
-    try:
-        value = tomllib.loads(plan_text).get("tracker", {}).get("scale_u_ppm")
-    except (tomllib.TOMLDecodeError, AttributeError):
-        return None
-    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) \
-        else None
-
-
 def _sigma(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
     """A finite, non-negative instrument sigma (as ``volmap solve`` checks it)."""
     import math
@@ -719,7 +710,6 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                               out_dir or input.parent / f"{input.stem}.map", str(input),
                               basis_kind, spans, direct_options=options if direct else None,
                               reject=reject, sigma=options,
-                              scale_u_ppm=_scale_u_ppm(plan_text),
                               budget=Budget.of(plan_text, machine, str(input), table.metadata,
                                                table.frame), left_out=thin)
     out_dir = Path(summary["files"][0]).parent
@@ -768,7 +758,7 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                    f"p = {m_fit['p_value']:.2g})")
         for w in summary["warnings"]:
             if w.startswith(("extrapolated", "orders beyond", "machine temperature",
-                             "one machine temperature", "left out: ")):
+                             "one machine temperature", "left out: ", "tracker scale u")):
                 click.echo(f"  warning: {w}")
         if is_session:
             click.echo(f"  stored in {input} (/results/map" + (f", replacing the earlier map: "

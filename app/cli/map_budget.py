@@ -1,4 +1,7 @@
-"""The Type B inputs of ``volmap map`` beyond the tracker's scale, from the plan and machine file.
+"""The Type B inputs of ``volmap map``, from the session's record, its plan and the machine file.
+
+- the tracker's scale u: the session's record, else the plan (app/tracker_record.py), re-solved
+  into the map by app/cli/map.py (app/errormap/scale.py);
 
 - the scales' thermal expansion: ``[thermal]`` of the machine file and ``[conditions]`` of the
   plan; the map is corrected to 20 °C and the correction's u is propagated
@@ -24,6 +27,7 @@ import numpy as np
 
 from app.errormap.thermal import ScaleExpansion, expansion_shift
 from app.errors import InputError
+from app.tracker_record import ScaleU, scale_u
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +54,9 @@ class Budget:
     doubtful : tuple of str
         The length checks' U gaps of a doubtful machine temperature (summary.json
         ``thermal.doubtful``, reports/decision.py ``u_gaps``).
+    scale : ScaleU
+        The tracker's stated scale u and where it came from: the session's record, else the
+        plan (app/tracker_record.py; review 3, finding 10).
     """
 
     expansion: ScaleExpansion | None = None
@@ -60,6 +67,7 @@ class Budget:
     mpe_ppm: float | None = None
     warnings: tuple[str, ...] = ()
     doubtful: tuple[str, ...] = ()
+    scale: ScaleU = dataclasses.field(default_factory=lambda: ScaleU(None))
 
     def shift(self, commanded: np.ndarray, kin, k: np.ndarray | None = None
               ) -> np.ndarray | None:
@@ -144,8 +152,12 @@ class Budget:
         # one record of the machine temperature for the correction, U, verdict, machine state
         # and exports: the run's readings, else an imported table's column (review 3, 9)
         recorded, disagree = session_temperature(metadata or {}, frame)
+        try:  # the session's record of the tracker scale u, else its plan's (finding 10)
+            scale = scale_u(metadata or {}, plan_text)
+        except ValueError as exc:
+            raise InputError(str(exc), where) from None
         if not plan_text and recorded is None:
-            return cls()
+            return cls(warnings=(scale.warning,) if scale.warning else (), scale=scale)
         from procedures.machine import TomlDoc
         from procedures.plan import read_conditions_table
 
@@ -177,8 +189,8 @@ class Budget:
                     "expansion_ppm_per_k: not corrected")
         warnings, doubtful = _checked(recorded, source, conditions, thermometer_u, frame,
                                       expansion, note)
-        warnings = ((disagree,) if disagree else ()) + warnings
-        return cls(expansion, note, source, centring, *mpe, warnings, doubtful)
+        warnings = tuple(w for w in (disagree, scale.warning) if w) + warnings
+        return cls(expansion, note, source, centring, *mpe, warnings, doubtful, scale)
 
 
 def _checked(recorded, source: dict, conditions, thermometer_u: float | None, frame,
