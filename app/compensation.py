@@ -145,9 +145,12 @@ def provenance_of(source: Path, options: list[str], state_lines: list[str], map_
     with open(source, "rb") as f:
         if f.read(8) == b"\x89HDF\r\n\x1a\n":
             from app.session import read_session
+            from app.tracker_calibration import calibration
 
-            meta = read_session(source).metadata
+            stored = read_session(source)
+            meta = stored.metadata
             session = {k: str(meta[k]) for k in SESSION_KEYS if meta.get(k)}
+            session["tracker_calibration"] = calibration(meta, stored.plan_text or "").text()
         else:  # a model.json: the session its summary.json beside it names, if any
             session = _summary_input(Path(source).with_name("summary.json"))
     text = map_text(source)
@@ -162,12 +165,18 @@ def provenance_of(source: Path, options: list[str], state_lines: list[str], map_
 
 
 def _summary_input(path: Path) -> dict[str, str]:
-    """``{"input": …}`` of the map's summary.json (what ``volmap map`` was run on), or {}."""
+    """``{"input": …, "tracker_calibration": …}`` of the map's summary.json (what ``volmap
+    map`` was run on, the tracker's certificate as it read it), or {}."""
     try:
-        value = json.loads(path.read_text(encoding="utf-8")).get("input")
+        summary = json.loads(path.read_text(encoding="utf-8"))
+        value = summary.get("input")
+        record = summary.get("tracker_calibration")
     except (OSError, ValueError, AttributeError):
         return {}
-    return {"input": f"{value} (named by {path.name} beside the map)"} if value else {}
+    out = {"input": f"{value} (named by {path.name} beside the map)"} if value else {}
+    if isinstance(record, dict) and record.get("text"):  # the map's record (finding 8)
+        out["tracker_calibration"] = str(record["text"])
+    return out
 
 
 def write_export(fmt: str, inp, out_dir: Path, options: dict | None, provenance,

@@ -123,6 +123,10 @@ class TrackerCalibration:
     ----------
     certificate : str or None
         Number of the tracker's calibration certificate.
+    calibrated_by : str or None
+        The laboratory that issued it (review 3, finding 8: a proven decision on a length
+        needs the certificate, its laboratory, both dates and the run within them,
+        app/tracker_calibration.py).
     calibrated, calibration_due : str or None
         Date of that calibration and when the next one is due, ISO 8601 (``YYYY-MM-DD``).
     scale_u_ppm : float or None
@@ -135,6 +139,7 @@ class TrackerCalibration:
     """
 
     certificate: str | None = None
+    calibrated_by: str | None = None
     calibrated: str | None = None
     calibration_due: str | None = None
     scale_u_ppm: float | None = None
@@ -144,7 +149,8 @@ class TrackerCalibration:
     def fields(self) -> dict[str, str | float]:
         """The given fields as run metadata (``tracker_certificate``, …)."""
         return {f"tracker_{k}": v for k, v in (
-            ("certificate", self.certificate), ("calibrated", self.calibrated),
+            ("certificate", self.certificate), ("calibrated_by", self.calibrated_by),
+            ("calibrated", self.calibrated),
             ("calibration_due", self.calibration_due), ("scale_u_ppm", self.scale_u_ppm),
             ("mpe_um", self.mpe_um), ("mpe_ppm", self.mpe_ppm))
             if v is not None}
@@ -483,8 +489,12 @@ def _tracker(root: Section) -> TrackerCalibration:
     if certificate is not None and len(certificate) > MAX_CERTIFICATE:
         raise t.error("certificate", f"{len(certificate)} characters: at most "
                       f"{MAX_CERTIFICATE} (the certificate's number)")
+    calibrated_by = t.string("calibrated_by", None)
+    if calibrated_by is not None and len(calibrated_by) > MAX_CERTIFICATE:
+        raise t.error("calibrated_by", f"{len(calibrated_by)} characters: at most "
+                      f"{MAX_CERTIFICATE} (the issuing laboratory's name)")
     out = TrackerCalibration(
-        certificate=certificate,
+        certificate=certificate, calibrated_by=calibrated_by,
         # a day of slack: the certificate may be dated in a time zone ahead of this computer's
         calibrated=_date(t, "calibrated",
                          not_after=datetime.date.today() + datetime.timedelta(days=1)),

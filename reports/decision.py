@@ -166,9 +166,11 @@ with the machine file's ``[thermal]`` coefficient, and the tracker's scale u sta
 
 
 def u_gaps(summary: dict | None) -> list[str]:
-    """What the map's U lacks of :data:`LENGTH_SCALE_TERMS`, in the verdict's words ([] when
-    both are included). ``summary``: the map's summary.json (``uncertainty_contents``,
-    ``thermal``); a summary without ``uncertainty_contents`` (an older volmap) lacks both. A
+    """What the map's U lacks of :data:`LENGTH_SCALE_TERMS` and the traceability of its scale
+    term (the tracker's calibration certificate, valid at the run: ``tracker_calibration``),
+    in the verdict's words ([] when all are there). ``summary``: the map's summary.json
+    (``uncertainty_contents``, ``thermal``, ``tracker_calibration``); a summary without them
+    (an older volmap) lacks them all. A
     machine temperature the map found doubtful (``thermal.doubtful``: it disagrees with the air
     or the plan, app/temperature_doubt.py) is a gap even when its u is in U: that u does not
     cover a wrongly decoded sensor."""
@@ -189,7 +191,19 @@ def u_gaps(summary: dict | None) -> list[str]:
         if name == "machine temperature":
             missing = _temperature_gap(thermal)
         gaps.append(missing)
-    return gaps
+    return gaps + _calibration_gap(summary)
+
+
+def _calibration_gap(summary: dict) -> list[str]:
+    """The tracker calibration's gap (summary.json ``tracker_calibration.gap``,
+    app/tracker_calibration.py; review 3, finding 8): a map without the record (an older
+    volmap) has none recorded."""
+    from app.tracker_calibration import NOT_RECORDED_GAP
+
+    record = summary.get("tracker_calibration")
+    if not isinstance(record, dict):
+        return [NOT_RECORDED_GAP]
+    return [str(record["gap"])] if record.get("gap") else []
 
 
 def _temperature_gap(thermal) -> str:

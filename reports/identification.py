@@ -1,8 +1,9 @@
 """The report's identification: what ISO/IEC 17025:2017 7.8.2.1 asks a calibration report to
 state, and its statement of conformity (7.8.6).
 
-From the session: the item calibrated (the machine's name and serial), the method (how the map
-was made, the plan and its SHA-256), the dates of calibration (first and last reading), the
+From the session: the item calibrated (the machine's name and serial), the tracker and its
+calibration certificate (app/tracker_calibration.py), the method (how the map was made, the plan
+and its SHA-256), the dates of calibration (first and last reading), the
 specification the verdict applies (the machine file's ``[tolerances]`` and its SHA-256). From
 the laboratory (:mod:`app.report_fields`: the plan's ``[report]`` table, overridden by
 ``volmap report --set``): report number, laboratory, place, customer, procedure, who
@@ -215,7 +216,15 @@ def identification(d, given: dict[str, str]) -> Identification:
     rows = [(FIELDS["report_id"].label, shown_id), (FIELDS["issue_date"].label, issued)]
     rows += [(FIELDS[k].label, given_or(k)) for k in ("laboratory", "laboratory_address",
                                                        "place", "customer", "customer_address")]
+    from app.tracker_calibration import calibration
+    from reports.traceability import tracker_identity_text
+
+    # the reference standard and its certificate (review 3, finding 8): the rule the verdict
+    # applies (app/tracker_calibration.py) on the same session record
+    tracker = (tracker_identity_text(d) + "; calibration: "
+               + calibration(d.meta, d.s.plan_text or "").text())
     rows += [("Machine", d.machine_shown), ("Machine serial", serial or NOT_STATED),
+             ("Measuring instrument (tracker)", tracker),
              ("Date(s) of calibration", calibration_dates(d)),
              ("Method", method_text(d)), (FIELDS["method"].label, given_or("method")),
              (FIELDS["approved_by"].label, given_or("approved_by"))]

@@ -53,8 +53,10 @@ def calibration_text(d) -> str:
     if not cert and not due:
         return NO_CALIBRATION[0].upper() + NO_CALIBRATION[1:] + (
             " (give the certificate number and due date in the plan's [tracker] table: "
-            "certificate, calibrated, calibration_due)") + "."
+            "certificate, calibrated_by, calibrated, calibration_due)") + "."
+    lab = _meta(d, "tracker_calibrated_by")
     parts = [f"The tracker's calibration certificate: {cert or 'number not given'}"
+             + (f", issued by {lab}" if lab else ", issuing laboratory not given")
              + (f", calibrated {done}" if done else "")
              + (f", next calibration due {due}" if due else ", due date not given") + "."]
     run_day = _run_date(d)
@@ -94,6 +96,7 @@ def traceability_rows(d) -> list[list[str]]:
     return [["tracker", tracker_identity_text(d)],
             ["tracker calibration certificate", _meta(d, "tracker_certificate")
              or "not recorded"],
+            ["tracker calibrated by", _meta(d, "tracker_calibrated_by") or "not recorded"],
             ["tracker calibrated / next due", f"{_meta(d, 'tracker_calibrated') or '—'} / "
              f"{_meta(d, 'tracker_calibration_due') or 'not recorded'}"],
             ["machine", str(d.machine_name or "not recorded")],

@@ -20,7 +20,8 @@ PITCH = {"X": 100.0, "Y": 100.0, "Z": 50.0}
 DRAWS = 200
 
 COMPLETE = {"uncertainty_contents": {"included": [{"name": "machine temperature"},
-                                                  {"name": "tracker scale"}]}}
+                                                  {"name": "tracker scale"}]},
+            "tracker_calibration": {"status": "valid", "gap": ""}}
 """A map summary whose U holds both length-scale terms (review 2, finding 1): the decision
 rule alone is tested here (tests/test_verdict_complete.py holds the completeness rule)."""
 

@@ -198,7 +198,10 @@ def test_every_export_folder_has_a_readme_with_its_provenance(model_json: Path, 
         lines = readme.splitlines()
         assert lines[0].startswith(f"volmap compensation tables: --format {fmt}, machine ")
         assert f"map: {model_json}; its model.json SHA-256 {sha}" in lines
-        assert f"session: input {made_from} (named by summary.json beside the map)" in lines
+        # the map's record of the tracker's certificate (review 3, finding 8): none here
+        assert (f"session: input {made_from} (named by summary.json beside the map); "
+                "tracker_calibration not recorded (no certificate in the session's record nor "
+                "its plan)") in lines
         assert any(ln.startswith("written: ") and "UTC by volmap " in ln for ln in lines)
         # the statements the command prints, word for word
         printed = [ln.removeprefix("volmap export: ") for ln in out.splitlines()]

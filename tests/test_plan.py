@@ -616,9 +616,12 @@ def _type_b_plan(folder: Path, demo: Path, temperature: float | None = 23.0,
     assert "expansion_ppm_per_k = 11.5\nexpansion_u_ppm_per_k = 1.0\n" in machine
     (folder / "machine.toml").write_text(machine)
     text = (demo / "plan.toml").read_text()
-    # the demo's plan states the simulated tracker's scale u (0.15 ppm) and no temperature
-    # (its run records the simulator's): take its [tracker] out, the test states its own
-    text = edit(text, "\n[tracker]\nscale_u_ppm = 0.15\n", "\n")
+    # the demo's plan states the simulated tracker's scale u (0.15 ppm), its simulated
+    # certificate and no temperature (its run records the simulator's): take its [tracker] (the
+    # plan's last table) out, the test states its own
+    text, cut, tracker = text.partition("\n[tracker]\n")
+    assert cut and tracker.endswith("scale_u_ppm = 0.15\n") and "[" not in tracker
+    text += "\n"
     assert "[conditions]" not in text and "[tracker]" not in text
     if centring_um is not None:
         text = edit(text, 't = [0.0, 0.0, -100.0]\n',

@@ -144,7 +144,8 @@ def test_the_air_limit(demo_run, mean, doubtful) -> None:
     assert bool(b.doubtful) is doubtful
     assert u_gaps({"thermal": {"doubtful": list(b.doubtful)},
                    "uncertainty_contents": {"included": [{"name": "machine temperature"},
-                                                         {"name": "tracker scale"}]}}) \
+                                                         {"name": "tracker scale"}]},
+                   "tracker_calibration": {"status": "valid", "gap": ""}}) \
         == list(b.doubtful)
 
 

@@ -36,6 +36,7 @@ IDENTITY = ("Acme Metrology", "AT-960", "SN4711", "2.3.1")
 TRACKER_TABLE = """
 [tracker]
 certificate = "DAkkS D-K-12345 0042/26"
+calibrated_by = "Kalibrierlabor Muster GmbH"
 calibrated = 2026-03-01
 calibration_due = "2027-03-01"
 scale_u_ppm = 0.2
@@ -104,6 +105,7 @@ def test_run_records_identity_serial_software_and_calibration(traced) -> None:
     else:
         assert "not available" in meta["software_commit"]
     assert meta["tracker_certificate"] == "DAkkS D-K-12345 0042/26"
+    assert meta["tracker_calibrated_by"] == "Kalibrierlabor Muster GmbH"
     assert (meta["tracker_calibrated"], meta["tracker_calibration_due"]) == ("2026-03-01",
                                                                              "2027-03-01")
     start = next(r for r in read_journal(Journal.journal_path(traced["session"]))
@@ -118,8 +120,9 @@ def test_report_states_traceability_temperature_and_scope(traced) -> None:
     assert "SIM-DEMO" in section
     meta = read_session(traced["session"]).metadata
     assert meta["software_commit"] in section
-    assert ("The tracker's calibration certificate: DAkkS D-K-12345 0042/26, calibrated "
-            "2026-03-01, next calibration due 2027-03-01.") in section
+    assert ("The tracker's calibration certificate: DAkkS D-K-12345 0042/26, issued by "
+            "Kalibrierlabor Muster GmbH, calibrated 2026-03-01, next calibration due "
+            "2027-03-01.") in section
     # the run's date decides overdue / within: the simulated run happens today
     assert ("OVERDUE" in section) == (meta["started"][:10] > "2027-03-01")
     assert "Reference temperature 20 °C (ISO 1)" in section
@@ -171,7 +174,14 @@ def test_without_tracker_table_the_report_says_not_recorded(tmp_path: Path) -> N
 
 @pytest.mark.parametrize("table, phrase", [
     ('[tracker]\ncertificate = "C1"\nserial = "x"\n', "tracker.serial: unknown key (known "
-     "here: calibrated, calibration_due, certificate, mpe_ppm, mpe_um, scale_u_ppm)"),
+     "here: calibrated, calibrated_by, calibration_due, certificate, mpe_ppm, mpe_um, "
+     "scale_u_ppm)"),
+    # the issuing laboratory (review 3, finding 8)
+    ('[tracker]\ncalibrated_by = ""\n', "tracker.calibrated_by: must not be empty"),
+    ('[tracker]\ncalibrated_by = 5\n', "tracker.calibrated_by: must be a string"),
+    (f'[tracker]\ncalibrated_by = "{"L" * 201}"\n', "tracker.calibrated_by: 201 characters: "
+     "at most 200"),
+    ('[tracker]\ncalibrated_by = "Lab\\u001b[2J"\n', "tracker.calibrated_by: contains a"),
     ('[tracker]\ncertificate = "C1\\u001b[2J"\n', "tracker.certificate: contains a"),
     ('[tracker]\ncalibration_due = "2027-02-30"\n', "tracker.calibration_due: '2027-02-30' is "
      "not a date YYYY-MM-DD"),
@@ -260,7 +270,12 @@ def test_scale_uncertainty_is_the_effect_of_a_known_scale_error(traced) -> None:
     table = folder / "readings.csv"
     assert volmap("export", session, "--format", "csv", "-o", table) == 0
     lines = table.read_text(encoding="utf-8").splitlines(keepends=True)
-    head = [x for x in lines if x.startswith("#")]
+    # A and C without the scale u the table carries of the session (review 3, finding 10: an
+    # imported '# tracker_scale_u_ppm:' line is the map's scale u)
+    head = [x for x in lines if x.startswith("#") and not x.startswith("# tracker_scale_u")]
+    assert len(head) == len([x for x in lines if x.startswith("#")]) - 1
+    table.write_text("".join(head) + "".join(x for x in lines if not x.startswith("#")),
+                     encoding="utf-8")
     frame = pd.read_csv(table, comment="#")
     frame["distance"] = frame["distance"] * (1.0 + S_TRUE)
     scaled = folder / "scaled.csv"
@@ -325,8 +340,8 @@ def test_calibration_past_its_due_date_is_overdue() -> None:
                started="2026-12-15T08:00:00Z")
     assert calibration_text(on_day).endswith("the calibration was within its period.")
     assert calibration_text(d(tracker_calibration_due="2027-01-01")).startswith(
-        "The tracker's calibration certificate: number not given, next calibration due "
-        "2027-01-01.")
+        "The tracker's calibration certificate: number not given, issuing laboratory not given, "
+        "next calibration due 2027-01-01.")
     assert calibration_text(d()).startswith("The tracker's calibration is not recorded in this "
                                             "session")
 

@@ -20,8 +20,10 @@ from app.journal import Journal, read_journal
 from app.session import build_session, read_session
 from reports.decision import decision_text, u_gaps
 
+VALID = {"tracker_calibration": {"status": "valid", "gap": ""}}
+"""A map's record of a certificate valid at the run (app/tracker_calibration.py)."""
 COMPLETE = {"uncertainty_contents": {"included": [{"name": "machine temperature"},
-                                                  {"name": "tracker scale"}]}}
+                                                  {"name": "tracker scale"}]}, **VALID}
 
 
 def volmap(*args) -> int:
@@ -33,13 +35,13 @@ def volmap(*args) -> int:
 @pytest.mark.parametrize("summary, gaps", [
     (COMPLETE, []),
     ({}, ["machine temperature not recorded", "tracker scale u not stated ([tracker] "
-                                               "scale_u_ppm)"]),
-    ({"uncertainty_contents": {"included": [{"name": "tracker scale"}]},
+                                               "scale_u_ppm)", "tracker calibration not recorded"]),
+    ({"uncertainty_contents": {"included": [{"name": "tracker scale"}]}, **VALID,
       "thermal": {"corrected": False, "note": "the run recorded the machine temperature but "
                   "the machine file gives no [thermal] expansion_ppm_per_k: not corrected"}},
      ["machine temperature recorded, the scales' expansion coefficient not stated (machine "
       "file [thermal])"]),
-    ({"uncertainty_contents": {"included": [{"name": "machine temperature"}]}},
+    ({"uncertainty_contents": {"included": [{"name": "machine temperature"}]}, **VALID},
      ["tracker scale u not stated ([tracker] scale_u_ppm)"]),
 ])
 def test_the_gaps_name_what_u_lacks(summary, gaps) -> None:
@@ -72,7 +74,7 @@ def test_a_length_is_not_proven_from_an_incomplete_u_an_angle_is(demo_run) -> No
         assert by[name]["decision"] == "undecided"
         assert decision_text(by[name]) == ("undecided: U incomplete (machine temperature not "
                                            "recorded, tracker scale u not stated ([tracker] "
-                                           "scale_u_ppm))")
+                                           "scale_u_ppm), tracker calibration not recorded)")
     assert by["EC0Y"]["decision"] == "conforms"
     assert decision_text(by["EC0Y"]) == "pass: conformance proven"
 

@@ -26,7 +26,8 @@ from reports.decision import decision_text
 REGION = {"X": (50.0, 1450.0), "Y": (50.0, 1150.0), "Z": (-950.0, -50.0)}
 PITCH = {"X": 175.0, "Y": 137.5, "Z": 112.5}
 COMPLETE = {"uncertainty_contents": {"included": [{"name": "machine temperature"},
-                                                  {"name": "tracker scale"}]}}
+                                                  {"name": "tracker scale"}]},
+            "tracker_calibration": {"status": "valid", "gap": ""}}
 """A summary whose U holds both length-scale terms (so only the rule under test can
 undecide)."""
 

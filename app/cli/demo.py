@@ -8,6 +8,7 @@ solves the network and compares what it found with the simulator's truth.
 
 from __future__ import annotations
 
+import datetime
 import json
 import re
 import shutil
@@ -83,11 +84,25 @@ DEMO_TRACKER = """
 # The simulated tracker's length scale (drivers/sim/tracker_sim.py): its distances carry no
 # common scale error, only the per-reading 0.1 µm + 0.15 ppm; 0.15 ppm is stated as the scale's
 # standard uncertainty (the size of its specification's length-proportional part, 1σ), so the
-# verdict's U has a tracker scale term as a certificate's would be
+# verdict's U has a tracker scale term as a certificate's would be.
+# SIMULATED certificate: no laboratory calibrated this tracker; the demo states one so that its
+# verdict shows what a traceable one decides (a real plan gives the real certificate).
 [tracker]
+certificate = "SIMULATED-0001 (simulated tracker, no real certificate)"
+calibrated_by = "volmap simulator (simulated, not a calibration laboratory)"
+calibrated = {calibrated}
+calibration_due = {due}
 scale_u_ppm = 0.15
 """
-"""What the demo plan states of the tracker's calibration (review 2, finding 1)."""
+"""What the demo plan states of the tracker's calibration (review 2, finding 1; review 3,
+finding 8): a simulated certificate, dated 30 days before the demo's day and due 335 days after
+it, so that the run always lies in its period."""
+
+
+def demo_tracker(today: datetime.date) -> str:
+    """:data:`DEMO_TRACKER` with its dates for a demo run on ``today``."""
+    return DEMO_TRACKER.format(calibrated=(today - datetime.timedelta(days=30)).isoformat(),
+                               due=(today + datetime.timedelta(days=335)).isoformat())
 
 #: Simulated seconds per host second in the demo (drivers/sim/clock.py): the machine moves at
 #: its real feed over its real path, 10000 times faster than the wall clock.
@@ -149,7 +164,7 @@ def _demo(out_dir: Path, seed: int, console, t0: float) -> dict:
     text = starter_plan(load_machine(machine_path), machine_path.name)
     for key, value in QUICK_MEASURE.items():
         text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
-    plan_path.write_text(text + DEMO_TRACKER, encoding="utf-8")
+    plan_path.write_text(text + demo_tracker(datetime.date.today()), encoding="utf-8")
     plan = load_plan(plan_path)
 
     session = out_dir / "session.h5"

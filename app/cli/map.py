@@ -480,8 +480,10 @@ def make_map(table, net, result, machine, degree: int, t_vol, out_dir: Path,
     summary["decision_rule"] = {
         "rule": "ISO 14253-1, U = 2u; a check of a length (volumetric, EXX, EYY, EZZ) is "
                 "proven only when U contains " + " and ".join(n for n, _ in LENGTH_SCALE_TERMS)
-                + ", and the recorded machine temperature agrees with the readings' air and the "
-                "plan's [conditions] (app/temperature_doubt.py)",
+                + ", the recorded machine temperature agrees with the readings' air and the "
+                "plan's [conditions] (app/temperature_doubt.py), and the tracker's calibration "
+                "certificate (number, laboratory, date, due date) is recorded and the run within "
+                "its period (app/tracker_calibration.py)",
         "u_complete_for_lengths": not gaps, "missing": gaps,
         "lengths": "decidable" if not gaps else "undecided: " + gaps_text(gaps)}
     summary = json_safe(summary)
@@ -758,7 +760,8 @@ def map_command(input: Path, machine_path: Path | None, degree: int, basis_kind:
                    f"p = {m_fit['p_value']:.2g})")
         for w in summary["warnings"]:
             if w.startswith(("extrapolated", "orders beyond", "machine temperature",
-                             "one machine temperature", "left out: ", "tracker scale u")):
+                             "one machine temperature", "left out: ", "tracker scale u",
+                             "tracker calibration")):
                 click.echo(f"  warning: {w}")
         if is_session:
             click.echo(f"  stored in {input} (/results/map" + (f", replacing the earlier map: "

@@ -1,7 +1,8 @@
 """The Type B inputs of ``volmap map``, from the session's record, its plan and the machine file.
 
 - the tracker's scale u: the session's record, else the plan (app/tracker_record.py), re-solved
-  into the map by app/cli/map.py (app/errormap/scale.py);
+  into the map by app/cli/map.py (app/errormap/scale.py), and the calibration certificate
+  behind it (app/tracker_calibration.py: without a valid one no length check is proven);
 
 - the scales' thermal expansion: ``[thermal]`` of the machine file and ``[conditions]`` of the
   plan; the map is corrected to 20 °C and the correction's u is propagated
@@ -27,6 +28,7 @@ import numpy as np
 
 from app.errormap.thermal import ScaleExpansion, expansion_shift
 from app.errors import InputError
+from app.tracker_calibration import Calibration, calibration
 from app.tracker_record import ScaleU, scale_u
 
 
@@ -57,6 +59,9 @@ class Budget:
     scale : ScaleU
         The tracker's stated scale u and where it came from: the session's record, else the
         plan (app/tracker_record.py; review 3, finding 10).
+    calibration : Calibration
+        The tracker's calibration certificate and whether the run lies in its period
+        (summary.json ``tracker_calibration``, app/tracker_calibration.py; review 3, 8).
     """
 
     expansion: ScaleExpansion | None = None
@@ -68,6 +73,7 @@ class Budget:
     warnings: tuple[str, ...] = ()
     doubtful: tuple[str, ...] = ()
     scale: ScaleU = dataclasses.field(default_factory=lambda: ScaleU(None))
+    calibration: Calibration = dataclasses.field(default_factory=lambda: calibration({}, ""))
 
     def shift(self, commanded: np.ndarray, kin, k: np.ndarray | None = None
               ) -> np.ndarray | None:
@@ -96,9 +102,9 @@ class Budget:
 
     def summary(self, m, thermal_g, region: np.ndarray, t_vol, table, centring_used: bool,
                 result=None, direct: bool = False) -> dict:
-        """summary.json's ``thermal``, ``centring``, ``tracker_mpe`` and ``sample_spread``
-        (``result``: the adjustment, for its ranges and a-priori σ)."""
-        out: dict = {}
+        """summary.json's ``thermal``, ``centring``, ``tracker_mpe``, ``sample_spread`` and
+        ``tracker_calibration`` (``result``: the adjustment, for its ranges and a-priori σ)."""
+        out: dict = {"tracker_calibration": self.calibration.as_dict()}
         if self.expansion is not None:
             thermal = self.expansion.as_dict()
             thermal["temperature_source"] = dict(self.temperature_source)
@@ -156,8 +162,12 @@ class Budget:
             scale = scale_u(metadata or {}, plan_text)
         except ValueError as exc:
             raise InputError(str(exc), where) from None
+        certificate = calibration(metadata or {}, plan_text)  # finding 8
+        if certificate.status == "malformed":  # an imported '# tracker_calibrated: …' line
+            raise InputError(certificate.gap, where)
         if not plan_text and recorded is None:
-            return cls(warnings=(scale.warning,) if scale.warning else (), scale=scale)
+            return cls(warnings=tuple(w for w in (scale.warning, certificate.warning) if w),
+                       scale=scale, calibration=certificate)
         from procedures.machine import TomlDoc
         from procedures.plan import read_conditions_table
 
@@ -189,8 +199,10 @@ class Budget:
                     "expansion_ppm_per_k: not corrected")
         warnings, doubtful = _checked(recorded, source, conditions, thermometer_u, frame,
                                       expansion, note)
-        warnings = tuple(w for w in (disagree, scale.warning) if w) + warnings
-        return cls(expansion, note, source, centring, *mpe, warnings, doubtful, scale)
+        warnings = tuple(w for w in (disagree, scale.warning, certificate.warning) if w) \
+            + warnings
+        return cls(expansion, note, source, centring, *mpe, warnings, doubtful, scale,
+                   certificate)
 
 
 def _checked(recorded, source: dict, conditions, thermometer_u: float | None, frame,

@@ -118,7 +118,10 @@ def _ascii(text: str) -> str:
 
 #: The session metadata README.txt names, in this order.
 SESSION_KEYS = ("input", "started", "operator", "machine_serial", "tracker_maker",
-                "tracker_model", "tracker_serial", "plan", "compensation", "software")
+                "tracker_model", "tracker_serial", "tracker_calibration", "plan", "compensation",
+                "software")
+"""``tracker_calibration``: the certificate as the map's rule reads it
+(app/tracker_calibration.py ``Calibration.text``; review 3, finding 8)."""
 
 
 def readme_text(inp: CompensationInput, fmt: str, files: Sequence[str], prov: Provenance,
