@@ -12,7 +12,10 @@ measured again, and the unattended policy defers it after its retries) when
   [0, 180] degrees (seed 001's zenith angle), or a station that reported angles on its earlier
   readings of this run reports none (or the other way round);
 - the std is negative or infinite (NaN: a single sample, allowed), or an air value is infinite
-  (NaN: no sensor, allowed).
+  (NaN: no sensor, allowed);
+- the air temperature is outside 0 … 50 °C, or jumps more than 1 K from the last reading of
+  this run without the next one confirming it (:mod:`procedures.temperature_check`; the first
+  reading of a run has only the range to go by).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 from drivers.base import ImplausibleReading, TrackerReading
+from procedures.temperature_check import AIR_JUMP_K, Plausibility
 
 MARGIN_MM = 1000.0
 """Added to 2·D for a station with a rough position, mm."""
@@ -55,6 +59,7 @@ class ReadingCheck:
         self.unplaced = 2.0 * math.dist(lo, hi) + UNPLACED_MARGIN_MM
         self.limits = {sid: self._limit(pos) for sid, pos in stations.items()}
         self._angles: dict[str | None, bool] = {}
+        self.air = Plausibility("air temperature", AIR_JUMP_K, "readings")
 
     def _limit(self, position: Sequence[float] | None) -> float:
         if position is None:
@@ -96,6 +101,11 @@ class ReadingCheck:
         for name in ("temperature", "pressure", "humidity"):
             if math.isinf(getattr(reading, name)):
                 raise ImplausibleReading(f"{where}: {name} {getattr(reading, name)}; refused")
+        air = reading.temperature
+        if not math.isnan(air):  # NaN: no air sensor
+            why = self.air.refusal(air, f"stop {args.get('key', '?')}")
+            if why:
+                raise ImplausibleReading(why)
         self._angles[station] = has[0]
 
 

@@ -8,7 +8,10 @@ change and at the end (review 2, finding 2), from the first source there is:
 2. the simulator (``SIM:TEMP?``: the simulated world's scale temperature sensor);
 3. the technician, asked at the terminal in an attended run (a thermometer on the scales);
 
-an unattended run with none records nothing and says so. Every value is a journal event
+an unattended run with none records nothing and says so. A value out of range or jumping
+from the last one (procedures/temperature_check.py) is not recorded: it holds the next stop
+until a plausible one is read (:meth:`TemperatureLog.hold_stop`, a fault of that stop). Every
+value is a journal event
 (docs/session-format.md)::
 
     {"type": "event", "kind": "machine_temperature", "when": "start" | "station S2" |
@@ -30,7 +33,7 @@ import re
 import time
 from collections.abc import Callable
 
-from drivers.base import DriverError
+from drivers.base import DriverError, ImplausibleReading
 from drivers.manual_tracker import OperatorAbort
 
 PLAUSIBLE_C = (0.0, 50.0)
@@ -129,8 +132,9 @@ class TemperatureLog:
         36", "simulator (SIM:TEMP?)", "typed by the technician").
     journal : object with ``append(dict)``
     warn : callable
-        Shows a one-line note (a failed or implausible reading is noted, never fatal: the run
-        goes on, the value is missing).
+        Shows a one-line note (a failed reading is noted, never fatal: the run goes on, the
+        value is missing; an implausible one is noted too and holds the next stop,
+        :meth:`hold_stop`).
     clock : callable
         Unix seconds for the event's ``time``.
     show : callable, optional
@@ -144,12 +148,19 @@ class TemperatureLog:
         self.read, self.source, self.journal = read, source, journal
         self.warn, self.clock, self.show = warn, clock, show
         self.values: list[float] = []
+        from procedures.temperature_check import MACHINE_JUMP_K, Plausibility
+
+        self.plausible = Plausibility("machine temperature", MACHINE_JUMP_K, "records")
+        self.held: tuple[str, str, bool] | None = None
+        """(when, why, raised): the last value read was refused; the next stop waits
+        (:meth:`hold_stop`)."""
 
     def record(self, when: str) -> float | None:
         """Read and journal the temperature ``when`` ("start", "station S2", "end"); the value
         journaled (°C) or None."""
         if self.read is None:
             return None
+        self.held = None
         try:
             got = self.read(when)
         except (DriverError, ValueError, OSError) as exc:
@@ -164,10 +175,10 @@ class TemperatureLog:
                                  f"{at(when)}: not measured"})
             return None
         value, u = got
-        lo, hi = PLAUSIBLE_C
-        if not (math.isfinite(value) and lo <= value <= hi):
-            self.warn(f"machine temperature at {at(when)} ({self.source}) reads {value!r} °C, "
-                      f"outside {lo:g} … {hi:g} °C: not recorded")
+        why = self.plausible.refusal(value, at(when))  # range, jump (procedures/temperature_check)
+        if why:
+            self.held = (when, f"{why} ({self.source})", False)
+            self.warn(f"{why} ({self.source}): not recorded")
             return None
         self.journal.append({"type": "event", "kind": EVENT, "when": when,
                              "temperature_c": float(value),
@@ -179,6 +190,30 @@ class TemperatureLog:
         if self.show is not None and u is not None:
             self.show(f"machine temperature at {at(when)}: {value:.3f} °C ({self.source})")
         return float(value)
+
+    def hold_stop(self) -> None:
+        """Hold the stop being measured while the machine temperature last read was refused
+        (out of range, or a jump :meth:`record` did not accept): the first call raises that
+        refusal, every later one reads the temperature again (at the same ``when``) and raises
+        until a plausible value is journaled. The engine takes the
+        :class:`~drivers.base.ImplausibleReading` as any refused reading: an attended run
+        pauses, the unattended policy retries, then defers the stop (procedures/engine.py).
+
+        Raises
+        ------
+        drivers.base.ImplausibleReading
+            The machine temperature is not (yet) plausible.
+        """
+        if self.held is None:
+            return
+        when, why, raised = self.held
+        if raised:
+            self.record(when)  # journals a plausible value; held again if not
+            if self.held is None:
+                return
+            when, why, _ = self.held
+        self.held = (when, why, True)
+        raise ImplausibleReading(f"{why}; the stop waits for a plausible machine temperature")
 
 
 __all__ = ["EVENT", "PLAUSIBLE_C", "TemperatureLog", "parse_temperature",

@@ -416,7 +416,7 @@ def test_world_station_setter_unhomes(world: World) -> None:
 def test_world_faults_are_routed_by_name(world: World) -> None:
     assert set(world.faults) == set(FAULT_NAMES) == set(TRACKER_FAULTS) | set(MACHINE_FAULTS)
     assert set(MACHINE_FAULTS) == set(vars(FaultRates()))
-    assert set(TRACKER_FAULTS) == {"beam_break", "garbled"}
+    assert set(TRACKER_FAULTS) == {"beam_break", "garbled", "air_spike", "temp_spike"}
     assert all(rate == 0 for rate in world.faults.values())  # off by default
     world.set_faults({"garbled": 0.25, "Stuck": 0.5, "drop-reply": 1})
     assert world.tracker.faults["garbled"].rate == 0.25

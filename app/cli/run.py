@@ -547,6 +547,12 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                 else:
                     plain(p)
 
+            def checked(reading, args, station) -> None:
+                # the reading (its air temperature too), then the machine temperature the
+                # station's start refused: the stop waits for a plausible one (a fault)
+                check(reading, args, station)
+                thermo.hold_stop()
+
             engine = RunEngine(
                 machine, tracker, journal,
                 decide=policy if yes else warn_thin_skips(
@@ -555,7 +561,7 @@ def execute(plan_path: Path, machine_url: str, tracker_url: str, session: Path, 
                 prompt=prompt, place_station=place, completed=completed,
                 std_limit_mm=plan.measure.std_limit_mm, move_timeout_s=move_timeout,
                 mount_offset=mount if simulated else None, on_progress=progress,
-                segments=segments, check=check, sleep=clock.sleep, clock=clock.now)
+                segments=segments, check=checked, sleep=clock.sleep, clock=clock.now)
             state = engine.run(remaining(plan, ids, completed, engine.progress),
                                stations_total=n_stations, stops_total=stops_total)
             if state is State.FINISHED:

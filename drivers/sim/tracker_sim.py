@@ -28,7 +28,10 @@ Truth the simulator follows
   its stated standard uncertainty (K), drivers/sim/thermal.py.
 - Faults, off by default: ``beam_break`` (probability per MEAS) and ``garbled`` (probability per
   reply: one character of the text is changed, so its checksum fails). Replies to ``SIM:``
-  commands are never garbled.
+  commands are never garbled. ``air_spike`` (probability per ``ENV?``): that reply's air
+  temperature is :data:`AIR_SPIKE_K` high; ``temp_spike`` (probability per ``SIM:TEMP?``):
+  that reply reads the machine temperature in °F (1.8 t + 32: 68 for 20 °C), a sensor
+  decoded in the wrong unit.
 - Obstacles, none by default (:attr:`TrackerModel.obstacles`, spheres: centre, world frame, mm,
   and radius, mm): a MEAS whose line of sight from S to the reflector passes within an
   obstacle's radius of its centre breaks the beam, every time the reflector is there (a column
@@ -57,7 +60,10 @@ from drivers.serial_tracker import (
 )
 from drivers.sim.clock import SimClock
 
-FAULTS = ("beam_break", "garbled")
+FAULTS = ("beam_break", "garbled", "air_spike", "temp_spike")
+AIR_SPIKE_K = 5.0
+"""What an ``air_spike`` adds to the air temperature of one ``ENV?`` reply, K (the walk itself
+goes on unchanged: the next reply is back near 20 °C)."""
 _ARCSEC = 1.0 / 3600.0  # degrees
 
 
@@ -307,6 +313,8 @@ class TrackerModel:
     def _env(self, args: list[str]) -> str:
         _no_args(args)
         t, p, h = self._air.step()
+        if self._fires("air_spike"):
+            t += AIR_SPIKE_K
         return f"ENV {t:.3f} {p:.1f} {h:.2f}"
 
     def _meas(self, args: list[str]) -> str:
@@ -374,6 +382,8 @@ class TrackerModel:
         if self.machine_temperature is None:
             return f"ERR {ERR_BAD_COMMAND} this simulator has no machine temperature to read"
         t, u = self.machine_temperature()
+        if self._fires("temp_spike"):
+            t = 1.8 * t + 32.0
         return f"TEMP {_num(t)} {_num(u)}"
 
     def _sim_station_query(self, args: list[str]) -> str:
