@@ -723,7 +723,8 @@ def test_plan_check_says_noise_only_with_type_b_and_what_it_excludes(demo_run, t
                           in stdout), stdout
     assert "the predicted u excludes the reflector centring (no [[offsets]] centring_u_um)" \
         in stdout and "excludes the machine temperature" not in stdout
-    assert "proves no length" not in stdout
+    # (the Type B note; the certificate's line says its own: tests/test_tracker_calibration.py)
+    assert "the verdict proves no length" not in stdout
     code, stdout, stderr = run(capsys, "plan", "check",
                                str(_type_b_plan(tmp_path, demo, temperature=25.0)), "--json")
     report = json.loads(stdout)

@@ -181,3 +181,35 @@ def test_a_malformed_recorded_date_is_refused_in_one_line(table) -> None:
     assert said[0].startswith("volmap: error:") and "bad.h5" in said[0]
     assert "tracker_calibration_due: '2027-02-30' is not a date YYYY-MM-DD" in said[0]
     assert "Traceback" not in out and not (root / "bad.map").exists()
+
+
+@pytest.mark.parametrize("table, status, said", [
+    ("", "not recorded", "the tracker's calibration: not stated ([tracker] certificate, "
+     "calibrated_by, calibrated, calibration_due) (a run today proves no length: 'undecided: "
+     "U incomplete (tracker calibration not recorded)', docs/reports.md)"),
+    ('[tracker]\ncertificate = "C-1"\ncalibrated_by = "Lab"\ncalibrated = 2020-01-01\n'
+     'calibration_due = 2021-01-01\n', "expired", "the tracker's calibration: certificate C-1, "
+     "issued by Lab, calibrated 2020-01-01, next due 2021-01-01: tracker calibration expired (due "
+     "2021-01-01, run {today}) (a run today proves no length: 'undecided: U incomplete (tracker "
+     "calibration expired (due 2021-01-01, run {today}))', docs/reports.md)"),
+    ('[tracker]\ncertificate = "C-1"\ncalibrated_by = "Lab"\ncalibrated = 2020-01-01\n'
+     'calibration_due = 2999-01-01\n', "valid", "the tracker's calibration: certificate C-1, "
+     "issued by Lab, calibrated 2020-01-01, next due 2999-01-01: within its period at the run "
+     "({today})"),
+])
+def test_plan_check_says_what_a_run_today_can_prove(tmp_path: Path, table: str, status: str,
+                                                    said: str) -> None:
+    """`volmap plan check` holds the plan's certificate against a run today (the same rule)."""
+    import datetime
+    import shutil
+
+    root = Path(__file__).resolve().parents[1] / "examples"
+    shutil.copy(root / "machine-cmm.toml", tmp_path / "machine-cmm.toml")
+    plan = tmp_path / "plan.toml"
+    plan.write_text((root / "plan-seed000.toml").read_text(encoding="utf-8") + "\n" + table,
+                    encoding="utf-8")
+    code, out = volmap("plan", "check", plan)
+    today = datetime.date.today().isoformat()
+    assert code == 0 and said.format(today=today) in [ln.strip() for ln in out.splitlines()], out
+    code, out = volmap("plan", "check", plan, "--json")
+    assert json.loads(out)["tracker_calibration"]["status"] == status

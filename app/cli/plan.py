@@ -119,10 +119,13 @@ def check_command(plan: Path, as_json: bool) -> None:
     from procedures.predict import check_plan
 
     report = check_plan(load_plan(plan))
+    certificate = tracker_calibration_today(plan)
     if as_json:
-        click.echo(json.dumps(json_safe(report.to_dict()), indent=2, ensure_ascii=False))
+        click.echo(json.dumps(json_safe({**report.to_dict(),
+                                         "tracker_calibration": certificate.as_dict()}),
+                              indent=2, ensure_ascii=False))
     else:
-        _print_report(report)
+        _print_report(report, certificate)
     if not report.usable:
         more = f" (and {len(report.problems) - 1} more)" if len(report.problems) > 1 else ""
         raise PlanUnusable(f"{plan}: plan is not usable: {report.problems[0]}{more}")
@@ -152,7 +155,18 @@ def _hours(seconds: float) -> str:
     return f"{minutes // 60} h {minutes % 60:02d} min" if minutes >= 60 else f"{minutes} min"
 
 
-def _print_report(report) -> None:
+def tracker_calibration_today(plan: Path):
+    """The plan's ``[tracker]`` certificate held against a run started today (the rule of the
+    verdict, app/tracker_calibration.py: review 3, finding 8)."""
+    import datetime
+
+    from app.tracker_calibration import calibration
+
+    return calibration({"started": datetime.date.today().isoformat()},
+                       Path(plan).read_text(encoding="utf-8"))
+
+
+def _print_report(report, certificate=None) -> None:
     d = report.to_dict()
     p = report.plan
     planes = len(p.grid.planes) or 1
@@ -194,6 +208,12 @@ def _print_report(report) -> None:
                for e in type_b["excluded"]):
             click.echo("  (without the machine temperature and the tracker scale in its U the "
                        "verdict proves no length: 'undecided: U incomplete', docs/reports.md)")
+    if certificate is not None:
+        said = certificate.text() if certificate.fields else (
+            "not stated ([tracker] certificate, calibrated_by, calibrated, calibration_due)")
+        click.echo(f"  the tracker's calibration: {said}"
+                   + (f" (a run today proves no length: 'undecided: U incomplete "
+                      f"({certificate.gap})', docs/reports.md)" if certificate.gap else ""))
     for w in d["warnings"]:
         click.echo(f"warning: {w}")
     for problem in d["problems"]:
