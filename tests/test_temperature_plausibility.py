@@ -199,21 +199,24 @@ def test_air_spikes_are_refused_and_measured_again_unattended(world, tmp_path: P
 def test_a_fahrenheit_machine_temperature_defers_the_stops_then_aborts_unattended(
         world, tmp_path: Path, capsys) -> None:
     """Every SIM:TEMP? in °F: the start's record is refused, every stop waits for a plausible
-    one (retried 3 times, deferred), ten stops deferred in a row abort the run (at station S2,
-    whose record is refused too); nothing of the 68 °C is journaled as the machine's
-    temperature."""
+    one (retried 3 times, deferred), ten stops deferred in a row abort the run; nothing of the
+    68 °C is journaled as the machine's temperature."""
     plan, session = setup(tmp_path), tmp_path / "s.h5"
     world.set_faults({"temp_spike": 1.0})
     assert volmap(*run_args(world, plan, session, "--yes")) == 1
     out, err = capsys.readouterr()
     assert [e["temperature_c"] for e in events(session, "machine_temperature")] == []
     assert [r for r in records(session) if r["type"] == "reading"] == []
-    # S1's 6 stops deferred, S2's start refused as well, its 4th stop the 10th (DEFER_LIMIT)
+    # S1's 6 stops deferred, tried again at the end of their reflector block (retry_deferred),
+    # the 4th of those the 10th in a row (DEFER_LIMIT): the run never leaves S1
     assert len(events(session, "defer")) == 9
+    assert len(events(session, "retry_deferred")) >= 1
+    assert not [r for r in records(session) if r["type"] == "station_begin"
+                and r["station"] == "S2"]
     stop = [r for r in records(session) if r["type"] == "stop"][-1]
     assert stop["status"] == "aborted"
     assert re.match(r"10 stops in a row could not be measured: ImplausibleReading during "
-                    r"measure: machine temperature 6[78]\.\d\d °C at station S2", stop["message"]
+                    r"measure: machine temperature 6[78]\.\d\d °C at the start", stop["message"]
                     ), stop["message"]
     assert "is outside 0 … 50 °C" in stop["message"] and "\n" not in stop["message"]
     assert "Traceback" not in out + err
