@@ -409,3 +409,34 @@ def test_the_direction_test_at_z_alpha_over_4_from_both_sides(maps, factor, call
     assert r["direction"]["rates"] == {"worse": ALPHA / 2, "improved": ALPHA / 2,
                                        "changed_at_most": 2 * ALPHA}
     assert r["verdict"] == hand_direction(r)
+
+
+@pytest.mark.parametrize("max_z, rms_z, verdict, status", [
+    (+10.0, -10.0, "changed: worse", 1),  # a local fault grew the max, a service shrank the RMS
+    (-10.0, +10.0, "changed: worse", 1),  # the mirror: the RMS grew
+    (-10.0, 0.0, "changed: improved", 0),  # one shrank, neither grew
+    (0.0, -10.0, "changed: improved", 0)])
+def test_a_pair_whose_max_and_rms_moved_apart_is_worse(maps, monkeypatch, max_z, rms_z,
+                                                      verdict, status) -> None:
+    """Review 5 C10: "improved" only when one figure shrank and NEITHER grew (README, docs/
+    reports.md); a pair whose volumetric max grew while its RMS shrank is "changed: worse",
+    exit 1. The figures of B are moved by ± 10 u_comb (far beyond z_{1−α/4} = 2.81) on an
+    unchanged pair; the verdict is the hand rule's and the exit status the README's."""
+    import reports.compare as compare
+
+    real = compare._volumetric
+
+    def moved(a, b) -> dict:
+        v = real(a, b)
+        v["grid_max_b"] += max_z * v["u_comb_of_max"]
+        v["grid_rms_b"] += rms_z * v["u_comb_of_rms"]
+        v["change_of_max"] = v["grid_max_b"] - v["grid_max_a"]
+        v["change_of_rms"] = v["grid_rms_b"] - v["grid_rms_a"]
+        return v
+
+    monkeypatch.setattr(compare, "_volumetric", moved)
+    a, b = maps.draw(ErrorModel.default()), maps.draw(ErrorModel.default())
+    r = compare_maps(source(a, "A"), source(b, "B"), alpha=ALPHA)
+    assert hand_direction(r) == verdict
+    assert r["verdict"] == verdict
+    assert exit_status(r) == status
