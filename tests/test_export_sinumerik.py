@@ -369,7 +369,14 @@ def test_refuses_too_many_leadscrew_points(tmp_path):
     msg = str(err.value)
     assert "X1" in msg and "1501" in msg and "MD38000" in msg and "1000" in msg
     assert not out.exists()
-    write_sinumerik(inp, out, max_points=1501)  # exactly the configured number is fine
+    # exactly the configured number is fine, one more is refused: the boundary at 151 points
+    # (X every 10 mm; the 1501 points of a 1 mm pitch took 11 s of CPU to fit and write)
+    coarse = make_input(ErrorModel.default(), pitch={"X": 10.0, "Y": 100.0, "Z": 100.0})
+    with pytest.raises(ExportError, match=r"\b151\b.*\b150\b"):
+        write_sinumerik(coarse, out, max_points=150)
+    assert not out.exists()
+    enc, _, _ = read_export(write_sinumerik(coarse, out, max_points=151))
+    assert len(enc["X1"].values) == 151
 
 
 def test_too_many_points_are_refused_before_any_fit(tmp_path):
