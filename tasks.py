@@ -23,8 +23,8 @@ BIN = VENV / ("Scripts" if sys.platform == "win32" else "bin")
 STAMP = VENV / ".volmap-installed"
 
 
-def run(*args: str | Path) -> None:
-    code = subprocess.call([str(a) for a in args], cwd=ROOT)
+def run(*args: str | Path, env: dict[str, str] | None = None) -> None:
+    code = subprocess.call([str(a) for a in args], cwd=ROOT, env=env)
     if code:
         sys.exit(code)
 
@@ -59,9 +59,24 @@ def workers() -> int:
     return cores + 1
 
 
+def bytecode_env() -> dict[str, str]:
+    """The environment of the test run: bytecode cached, under .venv/pycache if the caller's
+    PYTHONDONTWRITEBYTECODE asked for none beside the sources.
+
+    Without cached bytecode every process compiles volmap's modules again (0.12 s of CPU for
+    each ``python -m app.cli`` a test starts), and every pytest-xdist worker rewrites the
+    asserts of all ~120 test modules when it collects them: ~9 of its ~12 s of collection CPU
+    (docs/testing.md, "Suite time")."""
+    env = dict(os.environ)
+    if env.pop("PYTHONDONTWRITEBYTECODE", ""):
+        env.setdefault("PYTHONPYCACHEPREFIX", str(VENV / "pycache"))
+    return env
+
+
 def test() -> None:
     run(BIN / "ruff", "check", ".")
     args = sys.argv[2:]
+    env = bytecode_env()
     if not any(a.startswith(("-n", "--numprocesses")) for a in args):
         args = ["-n", str(workers()), *args]
     if not any(a.startswith(("--dist", "-d")) for a in args) and "-n0" not in args \
@@ -69,7 +84,7 @@ def test() -> None:
         # one worker runs all of tests/test_linuxcnc.py (its xdist_group): one LinuxCNC at a
         # time, also with -n given
         args = ["--dist", "loadgroup", *args]
-    run(BIN / "python", "-m", "pytest", *args)
+    run(BIN / "python", "-m", "pytest", *args, env=env)
 
 
 TASKS = {"demo": demo, "test": test}
