@@ -163,16 +163,29 @@ window.addEventListener("load", function () {
 </script>"""
 
 
+GL_RATIO_1 = """<script>(function () { var p;
+  Object.defineProperty(window, "Plotly", {configurable: true, get: function () { return p; },
+    set: function (v) {
+      p = v; if (v && v.setPlotConfig) v.setPlotConfig({plotGlPixelRatio: 1}); }});
+})();</script>"""
+"""Put before the page's plotly.js: its 3-D scenes drawn at 1 canvas pixel per CSS pixel, not
+plotly's default 2 (bench/browser_cpu.py: ~20 % less CPU a full report; docs/testing.md).
+Only the WebGL canvas's resolution changes: the laid-out boxes the probe checks are in CSS
+pixels, and the scenes still need their WebGL context."""
+
+
 def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
-           width: int = 1400, pdf: Path | None = None) -> dict:
+           width: int = 1400, pdf: Path | None = None, own_gl_ratio: bool = False) -> dict:
     """Load ``page`` (a probe-instrumented copy of it) in Chromium (``chromium``: the fixture of
     tests/conftest.py), in a viewport ``width`` × 3000 px; the probe's findings (``layout``:
     tests/report_layout_probe.js) and ``console``: the console errors and uncaught exceptions
     the browser reported (tests/browser.py). With ``pdf``, the page printed to that PDF file
-    once drawn (the browser's print to PDF)."""
+    once drawn (the browser's print to PDF). The 3-D scenes at the page's own pixel ratio with
+    ``own_gl_ratio`` or ``pdf`` (the printed stills are the page's), else at 1 (GL_RATIO_1)."""
     text = page.read_text(encoding="utf-8")
     probed = tmp / f"probe-{width}-{page.name}"
-    probed.write_text(text.replace("<head>", "<head>" + PROBE_HEAD, 1)
+    head = PROBE_HEAD if own_gl_ratio or pdf is not None else PROBE_HEAD + GL_RATIO_1
+    probed.write_text(text.replace("<head>", "<head>" + head, 1)
                       .replace("</body>", PROBE_TAIL + "</body>", 1), encoding="utf-8")
     # every test calls the browser after all its other assertions: VOLMAP_NO_CHROMIUM skips
     # only the browser checks (tests/test_report_layout.py is browser-only)
@@ -309,7 +322,7 @@ def test_report_renders_every_part_in_chromium(chromium, demo1, tmp_path) -> Non
     code, _ = volmap("report", str(demo1 / "session.h5"))
     assert code == 0
     # the browser last (VOLMAP_NO_CHROMIUM skips only this part)
-    probe = render(chromium, page, tmp_path, "report.png")
+    probe = render(chromium, page, tmp_path, "report.png", own_gl_ratio=True)  # as readers see it
     assert_clean(probe, FULL_REPORT_PLOTS)
     assert "exaggeration" in probe["body"]
 
