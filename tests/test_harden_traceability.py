@@ -314,7 +314,8 @@ def test_a_damaged_map_summary_in_a_session_is_no_traceback(tmp_path: Path, caps
     table.write_text("# machine: Bridge CMM 15-12-10\n" + SEED000.read_text(encoding="utf-8"),
                      encoding="utf-8")
     a, b = tmp_path / "a.h5", tmp_path / "b.h5"
-    # b: another measurement (one reading 0.1 µm longer; compare refuses one measurement twice)
+    # b: another measurement (one reading 0.1 µm longer; compare refuses one measurement twice,
+    # and maps sharing their other readings unless --allow-shared-readings: review 3 #14)
     head, rows = table.read_text(encoding="utf-8").split("\nstation,", 1)
     lines = ("station," + rows).splitlines()
     at = lines[0].split(",").index("distance")
@@ -329,7 +330,7 @@ def test_a_damaged_map_summary_in_a_session_is_no_traceback(tmp_path: Path, caps
                       tmp_path / f"m-{session.stem}")[0] == 0
     with h5py.File(b, "r+") as f:
         f["results/map"].attrs["summary_json"] = summary
-    code, out, err = volmap(capsys, "compare", a, b)
+    code, out, err = volmap(capsys, "compare", a, b, "--allow-shared-readings")
     assert code == 0 and "unchanged" in out, err
     code, _, err = volmap(capsys, "history", a, b, "-o", tmp_path / "h.html")
     assert code == 0 and (tmp_path / "h.html").exists(), err
