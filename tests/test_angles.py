@@ -266,3 +266,19 @@ def test_hz_in_0_to_360_degrees_is_wrapped() -> None:
     assert abs(c.residual[j]) < 3 * step  # wrapped: arc seconds, not 2π
     assert np.abs(c.residual[hz]).max() < 1e-3  # rad: no other reading went round the circle
     assert np.abs(c.correction - a.correction).max() < 1e-3  # mm: one reading moved 2″ at ≤ 5 m
+
+
+def test_the_range_weight_divides_the_distance_sigma_only() -> None:
+    """Review 5 A5: W = 0.2 makes the distances five times LESS precise (seed 001's Run 2):
+    σ = (offset + ppm · 1e-6 · R) / W for distances, by hand; the angles' σ unchanged. (The
+    multiplying mutant passed every test: the default W = 1 hides it.)"""
+    from app.adjustment.model import ARCSEC, sigma_model
+
+    net = seed001(noise=0.0, grid_mm=250.0).network()
+    rng = np.linspace(100.0, 3000.0, net.n_observations)
+    dist = net.obs_kind == DISTANCE
+    assert dist.any() and (~dist).any()
+    for w in (0.2, 1.0, 4.0):
+        sigma = sigma_model(net, rng, 1e-3, 1.0, 2.0, range_weight=w)
+        np.testing.assert_allclose(sigma[dist], (1e-3 + 1e-6 * rng[dist]) / w, rtol=1e-12)
+        np.testing.assert_allclose(sigma[~dist], 2.0 * ARCSEC, rtol=1e-12)
