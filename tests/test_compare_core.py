@@ -440,3 +440,26 @@ def test_a_pair_whose_max_and_rms_moved_apart_is_worse(maps, monkeypatch, max_z,
     assert hand_direction(r) == verdict
     assert r["verdict"] == verdict
     assert exit_status(r) == status
+
+
+def test_the_headline_states_a_then_b_with_the_direction_z_by_hand(maps) -> None:
+    """Review 5 C11: QA reads the headline; its figures must be A's then B's. B is A with EC0Y
+    larger by 40 µrad (a pair made worse); the max and RMS of each map over the common region
+    computed here with the verdict's own function on each map alone, z = (B − A) / √(u_A² + u_B²)
+    by hand, and the line holds them in that order."""
+    from reports.compare import _common_span, headline
+    from reports.data import volumetric_with_u
+
+    a = maps.draw(ErrorModel.default())
+    b = with_change(a, "EC0Y", 40e-6)
+    sa, sb = source(a, "A"), source(b, "B")
+    r = compare_maps(sa, sb, alpha=ALPHA)
+    assert r["verdict"] == "changed: worse"
+    region = _common_span(sa, sb)
+    va, vb = (volumetric_with_u(m, {}, region) for m in (a, b))
+    assert vb["max_um"] > va["max_um"] + 1.0
+    z_max = (vb["max_um"] - va["max_um"]) / np.hypot(va["u_max_um"], vb["u_max_um"])
+    z_rms = (vb["rms_um"] - va["rms_um"]) / np.hypot(va["u_rms_um"], vb["u_rms_um"])
+    line = headline(r)
+    assert (f"volumetric max {va['max_um']:.2f} -> {vb['max_um']:.2f} µm (z = {z_max:.1f}), "
+            f"RMS {va['rms_um']:.2f} -> {vb['rms_um']:.2f} µm (z = {z_rms:.1f})") in line, line
