@@ -156,12 +156,13 @@ def one_node(readme: str) -> tuple[np.ndarray, str, float]:
     return p, where.group(4), float(move.group(1)) * 1e-3
 
 
-@pytest.mark.parametrize("fmt", ["sinumerik", "heidenhain", "fanuc", "linuxcnc"])
+@pytest.mark.parametrize("fmt", ["sinumerik", "heidenhain", "fanuc", "linuxcnc", "isg"])
 def test_the_one_node_test_names_the_files_own_move(model_json: Path, tmp_path: Path,  # noqa: F811
                                                     capsys, fmt: str) -> None:
     """The move README.txt expects at its node is the written tables' correction there, read
     back by the controller's rules (SINUMERIK: the CEC tables only, their sign is the one
-    assumed)."""
+    assumed; ISG, whose sign is assumed too: the kernel's rules applied to the error lists,
+    review 5 N2)."""
     lash = {"X": 0.012, "Y": 0.008, "Z": 0.004}
     extra = ["--set", "backlash=X=0.012,Y=0.008,Z=0.004"] if fmt == "linuxcnc" else []
     code, _out, err = export(model_json, tmp_path / fmt, fmt, *extra, capsys=capsys)
