@@ -477,3 +477,30 @@ def test_tables_not_zero_at_the_reference_point_are_warned_of(tmp_path):
     assert not any("not zero" in w.text for w in stated(inp, "sinumerik", comps)["warnings"])
     files = write_sinumerik(inp, tmp_path / "lines", **comps)
     assert not any("not zero" in f.read_text() for f in files)
+
+
+def test_the_header_states_the_modelled_error_before_the_tables(tmp_path: Path) -> None:
+    """Review 5 S4: the header's "modelled volumetric error … RMS …, max …" (before the
+    tables) against the simulator's truth itself: |e| of the model on a 31³ grid over the
+    travel at tool offset 0 for the max (the grid's is a lower bound of the refined one,
+    within 1 % for these smooth components), and the RMS over the volume by numpy's
+    Gauss-Legendre rule, to the header's 0.01 µm."""
+    model = ErrorModel.default()
+    inp = make_input(model)
+    _enc, _cec, comments = read_export(write_sinumerik(inp, tmp_path))
+    line = next(c for c in comments if "modelled volumetric error" in c)
+    rms, peak = (float(v) for v in re.findall(
+        r"modelled volumetric error \(tool offset 0, 0, 0 mm\) RMS (\S+) um, max (\S+) um",
+        line)[0])
+    axes = [np.linspace(*TRAVEL[a], 31) for a in AXES]
+    p = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    e = np.linalg.norm(model.error(p), axis=1) * 1e3
+    assert e.max() * 0.999 <= peak <= e.max() * 1.01, (peak, e.max())
+    # the RMS over the volume: numpy's 12-point Gauss-Legendre rule per axis (|e|² of these
+    # cubic components is a polynomial of degree ≤ 6 per axis: exact)
+    x, w = np.polynomial.legendre.leggauss(12)
+    axes = [(lo + hi) / 2 + (hi - lo) / 2 * x for lo, hi in (TRAVEL[a] for a in AXES)]
+    p = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    weights = np.einsum("i,j,k->ijk", w, w, w).ravel() / 8.0
+    e2 = np.sum(model.error(p) ** 2, axis=1) * 1e6
+    assert rms == pytest.approx(float(np.sqrt(weights @ e2)), abs=0.006), line
