@@ -206,7 +206,7 @@ def thermal_text(thermal: dict) -> str:
              else "Temperature changes during the run and gradients along the machine are not "
              "corrected.")
     return (f"Machine scale temperatures ({where}): "
-            + axes("temperature_c", "°C") + " (u " + axes("temperature_u_c", "K", ".2g")
+            + axes("temperature_c", "°C") + " (u " + axes("temperature_u_c", "K", "#.2g")
             + "); "
             "expansion coefficient of the scales (the machine file's [thermal]): "
             + axes("expansion_ppm_per_k", "ppm/K", ".3g") + " (u "
