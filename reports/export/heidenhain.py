@@ -36,7 +36,7 @@ DEFAULT_AXIS_NAMES = {"X": "X", "Y": "Y", "Z": "Z"}
 NR_WIDTH = 6
 VALUE_WIDTH = 16
 
-_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
+_NAME = re.compile(r"[A-Z][A-Z0-9_]*")
 
 #: Why ``generation="tnc4xx"`` is refused (docs/export-heidenhain.md, "TNC 4xx"): the public
 #: TNC 4xx manuals found state the semantics but not the text layout of their *.COM files.
@@ -55,7 +55,8 @@ def _axis_names(axis_names: Mapping[str, str] | None) -> dict[str, str]:
         axis = str(key).upper()
         if axis not in AXES:
             raise ExportError(f"axis_names: {key!r} is not one of X, Y, Z")
-        if not isinstance(value, str) or not _NAME.match(value) or len(value) > VALUE_WIDTH - 2:
+        if (not isinstance(value, str) or not _NAME.fullmatch(value)
+                or len(value) > VALUE_WIDTH - 2):
             raise ExportError(f"axis_names: {value!r} for {axis} is not an axis key of "
                               "CfgAxes/axisList (capital letter, then letters, digits, _)")
         names[axis] = value
@@ -159,9 +160,9 @@ def write_heidenhain(
     if not (isinstance(max_abs_value, int | float) and np.isfinite(max_abs_value)
             and max_abs_value > 0):
         raise ExportError(f"max_abs_value must be a positive number (mm), not {max_abs_value!r}")
-    if not re.match(r"^[A-Z0-9_]*$", prefix):
+    if not re.fullmatch(r"[A-Z0-9_]*", prefix):
         raise ExportError(f"prefix {prefix!r}: use capital letters, digits and _ only")
-    if not re.match(r"^[A-Z0-9_]+\.CMA$", cma_name.upper()):
+    if not re.fullmatch(r"[A-Z0-9_]+\.CMA", cma_name.upper()):
         raise ExportError(f"cma_name {cma_name!r} must be a file name ending in .cma")
 
     tables = effective_tables(inp, squareness=squareness, tables=tables,
