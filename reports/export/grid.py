@@ -136,7 +136,7 @@ def build_grid(inp: CompensationInput, spacing: float | Mapping[str, float] | No
                           "coarser spacing")
     t = np.asarray(inp.tool_offset, dtype=float).reshape(3)
     if not np.all(np.isfinite(t)):
-        raise ExportError(f"tool offset {tuple(t)} is not finite")
+        raise ExportError(f"tool offset {tuple(float(v) for v in t)} is not finite")
     gx, gy, gz = np.meshgrid(axes["X"], axes["Y"], axes["Z"], indexing="ij")
     nodes = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
     if extrapolation not in ("hold", "model"):
