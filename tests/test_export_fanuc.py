@@ -332,7 +332,8 @@ def test_export_command_minimum_interval_for_the_rapid_traverse(
     v = float(rapid[refused_axis])
     assert f"axis {refused_axis}: compensation interval" in lines[0]
     assert f"below the minimum {minimum_interval(v):.7g} mm" in lines[0]
-    assert f"rapid traverse of {v:g} mm/min" in lines[0] and "parameter 3624" in lines[0]
+    assert f"rapid traverse of {rapid[refused_axis]} mm/min" in lines[0]  # as given
+    assert "parameter 3624" in lines[0]
     assert "Traceback" not in err and not out_dir.exists()
 
 

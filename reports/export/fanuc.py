@@ -432,7 +432,7 @@ def _check_interval(axis: str, step: float, rapid: float, limits: Series, unit: 
         least = math.ceil(minimum / unit - 1e-9) * unit  # whole detection units
         raise ExportError(
             f"axis {axis}: compensation interval {step:g} mm is below the minimum "
-            f"{minimum:.7g} mm for a rapid traverse of {rapid:g} mm/min (maximum feedrate / "
+            f"{minimum:.7g} mm for a rapid traverse of {rapid:.10g} mm/min (maximum feedrate / "
             f"{limits.min_interval_divisor:g}, FANUC parameter manual, parameter 3624; "
             f"unverified, docs/export-fanuc.md); use an interval of at least "
             f"{least:.{decimals}f} mm")
@@ -570,7 +570,7 @@ def parameters_text(inp: CompensationInput, plan: dict) -> str:
                          f"{limits.min_interval_divisor:g}); not checked (rapid_mm_min not given)")
         else:
             lines.append(f"  interval {a.interval:g} mm: allows a rapid traverse up to {most:g} "
-                         f"mm/min; checked against {a.rapid_mm_min:g} mm/min")
+                         f"mm/min; checked against {a.rapid_mm_min:.10g} mm/min")
         if (~measured).any():
             lines.append(f"  positions beyond the travel {inp.travel[a.axis][0]:g} … "
                          f"{inp.travel[a.axis][1]:g} mm hold the edge value: "
