@@ -299,3 +299,28 @@ def test_refusals_name_the_option_and_write_nothing(calls, tmp_path, kw, message
         write_heidenhain(INP, tmp_path / "out", **kw)
     assert str(err.value) == message
     assert not (tmp_path / "out").exists() and calls == []
+
+
+def test_the_default_limits(calls, tmp_path) -> None:
+    """256 points per table and 1 mm by default (docs/export-heidenhain.md, "Limits"); the
+    refusal of too many points states the pitch over a travel that does not start at 0, and the
+    total names the *.CMA as written."""
+    calls.fake.tables = {"pos": {**POS, "Z": list(np.linspace(-1000.0, 0.0, 256))},
+                         "val": {**VAL, **{("Z", o): [0.0] * 256 for o in "XYZ"}}}
+    write_heidenhain(INP, tmp_path / "ok")
+    calls.fake.tables = {"pos": {**POS, "Z": list(np.linspace(-1000.0, 0.0, 257))},
+                         "val": {**VAL, **{("Z", o): [0.0] * 257 for o in "XYZ"}}}
+    with pytest.raises(ExportError) as err:
+        write_heidenhain(INP, tmp_path / "a")
+    assert str(err.value) == (
+        "VOLMAP_Z.COM (Z = F(Z), X = F(Z), Y = F(Z)): 257 compensation points (travel "
+        "-1000..0 mm at pitch 3.90625 mm) exceed the 256 allowed per table; use a pitch of at "
+        "least 3.92157 mm")
+    calls.fake.tables = {"val": {**VAL, ("Y", "Y"): [0.0, -1.00001, 0.0]}}
+    with pytest.raises(ExportError, match=r"^VOLMAP_Y.COM column Y: value -1.000010 mm at point "
+                                          r"N=1 \(Y = 600 mm\) is beyond ±1 mm "):
+        write_heidenhain(INP, tmp_path / "b")
+    calls.fake.tables = {}
+    with pytest.raises(ExportError, match=r"^the tables of CONFIG.CMA hold 9 compensation "):
+        write_heidenhain(INP, tmp_path / "c", max_total_points=8)
+    assert not any((tmp_path / d).exists() for d in "abc")
