@@ -396,3 +396,46 @@ def test_reading_json_and_what_is_not(tmp_path) -> None:
     path.write_bytes(b"\xff\xfe")
     with pytest.raises(grid.GridFormatError, match=r"g\.JSON: cannot read: 'utf-8' codec"):
         read_grid(path)
+
+
+def test_tool_offset_chains_and_small_numbers(clock, tmp_path) -> None:
+    """The tool offset in its order, a work chain written as given, a correction below 1e-4
+    in .12g's lower-case exponent form; build_grid's Grid carries the machine name; a map
+    that answers with Python ints still gives float corrections (-0.0 for a zero error)."""
+    frame = pd.DataFrame(columns=["axis", "position", "component", "value", "u"])
+    ints = lambda at, t: [[0, 0, 0] for _ in at]  # noqa: E731
+    inp = CompensationInput("m", dict(TRAVEL), dict(PITCH), ("Z",), ("Y", "X"), frame, {},
+                            Map(value=(0, [-1.5e-13, 0.0, 0.0])), (1.5, -2, 3.25))
+    write_grid(inp, tmp_path)
+    lines = (tmp_path / "grid.csv").read_text(encoding="utf-8").split("\n")
+    assert lines[4] == "# tool_offset: 1.5,-2.0,3.25" and lines[7:9] == [
+        "# tool_chain: Z", "# work_chain: YX"]
+    assert lines[11].startswith("0,0,-1,1.5e-13,")
+    doc = json.loads((tmp_path / "grid.json").read_text(encoding="utf-8"))
+    assert doc["tool_offset"] == [1.5, -2.0, 3.25] and doc["work_chain"] == "YX"
+    assert build_grid(inp).machine == "m" and build_grid(inp).tool_offset == (1.5, -2.0, 3.25)
+    inp = CompensationInput("m", dict(TRAVEL), dict(PITCH), ("Z",), ("Y", "X"), frame, {},
+                            ints, (0, 0, 0))
+    g = build_grid(inp)
+    assert g.correction.dtype == np.float64 and str(g.correction[0, 0, 0, 0]) == "-0.0"
+
+
+def test_read_back_what_a_writer_may_leave_out(tmp_path) -> None:
+    """The written time (colons in the value) read whole; a key glued to '#'; no machine key
+    reads ''; no format line is refused; JSON axes and corrections in ints read as floats."""
+    text = GOOD_CSV.replace("# machine: Hand CMM 2-1-1\n", "#Xtra: 1\n")
+    path = tmp_path / "g.csv"
+    path.write_text(text, encoding="utf-8")
+    g = read_grid(path)
+    assert g.meta["written"] == "2026-01-02T03:04:05Z" and g.meta["Xtra"] == "1"
+    assert g.machine == ""
+    path.write_text(text.replace("# format: volmap-grid 1\n", ""), encoding="utf-8")
+    with pytest.raises(grid.GridFormatError, match=r"not a volmap-grid file \(no "):
+        read_grid(path)
+    path = tmp_path / "g.json"
+    path.write_text(_json(tmp_path, machine=None, axes={"x": [0, 1], "y": [0], "z": [-1, 0]},
+                          correction=[[[[0, 0, 0], [1, 2, 3]]], [[[0, 0, 0], [4, 5, 6]]]]),
+                    encoding="utf-8")
+    g = read_grid(path)
+    assert g.machine == "" and g.x.dtype == np.float64 and g.correction.dtype == np.float64
+    assert g.z.dtype == np.float64 and g.correction[1, 0, 1].tolist() == [4.0, 5.0, 6.0]
