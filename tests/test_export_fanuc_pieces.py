@@ -237,3 +237,19 @@ def test_per_axis_values() -> None:
     with pytest.raises(ExportError) as err:
         _per_axis("interval", {"x": 1}, default)
     assert str(err.value) == "interval: unknown axis 'x' (X, Y, Z)"
+
+
+def test_the_edges_mutmut_found() -> None:
+    """The interval at exactly the minimum less its 1e-12 slack passes; the change the
+    magnification refusal states is over the section of the largest increment, not from 0; the
+    negative-direction table of points smallest ≠ 0 ends at reverse_first + largest − smallest."""
+    _check_interval("X", 2.0 * (1.0 - 1e-12), 15000.0, LIMITS, 0.001)
+    with pytest.raises(ExportError) as err:
+        _magnification("X", np.array([0.001, 0.0159, 0.0100]), None, 0.001, 1, LIMITS)
+    assert "value of 15 units" in str(err.value)
+    assert "(the correction changes by 14.90 um over one interval)" in str(err.value)
+    x = axis("X", r=3, smallest=2, values=(0, 1), reverse_first=10, reverse_values=(0, 0))
+    _check_overlap({"X": x, "Y": axis("Y", r=12, smallest=12, values=(0, 1))}, "")
+    with pytest.raises(ExportError, match=r"X \(negative direction\) and Y \(positive "
+                                          r"direction\) overlap \(point 11\)$"):
+        _check_overlap({"X": x, "Y": axis("Y", r=11, smallest=11, values=(0, 1))}, "")
