@@ -13,79 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from helpers_small_networks import build, dense_jacobian_by_differences
 
 from app.adjustment.layout import Layout
-from app.adjustment.model import State, linearize, residuals, rigid_motion_basis
-from app.adjustment.network import DATUM_DEFECT, DISTANCE, HZ, VT, Network
+from app.adjustment.model import State, linearize, rigid_motion_basis
+from app.adjustment.network import DATUM_DEFECT, Network
 from app.adjustment.solve import adjust
 from app.adjustment.sparse import covariance, reduce
 from app.adjustment.statistics import local_redundancy, redundancy_numbers
-
-STATIONS = np.array([[-900.0, -700.0, 300.0], [950.0, -650.0, 500.0], [1000.0, 800.0, 200.0],
-                     [-850.0, 900.0, 650.0], [50.0, -1100.0, 900.0], [100.0, 1200.0, -300.0]])
-SEEN_BY = [6, 6, 6, 6, 5, 5, 5, 4, 4, 4, 3, 3, 6, 4, 5, 6]  # stations that see point i
-
-
-def build(angles: bool, seed: int = 3) -> tuple[Network, np.ndarray]:
-    """A 6-station, 16-point network; station 1 re-homed half way (a second segment); with
-    ``angles`` station 0 measures hz and vt too. Returns it and the true points, mm."""
-    rng = np.random.default_rng(seed)
-    truth = rng.uniform(-400, 400, (len(SEEN_BY), 3)) * [1, 1, 0.5]
-    point, station, kind = [], [], []
-    for i, m in enumerate(SEEN_BY):
-        # which m stations: a different subset per point, station 0 always (its angles)
-        others = rng.permutation(np.arange(1, len(STATIONS)))[: m - 1]
-        for k in [0, *others]:
-            for what in (DISTANCE, HZ, VT) if angles and k == 0 else (DISTANCE,):
-                point.append(i)
-                station.append(k)
-                kind.append(what)
-    point, station, kind = np.array(point), np.array(station), np.array(kind, dtype=np.int8)
-    order = rng.permutation(len(point))  # not sorted by point
-    point, station, kind = point[order], station[order], kind[order]
-    segment = station.copy()
-    segment[(station == 1) & (point >= 6)] = len(STATIONS)  # S2 re-homed: segment S2b
-    segment_station = np.append(np.arange(len(STATIONS)), 1)
-    dead = rng.uniform(100, 300, len(segment_station))
-    diff = truth[point] - STATIONS[station]
-    length = np.linalg.norm(diff, axis=1)
-    observed = np.where(kind == DISTANCE, length - dead[segment], 0.0)
-    observed[kind == HZ] = np.arctan2(diff[kind == HZ, 1], diff[kind == HZ, 0])
-    observed[kind == VT] = np.arctan2(np.hypot(diff[kind == VT, 0], diff[kind == VT, 1]),
-                                      diff[kind == VT, 2])
-    observed += np.where(kind == DISTANCE, 2e-4, 1e-6) * rng.standard_normal(len(observed))
-    net = Network([f"P{i}" for i in range(len(SEEN_BY))], truth + rng.normal(0, 0.05, truth.shape),
-                  [f"S{k + 1}" for k in range(len(STATIONS))],
-                  [f"S{k + 1}" for k in range(len(STATIONS))] + ["S2b"], segment_station,
-                  point, segment, observed, True, obs_kind=kind)
-    return net, truth
-
-
-def dense_jacobian_by_differences(net: Network, state: State, sigma: np.ndarray) -> np.ndarray:
-    """Whitened Jacobian d(v/σ)/d(points, stations, dead paths, orientations), central
-    differences (h = 1e-4 mm, 1e-7 rad) of ``model.residuals``: independent of the solver."""
-    columns = []
-
-    def v(s: State) -> np.ndarray:
-        return residuals(net, s) / sigma
-
-    for name in ("points", "stations", "dead_path"):
-        values = getattr(state, name)
-        for idx in np.ndindex(values.shape):
-            plus, minus = state.copy(), state.copy()
-            getattr(plus, name)[idx] += 1e-4
-            getattr(minus, name)[idx] -= 1e-4
-            columns.append((v(plus) - v(minus)) / 2e-4)
-    for k in np.flatnonzero(net.station_angles):
-        for c in range(3):
-            plus, minus = state.copy(), state.copy()
-            e = np.zeros(3)
-            e[c] = 1e-7
-            plus.orientation[k] = Rotation.from_rotvec(e).as_matrix() @ plus.orientation[k]
-            minus.orientation[k] = Rotation.from_rotvec(-e).as_matrix() @ minus.orientation[k]
-            columns.append((v(plus) - v(minus)) / 2e-7)
-    return np.column_stack(columns)
 
 
 @pytest.mark.parametrize("angles", [False, True], ids=["distances", "with-angles"])

@@ -1,0 +1,164 @@
+"""The network adjustment (app/adjustment/solve.py) of small hand-built networks against a dense
+solution written here with numpy: Gauss-Newton on the whitened residuals with a Jacobian by
+central differences of ``model.residuals`` (tests/helpers_small_networks.py), the datum as the
+inner constraints Gᵀ (p − p_nominal) = 0 on the points (G the rigid motions of the nominal
+points about their centroid, DESIGN.md) through the bordered normal equations, and the cofactor
+matrix as the top-left block of their inverse. Fast (a few CPU-seconds, no subprocess), so
+mutation testing can run it for every mutant (docs/testing.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers_small_networks import STATIONS, build, dense_jacobian_by_differences
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from app.adjustment.model import ARCSEC, State, ranges, residuals, rigid_motion_basis
+from app.adjustment.network import DATUM_DEFECT, DISTANCE, Network
+from app.adjustment.solve import Instrument, SolveOptions, adjust
+from app.adjustment.start import self_calibrate
+from app.adjustment.statistics import BAARDA_CRITICAL
+
+
+def dense_solution(net: Network, start: State, sigma: np.ndarray, iterations: int = 8):
+    """(state, Q) minimising Σ (v/σ)² with Gᵀ (p − p_nominal) = 0; Q the cofactor of all
+    unknowns (points, stations, orientations, dead paths), mm²."""
+    n3 = 3 * net.n_points
+    centre = net.nominal.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((net.nominal - centre) ** 2, axis=1))))
+    G = rigid_motion_basis(net.nominal, centre, scale).reshape(n3, 6)
+    state = start.copy()
+    oriented = np.flatnonzero(net.station_angles)
+    for _ in range(iterations):
+        J = dense_jacobian_by_differences(net, state, sigma)
+        f = residuals(net, state) / sigma
+        C = np.zeros((J.shape[1], 6))
+        C[:n3] = G
+        K = np.block([[J.T @ J, C], [C.T, np.zeros((6, 6))]])
+        h = -G.T @ (state.points - net.nominal).ravel()
+        delta = np.linalg.solve(K, np.concatenate([-J.T @ f, h]))[: J.shape[1]]
+        state.points += delta[:n3].reshape(-1, 3)
+        m3 = 3 * net.n_stations
+        state.stations += delta[n3: n3 + m3].reshape(-1, 3)
+        at = n3 + m3
+        for k in oriented:
+            state.orientation[k] = Rotation.from_rotvec(delta[at: at + 3]).as_matrix() \
+                @ state.orientation[k]
+            at += 3
+        if net.relative:
+            state.dead_path += delta[at:]
+    J = dense_jacobian_by_differences(net, state, sigma)
+    C = np.zeros((J.shape[1], 6))
+    C[:n3] = G
+    K = np.block([[J.T @ J, C], [C.T, np.zeros((6, 6))]])
+    Q = np.linalg.inv(K)[: J.shape[1], : J.shape[1]]
+    return state, Q
+
+
+@pytest.mark.parametrize("solver", ["sparse", "svd"])
+@pytest.mark.parametrize("angles", [False, True], ids=["distances", "with-angles"])
+def test_adjustment_is_the_dense_constrained_least_squares_solution(angles: bool,
+                                                                    solver: str) -> None:
+    net, truth = build(angles)
+    # svd: a threshold below the smallest non-datum singular value (condition ~800 here, and
+    # the default 1e-3 drops one more: test_the_svd_threshold_truncates_and_warns)
+    result = adjust(net, SolveOptions(solver=solver, svd_threshold=1e-6))
+    assert result.dropped_singular_values == (DATUM_DEFECT if solver == "svd" else None)
+    assert not any("truncated" in w for w in result.warnings)
+    # start the dense solution from the truth (not from the solver's start)
+    start = State(truth.copy(), STATIONS.copy(), np.zeros(net.n_segments))
+    if net.relative:
+        start.dead_path[:] = np.bincount(
+            net.obs_segment[net.obs_kind == DISTANCE],
+            weights=(ranges(net, start) - net.observed)[net.obs_kind == DISTANCE],
+            minlength=net.n_segments) / np.bincount(net.obs_segment[net.obs_kind == DISTANCE],
+                                                    minlength=net.n_segments)
+    state, Q = dense_solution(net, start, result.sigma)
+    np.testing.assert_allclose(result.state.points, state.points, atol=1e-8)
+    np.testing.assert_allclose(result.state.stations, state.stations, atol=1e-7)
+    np.testing.assert_allclose(result.state.dead_path, state.dead_path, atol=1e-7)
+    np.testing.assert_allclose(result.state.orientation, state.orientation, atol=1e-10)
+    # the datum: no net translation or rotation of the deviations against nominal
+    centre = net.nominal.mean(axis=0)
+    G = rigid_motion_basis(net.nominal, centre, 1.0).reshape(-1, 6)
+    assert np.abs(G.T @ result.correction.ravel()).max() < 1e-9
+    # the cofactor, scaled by the covariance factor
+    n3, q = 3 * net.n_points, Q.shape[0] - 3 * net.n_points
+    s = result.covariance_scale
+    blocks = np.stack([Q[3 * i: 3 * i + 3, 3 * i: 3 * i + 3] for i in range(net.n_points)])
+    np.testing.assert_allclose(result.cov_points, blocks * s, rtol=1e-6, atol=1e-14)
+    assert result.cov_stations.shape == (q, q)
+    np.testing.assert_allclose(result.cov_stations, Q[n3:, n3:] * s, rtol=1e-6,
+                               atol=1e-6 * np.abs(Q[n3:, n3:]).max() * s)
+    # the global test, the rank
+    rank = Q.shape[0] - DATUM_DEFECT
+    assert result.rank == rank
+    assert result.test.dof == net.n_observations - rank
+    chi2_value = float(np.sum((result.residual / result.sigma) ** 2))
+    assert result.test.chi2 == pytest.approx(chi2_value, rel=1e-9)
+    assert result.converged
+    assert result.iterations >= 2
+
+
+def test_the_svd_threshold_truncates_and_warns() -> None:
+    net, _ = build(False)
+    result = adjust(net, SolveOptions(solver="svd"))  # eps = 1e-3 max(s): one more dropped
+    assert result.dropped_singular_values == DATUM_DEFECT + 1
+    assert result.rank == net.n_unknowns - DATUM_DEFECT - 1
+    assert result.test.dof == net.n_observations - result.rank
+    assert ("truncated SVD dropped 7 singular values, 1 beyond the 6 of the datum (eps = "
+            "0.001 max(s)): the solution and its covariance are biased") in result.warnings
+    kept = adjust(net, SolveOptions(solver="svd", svd_threshold=1e-6))
+    assert 1e3 < kept.condition_number < 1e6  # why 1e-3 cuts one (~1700) and 1e-6 none
+    assert kept.rank == net.n_unknowns - DATUM_DEFECT
+
+
+def test_residuals_are_computed_minus_observed_at_the_solution() -> None:
+    net, _ = build(False)
+    result = adjust(net)
+    st = result.state
+    computed = np.linalg.norm(st.points[net.obs_point] - st.stations[net.obs_station], axis=1) \
+        - st.dead_path[net.obs_segment]
+    np.testing.assert_allclose(result.residual, computed - net.observed, atol=1e-12)
+    np.testing.assert_allclose(result.correction, st.points - net.nominal, atol=0)
+
+
+def test_sigma_is_offset_plus_ppm_of_the_range_divided_by_the_weight() -> None:
+    net, _ = build(True)
+    opts = SolveOptions(sigma_offset=2e-3, sigma_ppm=3.0, sigma_angle=2.0, range_weight=0.5,
+                        angle_weight=0.25)
+    result = adjust(net, opts)
+    dist = net.obs_kind == DISTANCE
+    rng = ranges(net, self_calibrate(net))[dist]  # σ is set once, at the start (eq. 9-13)
+    assert np.abs(rng - ranges(net, result.state)[dist]).max() > 0.1  # not the solution
+    np.testing.assert_allclose(result.sigma[dist], (2e-3 + 3.0e-6 * rng) / 0.5, rtol=1e-6)
+    np.testing.assert_allclose(result.sigma[~dist], 2.0 * ARCSEC / 0.25, rtol=1e-12)
+
+
+def test_a_station_instrument_sets_its_own_sigmas() -> None:
+    net, _ = build(False)
+    inst = {"S3": Instrument(sigma_offset=5e-3, sigma_ppm=0.0, sigma_angle=1.0)}
+    result = adjust(net, SolveOptions(sigma_offset=1e-4, sigma_ppm=0.0, instruments=inst))
+    at_s3 = net.obs_station == 2
+    np.testing.assert_allclose(result.sigma[at_s3], 5e-3, rtol=1e-12)
+    np.testing.assert_allclose(result.sigma[~at_s3], 1e-4, rtol=1e-12)
+
+
+def test_too_optimistic_sigma_scales_the_covariance_and_flags_by_pope() -> None:
+    net, _ = build(False)
+    good = adjust(net)
+    bad = adjust(net, SolveOptions(sigma_offset=1e-5, sigma_ppm=0.0))
+    assert good.test.passed and good.covariance_scale == 1.0
+    assert not bad.test.passed
+    s0 = bad.test.sigma0
+    assert s0 > 5 and bad.covariance_scale == pytest.approx(s0**2, rel=1e-12)
+    assert bad.test.chi2 > chi2.ppf(0.975, bad.test.dof)
+    w = bad.normalized_residual
+    np.testing.assert_array_equal(bad.flagged, np.abs(w) / s0 > BAARDA_CRITICAL)
+    # the same points, the same cofactor shape: the covariance is σ0² times the a-priori one
+    # of this weighting (equal σ: the cofactor of σ = 1e-5 is (1e-5)² times that of unit σ)
+    unit = adjust(net, SolveOptions(sigma_offset=1.0, sigma_ppm=0.0))
+    np.testing.assert_allclose(bad.cov_points, unit.cov_points * 1e-10 * s0**2, rtol=1e-6)
+    np.testing.assert_allclose(bad.state.points, unit.state.points, atol=1e-9)
+    assert any("sigma0" in w for w in bad.warnings)
