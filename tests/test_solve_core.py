@@ -162,3 +162,25 @@ def test_too_optimistic_sigma_scales_the_covariance_and_flags_by_pope() -> None:
     np.testing.assert_allclose(bad.cov_points, unit.cov_points * 1e-10 * s0**2, rtol=1e-6)
     np.testing.assert_allclose(bad.state.points, unit.state.points, atol=1e-9)
     assert any("sigma0" in w for w in bad.warnings)
+
+
+@pytest.mark.parametrize("angles", [False, True], ids=["distances", "with-angles"])
+def test_svd_condition_number_is_that_of_the_jacobian_with_orientations_at_network_size(
+        angles: bool) -> None:
+    """eq. 17 compares like with like: the orientation columns (rad) are multiplied by the
+    network's size, the rms distance of the nominal points from their centroid (mm); the
+    condition number is s_max / s_min of the non-datum singular values of that matrix."""
+    net, _ = build(angles)
+    result = adjust(net, SolveOptions(solver="svd", svd_threshold=1e-6))
+    J = dense_jacobian_by_differences(net, result.state, result.sigma)
+    centre = net.nominal.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((net.nominal - centre) ** 2, axis=1))))
+    D = np.ones(J.shape[1])
+    at = 3 * net.n_points + 3 * net.n_stations
+    D[at: at + 3 * net.n_oriented] = 1.0 / scale
+    s = np.linalg.svd(J * D, compute_uv=False)
+    assert result.condition_number == pytest.approx(s[0] / s[-DATUM_DEFECT - 1], rel=1e-6)
+    if angles:  # the unscaled matrix would differ by orders of magnitude
+        s1 = np.linalg.svd(J, compute_uv=False)
+        assert not s1[0] / s1[-DATUM_DEFECT - 1] == pytest.approx(result.condition_number,
+                                                                   rel=0.01)
