@@ -84,3 +84,15 @@ def test_no_repeat_pass_gives_no_repeatability_and_says_why() -> None:
     x = iso230_2(commanded, error, ids)["X"]
     assert x["targets_mm"] == [0.0, 100.0, 200.0, 300.0]
     assert x["repeatability_R_mm"] is None
+
+
+def test_an_axis_at_one_position_does_not_stop_the_axes_after_it() -> None:
+    commanded, error, ids = data()
+    commanded = commanded[:, [2, 1, 0]]  # X at one position, Z at three
+    error = error[:, [2, 1, 0]]
+    out = iso230_2(commanded, error, ids)
+    assert out["X"] == {"available": False, "reason": "the plan visits one X position"}
+    assert out["Y"]["targets_mm"] == [0.0, 50.0]
+    assert out["Z"]["targets_mm"] == [0.0, 100.0, 200.0]
+    np.testing.assert_allclose(out["Z"]["mean_deviation_mm"], [0.008 / 3, 0.001, -0.001],
+                               atol=1e-15)
