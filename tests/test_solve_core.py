@@ -184,3 +184,48 @@ def test_svd_condition_number_is_that_of_the_jacobian_with_orientations_at_netwo
         s1 = np.linalg.svd(J, compute_uv=False)
         assert not s1[0] / s1[-DATUM_DEFECT - 1] == pytest.approx(result.condition_number,
                                                                    rel=0.01)
+
+
+def with_one_reading_segment(net: Network, relative: bool = True) -> tuple[Network, int]:
+    """``net`` with station S4's reading of its first point moved to a new segment S4b (a
+    re-home right after its first stop), 37.5 mm shorter (the new dead path)."""
+    j = int(np.flatnonzero((net.obs_station == 3) & (net.obs_kind == DISTANCE))[0])
+    obs_segment = net.obs_segment.copy()
+    obs_segment[j] = net.n_segments
+    observed = net.observed.copy()
+    observed[j] -= 37.5 if relative else 0.0
+    rows = np.arange(net.n_observations) + 10  # file lines
+    return Network(net.point_ids, net.nominal, net.station_ids, [*net.segment_ids, "S4b"],
+                   np.append(net.segment_station, 3), net.obs_point, obs_segment, observed,
+                   relative, obs_rows=rows, obs_kind=net.obs_kind), j
+
+
+@pytest.mark.parametrize("angles", [False, True], ids=["distances", "with-angles"])
+def test_a_segment_of_one_reading_is_left_out_with_a_note(angles: bool) -> None:
+    net, _ = build(angles)
+    one, j = with_one_reading_segment(net)
+    result = adjust(one)
+    assert result.warnings[0] == (
+        f"segment S4b has one reading (line {j + 10}, point {net.point_ids[net.obs_point[j]]}): "
+        "its dead path absorbs it, so it is left out")
+    assert result.network.segment_ids == net.segment_ids
+    assert result.network.n_observations == net.n_observations - 1
+    # the rest is the network without that reading, solved
+    keep = np.arange(net.n_observations) != j
+    np.testing.assert_allclose(result.state.points, adjust(net.subset(keep)).state.points,
+                               atol=1e-9)
+
+
+def test_absolute_distances_keep_a_segment_of_one_reading() -> None:
+    net, truth = build(False)
+    diff = truth[net.obs_point] - STATIONS[net.obs_station]
+    absolute = Network(net.point_ids, net.nominal, net.station_ids, net.segment_ids,
+                       net.segment_station, net.obs_point, net.obs_segment,
+                       np.linalg.norm(diff, axis=1) + 1e-4 * np.sin(np.arange(len(diff))),
+                       False)
+    one, _ = with_one_reading_segment(absolute, relative=False)
+    result = adjust(one)
+    assert not any("one reading" in w for w in result.warnings)
+    assert result.network.n_segments == net.n_segments + 1
+    assert result.network.n_observations == net.n_observations
+    assert np.all(result.state.dead_path == 0.0)
