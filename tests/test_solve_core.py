@@ -8,6 +8,8 @@ mutation testing can run it for every mutant (docs/testing.md)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from helpers_small_networks import STATIONS, build, dense_jacobian_by_differences
@@ -229,3 +231,23 @@ def test_absolute_distances_keep_a_segment_of_one_reading() -> None:
     assert result.network.n_segments == net.n_segments + 1
     assert result.network.n_observations == net.n_observations
     assert np.all(result.state.dead_path == 0.0)
+
+
+def test_weighed_out_angles_are_dropped_with_their_orientation_unknowns() -> None:
+    net, _ = build(True)
+    dist = net.obs_kind == DISTANCE
+    assert (~dist).sum() == 2 * 16 and net.n_oriented == 1
+    plain = adjust(replace(net.subset(dist), station_angles=np.zeros(6, dtype=bool)))
+    by_weight = adjust(net, SolveOptions(angle_weight=0.0))
+    by_station = adjust(net, SolveOptions(instruments={
+        "S1": Instrument(sigma_offset=1e-4, sigma_ppm=0.15, sigma_angle=1.0, use_angles=False)}))
+    for result in (by_weight, by_station):
+        assert np.all(result.network.obs_kind == DISTANCE)
+        assert result.network.n_observations == dist.sum()
+        assert not result.network.station_angles.any()
+        assert result.network.n_unknowns == net.n_unknowns - 3
+        assert result.cov_stations.shape == plain.cov_stations.shape
+        np.testing.assert_allclose(result.state.points, plain.state.points, atol=1e-10)
+    kept = adjust(net)  # the angles count: a different solution
+    assert kept.network.n_observations == net.n_observations and kept.network.n_oriented == 1
+    assert np.abs(kept.state.points - plain.state.points).max() > 1e-6
