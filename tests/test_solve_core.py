@@ -251,3 +251,28 @@ def test_weighed_out_angles_are_dropped_with_their_orientation_unknowns() -> Non
     kept = adjust(net)  # the angles count: a different solution
     assert kept.network.n_observations == net.n_observations and kept.network.n_oriented == 1
     assert np.abs(kept.state.points - plain.state.points).max() > 1e-6
+
+
+@pytest.mark.parametrize("solver", ["sparse", "svd"])
+def test_the_sparse_solver_runs_blas_on_one_thread(solver: str, monkeypatch) -> None:
+    """Its products are tall-skinny (~40 columns): one thread is as fast and immune to
+    OpenBLAS's collapse on shared cores; the dense SVD keeps the caller's threads."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import app.adjustment.solve as solve
+    seen = []
+    inner = solve._adjust_with_rejection
+
+    def spy(net, options):
+        seen.append(sorted({i["num_threads"] for i in threadpool_info()
+                            if i["user_api"] == "blas"}))
+        return inner(net, options)
+
+    monkeypatch.setattr(solve, "_adjust_with_rejection", spy)
+    net, _ = build(False)
+    with threadpool_limits(limits=2, user_api="blas"):
+        outside = sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        solve.adjust(net, SolveOptions(solver=solver, svd_threshold=1e-6))
+    if outside == [1]:
+        pytest.skip("this BLAS runs one thread only")
+    assert seen == [[1] if solver == "sparse" else outside]
