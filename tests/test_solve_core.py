@@ -276,3 +276,27 @@ def test_the_sparse_solver_runs_blas_on_one_thread(solver: str, monkeypatch) -> 
     if outside == [1]:
         pytest.skip("this BLAS runs one thread only")
     assert seen == [[1] if solver == "sparse" else outside]
+
+
+@pytest.mark.parametrize("solver", ["sparse", "svd"])
+def test_reject_removes_a_blunder_and_solves_the_rest(solver: str) -> None:
+    net, _ = build(False)
+    j = int(np.flatnonzero((net.obs_point == 0) & (net.obs_station == 2))[0])  # seen by 6
+    observed = net.observed.copy()
+    observed[j] += 0.05  # 200 σ
+    blunder = replace(net, observed=observed)
+    opts = SolveOptions(solver=solver, svd_threshold=1e-6)
+    assert adjust(blunder, opts).flagged[j]
+    cleaned = adjust(blunder, replace(opts, reject=True))
+    assert [(r["station"], r["point"]) for r in cleaned.rejected] == [("S3", "P0")]
+    assert cleaned.network.n_observations == net.n_observations - 1
+    assert cleaned.solver == solver
+    keep = np.arange(net.n_observations) != j
+    np.testing.assert_allclose(cleaned.state.points, adjust(net.subset(keep), opts).state.points,
+                               atol=1e-9)
+
+
+def test_an_unknown_solver_is_named() -> None:
+    net, _ = build(False)
+    with pytest.raises(ValueError, match=r"^unknown solver 'dense'$"):
+        adjust(net, SolveOptions(solver="dense"))
