@@ -300,3 +300,15 @@ def test_an_unknown_solver_is_named() -> None:
     net, _ = build(False)
     with pytest.raises(ValueError, match=r"^unknown solver 'dense'$"):
         adjust(net, SolveOptions(solver="dense"))
+
+
+def test_an_adjustment_that_has_not_converged_is_refused_not_returned() -> None:
+    from app.adjustment.network import NetworkError
+
+    net, _ = build(False)
+    iterations = adjust(net).iterations
+    assert iterations >= 2
+    with pytest.raises(NetworkError, match=r"did not converge in 1 iterations \(last correction "
+                       r"[0-9.e+-]+ mm > 1e-09 mm\)"):
+        adjust(net, SolveOptions(max_iterations=1))
+    assert adjust(net, SolveOptions(max_iterations=iterations)).iterations == iterations
