@@ -312,3 +312,5 @@ def test_an_adjustment_that_has_not_converged_is_refused_not_returned() -> None:
                        r"[0-9.e+-]+ mm > 1e-09 mm\)"):
         adjust(net, SolveOptions(max_iterations=1))
     assert adjust(net, SolveOptions(max_iterations=iterations)).iterations == iterations
+    with pytest.raises(NetworkError, match=f"did not converge in {iterations - 1} iterations"):
+        adjust(net, SolveOptions(max_iterations=iterations - 1))
