@@ -99,8 +99,14 @@ def test_adjustment_is_the_dense_constrained_least_squares_solution(angles: bool
     assert result.test.dof == net.n_observations - rank
     chi2_value = float(np.sum((result.residual / result.sigma) ** 2))
     assert result.test.chi2 == pytest.approx(chi2_value, rel=1e-9)
-    assert result.converged
+    assert result.converged and result.solver == solver
     assert result.iterations >= 2
+    assert result.message == (f"converged in {result.iterations} iterations (largest last "
+                              "correction < 1e-09 mm)")
+    # both solvers' redundancy numbers: 1 - diag(J J⁺) of the dense Jacobian
+    J = dense_jacobian_by_differences(net, state, result.sigma)
+    np.testing.assert_allclose(result.redundancy, 1 - np.diag(J @ np.linalg.pinv(J, rcond=1e-8)),
+                               atol=1e-7)
 
 
 def test_the_svd_threshold_truncates_and_warns() -> None:
@@ -162,6 +168,8 @@ def test_too_optimistic_sigma_scales_the_covariance_and_flags_by_pope() -> None:
     # of this weighting (equal σ: the cofactor of σ = 1e-5 is (1e-5)² times that of unit σ)
     unit = adjust(net, SolveOptions(sigma_offset=1.0, sigma_ppm=0.0))
     np.testing.assert_allclose(bad.cov_points, unit.cov_points * 1e-10 * s0**2, rtol=1e-6)
+    np.testing.assert_allclose(bad.cov_stations, unit.cov_stations * 1e-10 * s0**2, rtol=1e-5,
+                               atol=1e-6 * np.abs(bad.cov_stations).max())
     np.testing.assert_allclose(bad.state.points, unit.state.points, atol=1e-9)
     assert any("sigma0" in w for w in bad.warnings)
 
