@@ -322,3 +322,14 @@ def test_an_adjustment_that_has_not_converged_is_refused_not_returned() -> None:
     assert adjust(net, SolveOptions(max_iterations=iterations)).iterations == iterations
     with pytest.raises(NetworkError, match=f"did not converge in {iterations - 1} iterations"):
         adjust(net, SolveOptions(max_iterations=iterations - 1))
+
+
+def test_the_iteration_count_is_the_number_of_gauss_newton_steps(monkeypatch) -> None:
+    """One linearization per step and one at the solution for the statistics."""
+    import app.adjustment.solve as solve
+    calls = []
+    inner = solve.linearize
+    monkeypatch.setattr(solve, "linearize", lambda *a: calls.append(1) or inner(*a))
+    net, _ = build(False)
+    result = solve.adjust(net)
+    assert len(calls) == result.iterations + 1
