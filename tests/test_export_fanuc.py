@@ -181,6 +181,27 @@ def test_bidirectional_tables(tmp_path: Path) -> None:
     assert p["3627"] == "-3"  # −3 µm at the reference position
 
 
+def test_bidirectional_tables_of_a_work_chain_axis(tmp_path: Path) -> None:
+    """Review 5 F1: X in the work chain (it moves the workpiece): the negative-direction table
+    holds +(EXX + backlash), the opposite sign of a tool-chain axis (the twin of LinuxCNC's
+    work-chain reverse test); read back from PITCH.TXT by the manual's rules."""
+    base = ErrorModel.default()
+    model = ErrorModel(("Z",), ("Y", "X"), dict(base.components), dict(base.squareness))
+    inp = make_input(model)
+    q = inp.positions("X")
+    backlash = 0.003 + 1e-6 * q
+    rev_err = model.component("EXX", q) + backlash
+    write_fanuc(inp, tmp_path, reverse={"X": rev_err}, tables="lines")
+    check_roundtrip(model, tmp_path)  # the positive direction as before
+    data = read_pitch(tmp_path / "PITCH.TXT")
+    p = read_parameters(tmp_path / "PARAMETERS.TXT")["X"]
+    at_ref = int(p["3627"]) * UNIT * int(p["3623"])
+    k, comp = compensation_at_points(data, p, first="3626", absolute_at_ref=at_ref)
+    truth = +np.interp(np.clip(k * interval_mm(p), *TRAVEL["X"]), q, rev_err)
+    assert np.max(np.abs(comp - truth)) <= UNIT / 2 + 1e-12
+    assert p["3627"] == "3"  # +3 µm at the reference position (−3 on a tool-chain X)
+
+
 @pytest.mark.parametrize("options, message", [
     ({"interval": 1.0}, "beyond FANUC Series 0i's 0 … 1023"),
     ({"series": "31i"}, "series must be one of"),
