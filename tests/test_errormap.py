@@ -435,9 +435,12 @@ def test_a_rejected_fit_scales_u_by_the_birge_ratio_and_says_so() -> None:
     assert back.cov_scale == pytest.approx(m.cov_scale) and back.u_statement == m.u_statement
     assert verdict(back, {}, {"volumetric_max_um": 100.0})["u_statement"] == m.u_statement
     # an accepted fit: no scale, nothing said
-    ok = identify(kin, p, t, rng.normal(0.0, sigma, p.shape), cov, degree=3)
-    if ok.residuals_explained:
-        assert ok.cov_scale == 1.0 and ok.u_statement == ""
+    # pure noise of the stated σ (its own seed: the fit test rejects 5 % of such draws, and
+    # the draw after the 60 above was one of them, which an `if` here hid; review 5)
+    noise = np.random.default_rng(3).normal(0.0, sigma, p.shape)
+    ok = identify(kin, p, t, noise, cov, degree=3)
+    assert ok.residuals_explained, ok.chi2 / ok.dof
+    assert ok.cov_scale == 1.0 and ok.u_statement == ""
 
 
 def test_a_rejected_fit_adds_its_lack_of_fit_to_the_verdicts_u() -> None:
