@@ -121,7 +121,7 @@ def rule_text(fit, alpha: float = RECHECK_ALPHA) -> str:
             f"that map's own 1-sigma (summary.json datum.datum_free_u_rms_mm, _max_mm: its "
             f"noise, not this map's); at least +- {k * fit.u_rms_recheck * 1e3:.2f} um (RMS) "
             f"and +- {k * fit.u_max_recheck * 1e3:.2f} um (max); false-alarm rate "
-            f"{100 * alpha:g} % (volmap recheck)")
+            f"{100 * alpha:g} % (volmap recheck RECHECK --export FOLDER)")
 
 
 __all__ = ["FIGURES", "RECHECK_ALPHA", "limit", "recheck_verdict", "rule_text"]

@@ -133,24 +133,86 @@ def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
     # the same verdict by volmap recheck, from the numbers the export printed
     printed = [f"{a},{b}" for a, b in zip(stated.groups()[::2], stated.groups()[1::2],
                                            strict=True)]
-    code, said = recheck(again, "--rms", printed[0], "--max", printed[1])
-    assert code == 0 and said.splitlines()[0] == f"volmap recheck: {verdict['text']}", said
-    assert f"over the re-check's measured region {region} mm at tool offset 0, 0, 0 mm" in said
+    lc = tmp_path / "lc"
+    for given in ((), ("--rms", printed[0], "--max", printed[1])):
+        code, said = recheck(again, "--export", lc, *given)
+        assert code == 0 and said.splitlines()[0] == f"volmap recheck: {verdict['text']}", said
+        assert (f"summary.json's datum (the re-check's measured region {region} mm at tool "
+                "offset 0, 0, 0 mm, as the export's)") in said
     # a bare model.json: the datum-free figures computed as volmap map does, the same z
-    code, said = recheck(again.parent / "s.map" / "model.json", "--rms", printed[0], "--max",
-                         printed[1], "--json")
+    code, said = recheck(again.parent / "s.map" / "model.json", "--export", lc, "--json")
     assert code == 0 and all(json.loads(said)[k]["z"] == pytest.approx(
         verdict[k]["z"], abs=1e-6) for k in ("rms", "max")), said
     far = f"{float(stated.group(1)) + 3:.2f},{stated.group(2)}"  # 3 µm off the RMS
-    code, said = recheck(again, "--rms", far, "--max", printed[1])
+    readme = (lc / "README.txt").read_text()
+    was = f"removed): RMS {printed[0].replace(',', ' +- ')}"
+    assert readme.count(was) == 1, readme  # an export that predicted 3 µm more
+    (tmp_path / "far").mkdir()
+    (tmp_path / "far" / "README.txt").write_text(readme.replace(was, was.replace(
+        printed[0].replace(",", " +- "), far.replace(",", " +- "))))
+    code, said = recheck(again, "--export", tmp_path / "far")
     assert code == 1 and said.startswith("volmap recheck: re-check differs"), said
-    for args, why in (((first, "--rms", printed[0], "--max", printed[1]), "compensation off"),
-                      ((again, "--rms", "5.39", "--max", printed[1]), "--rms 5.39: expected"),
-                      ((again, "--rms", printed[0], "--max", "17,0"), "--max 17,0: U must"),
-                      ((again, "--rms", printed[0], "--max", "17,x"), "--max 17,x: U: ")):
-        code, said = recheck(*args)
+    for args, why in (((first,), "compensation off"),
+                      ((again, "--rms", "5.39"), "--rms 5.39: expected"),
+                      ((again, "--max", "17,0"), "--max 17,0: U must"),
+                      ((again, "--max", "17,x"), "--max 17,x: U: "),
+                      ((again, "--rms", far), f"--rms {far}: not the prediction of --export"),
+                      ((again, "--export", tmp_path), "cannot read the export's README.txt")):
+        code, said = recheck(*args, *(() if "--export" in args else ("--export", lc)))
         assert code == 2 and why in said and len(said.splitlines()) == 1, (args, said)
     # the raw figure is not in the re-check's datum: it lies off the re-check by more than
     # the limit (what finding 25 saw: 6.77 left, 11.97 in the verdict, 5.67 datum-free)
     raw_rms = float(raw.group(1)) * 1e-3
     assert abs(raw_rms - z["datum_free_rms_mm"]) > verdict["rms"]["band"]
+
+
+def test_recheck_judges_the_exports_volume_and_tool_offset(tmp_path: Path) -> None:
+    """Review 5: the prediction is over the export's fit volume at its tool offset
+    (README.txt), the re-check map's summary.json datum over its measured region at its
+    ``volmap map --tool-offset``: a mismatch is recomputed over the export's volume at its
+    offset, or refused when the re-check does not measure that volume."""
+    first = run(tmp_path / "first", 3)
+    volmap("export", first, "--format", "linuxcnc", "-o", tmp_path / "lc")
+    again = run(tmp_path / "again", 4, tmp_path / "lc" / "ini-snippet.ini")
+    code, said = recheck(again, "--export", tmp_path / "lc", "--json")
+    assert code == 0, said
+    at_zero = json.loads(said)
+    assert "summary.json's datum (" in at_zero["where"], at_zero
+    # the same re-check mapped at another tool offset: its summary.json datum is of that
+    # offset (RMS 5.25 against 5.42 µm at 0), the export's prediction of 0, 0, 0
+    (tmp_path / "moved").mkdir()
+    moved = tmp_path / "moved" / "s.h5"
+    moved.write_bytes(again.read_bytes())
+    volmap("map", moved, "--degree", "2", "--tool-offset", "0,0,-100", "--force")
+    datum = json.loads((moved.parent / "s.map" / "summary.json").read_text())["datum"]
+    assert datum["tool_offset_mm"] == [0.0, 0.0, -100.0]
+    assert abs(datum["datum_free_rms_mm"] - at_zero["rms"]["found"]) > 1e-4  # premise
+    code, said = recheck(moved, "--export", tmp_path / "lc", "--json")
+    v = json.loads(said)
+    assert code == 0 and all(v[f][k] == pytest.approx(at_zero[f][k], abs=1e-6) for f in (
+        "rms", "max") for k in ("z", "found", "u_found")), said
+    assert ("recomputed from the re-check's model over the export's fit volume X 150..1350, "
+            "Y 120..1080, Z -850..-150 mm at its tool offset 0, 0, 0 mm; summary.json's datum "
+            "is at tool offset 0, 0, -100 mm") in v["where"], v["where"]
+    # tables fitted over part of the measured region, loaded and re-checked: judged over
+    # that part (over the whole region its figures are not the prediction's)
+    sub = tmp_path / "sub"
+    out = volmap("export", first, "--format", "linuxcnc", "-o", sub, "--volume",
+                 "X=450..1050,Y=120..1080,Z=-850..-150")
+    stated = RECHECK.search(out)
+    assert stated and "tables over X 450..1050, Y 120..1080, Z -850..-150 mm" in out, out
+    part = run(tmp_path / "part", 5, sub / "ini-snippet.ini")
+    code, said = recheck(part, "--export", sub, "--json")
+    v = json.loads(said)
+    assert code == 0 and "over the export's fit volume X 450..1050," in v["where"], said
+    whole = json.loads((part.parent / "s.map" / "summary.json").read_text())["datum"]
+    predicted = {k: v[f][("u_" if k.startswith("u_") else "") + "predicted"]
+                 for f in ("rms", "max") for k in (f, f"u_{f}")}
+    assert recheck_verdict(predicted, whole)["verdict"] == "differs"  # premise: not the whole
+    # an export over more than the re-check measured: refused, naming both
+    volmap("export", first, "--format", "linuxcnc", "-o", tmp_path / "wide",
+           "--extrapolation", "model")
+    code, said = recheck(again, "--export", tmp_path / "wide")
+    assert code == 2 and len(said.splitlines()) == 1 and (
+        "fit volume X 0..1500, Y 0..1200, Z -1000..0 mm is not inside the re-check's "
+        "measured region X 150..1350, Y 120..1080, Z -850..-150 mm") in said, said
