@@ -161,7 +161,7 @@ def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
         code, said = recheck(*args, *(() if "--export" in args else ("--export", lc)))
         assert code == 2 and why in said and len(said.splitlines()) == 1, (args, said)
     # the raw figure is not in the re-check's datum: it lies off the re-check by more than
-    # the limit (what finding 25 saw: 6.77 left, 11.97 in the verdict, 5.67 datum-free)
+    # the limit (what finding 25 saw: 6.77 left, 11.95 in the verdict, 5.67 datum-free)
     raw_rms = float(raw.group(1)) * 1e-3
     assert abs(raw_rms - z["datum_free_rms_mm"]) > verdict["rms"]["band"]
 
