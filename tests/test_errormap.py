@@ -8,10 +8,11 @@ import re
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.stats import chi2
 
 from app.errormap.identify import identify
 from app.errormap.io import read_model, to_json
-from app.errormap.model import COMPONENTS, SQUARENESS, Kinematics
+from app.errormap.model import COMPONENTS, SQUARENESS, Kinematics, basis
 from drivers.sim.machine_model import DEFAULT_TRAVEL, ErrorModel
 
 TRAVEL = {k.upper(): v for k, v in DEFAULT_TRAVEL.items()}
@@ -67,7 +68,37 @@ def test_components_recovered_within_their_uncertainty(truth: ErrorModel) -> Non
     for s in ("EC0Y", "EB0Z", "EA0Z"):
         value, u = m.scalar(s)
         assert abs(value - truth.squareness[s]) < 4 * u
-    assert m.residuals_explained
+    assert m.residuals_explained  # so cov is not Birge-scaled
+    # A lower bound on u (review 5, other finding 2: |v − truth| < 4u alone passes a u 2× too
+    # large). Found − true of the parameters of every component that the map's basis holds
+    # exactly, δ (its coefficients from its errors at 9 positions: the truth is of degree ≤ 3)
+    # and of the squareness, whitened with the map's covariance Σ of those K parameters:
+    # χ² = δᵀ Σ⁻¹ δ ~ χ²(K) when Σ is right (a linear least-squares fit with the noise's own
+    # weights). A straightness has no linear term in the map (the squareness holds it): the
+    # machine tool's EYX, EZX, EZY have one, so they are left out there, and the squareness
+    # with them (a linear straightness and a squareness describe one error). One-sided at
+    # 0.1 %: χ² > χ²_K(0.001) fails wrongly with probability 0.1 %; a u 2× too large makes χ²
+    # 4× smaller. Measured: bridge CMM K = 51, χ² 59.9, limit 25.4; machine tool K = 42,
+    # χ² 48.1, limit 19.2 (a u 2× too large fails with probability P(χ²_42 < 4 × 19.2) > 0.999).
+    use, delta, linear = [], [], []
+    for name in COMPONENTS:
+        idx = [j for j, q in enumerate(m.params) if q.name == name]
+        q = np.linspace(*TRAVEL[name[2]], 9)
+        b = np.column_stack([basis(m.kinematics, name, m.params[j].order, q) for j in idx])
+        e = m.component(name, q)[0] - truth.component(name, q)
+        d = np.linalg.lstsq(b, e, rcond=None)[0]
+        if np.abs(b @ d - e).max() > 1e-9 * np.abs(e).max():
+            linear.append(name)  # the truth's linear straightness: not in this basis
+            continue
+        use, delta = use + idx, delta + list(d)
+    assert linear == ([] if truth == ErrorModel.default() else ["EYX", "EZX", "EZY"]), linear
+    if not linear:
+        for name in SQUARENESS:
+            use += [j for j, q in enumerate(m.params) if q.name == name]
+            delta.append(m.scalar(name)[0] - truth.squareness[name])
+    delta = np.array(delta)
+    chi2_found = float(delta @ np.linalg.solve(m.cov[np.ix_(use, use)], delta))
+    assert chi2_found > chi2.ppf(0.001, len(use)), (chi2_found, len(use))
     # the modelled compensation removes the error down to the noise
     assert np.sqrt(np.mean(m.residual**2)) < 1.2 * SIGMA
 

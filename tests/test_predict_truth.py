@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from scipy.stats import norm
+from scipy.stats import chi2, norm
 
 from app.cli import main
 from app.errormap.identify import identify
 from app.errormap.io import read_model, to_json
+from app.errormap.model import FRAME, design
 from drivers.sim.machine_model import ErrorModel
 from tests.test_errormap import OFFSETS3, kinematics, measured
 
@@ -84,21 +85,46 @@ def predict(tmp_path: Path, capsys, seed: int) -> tuple[pd.DataFrame, Path]:
 # Gaussian with the reported u when the model holds the truth (degree-3 Legendre holds the
 # simulator's polynomials of degree ≤ 3 exactly) and the covariance is right.
 Z_LIMIT = float(norm.isf(0.001 / 9 / 2))
+SEEDS = (0, 1, 2)
+# The lower bound (review 5, other finding 2: |z| < Z_LIMIT alone passes a u 2× too large).
+# The 9 errors of one seed are correlated (one model's parameters), so they are whitened with
+# their full covariance C = A Σ Aᵀ (A the map's design at the 9 predictions, Σ its parameter
+# covariance): χ² = dᵀ C⁻¹ d ~ χ²(9) per seed, the seeds' independent draws add, χ²(27) pooled.
+# One-sided at 0.1 %: χ² > χ²₂₇(0.001) = 9.80 fails wrongly with probability 0.1 %; a u 2× too
+# large makes χ² 4× smaller (mean 6.75) and fails this bound with probability
+# P(χ²₂₇ < 4 × 9.80) = 94 %. Measured: 7.02, 6.99, 7.40 (seeds 0–2, every fit accepted: Σ
+# not Birge-scaled), pooled 21.4; with Σ planted 4× (u 2×) 1.75, 1.75, 1.85, pooled 5.35.
+CHI2_LOW = float(chi2.ppf(0.001, 9 * len(SEEDS)))
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_predict_is_the_truth_within_the_maps_u(tmp_path, capsys, seed: int) -> None:
-    pred, model = predict(tmp_path, capsys, seed)
+def error_covariance(m, p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The (3n, 3n) covariance of the modelled error at p (n, 3), tool offsets t (n, 3), mm²:
+    the map's parameter covariance through its design (the frame's rigid motion left out, as
+    :meth:`ErrorMap.error_u` does, whose squares are its diagonal)."""
+    use = [j for j, q in enumerate(m.params) if q.name not in FRAME]
+    a = design(m.kinematics, [m.params[j] for j in use], p, t).reshape(3 * len(p), len(use))
+    return a @ m.cov[np.ix_(use, use)] @ a.T
+
+
+def test_predict_is_the_truth_within_the_maps_u(tmp_path, capsys) -> None:
     truth = ErrorModel.default()
-    m, _ = read_model(model)
-    p = pred[["x", "y", "z"]].to_numpy()
-    t = pred[["tx", "ty", "tz"]].to_numpy()
-    dp = pred[["dx", "dy", "dz"]].to_numpy()
-    true = np.vstack([truth.error(p[i : i + 1], t[i]) for i in range(len(p))])
-    u = m.error_u(p, t)
-    assert (u > 1e-5).all() and (u < 5e-4).all()  # a real u: 0.01..0.5 µm, not 0 or huge
-    z = (dp - true) / u
-    assert np.abs(z).max() < Z_LIMIT, z
+    pooled = []
+    for seed in SEEDS:
+        pred, model = predict(tmp_path, capsys, seed)
+        m, _ = read_model(model)
+        p = pred[["x", "y", "z"]].to_numpy()
+        t = pred[["tx", "ty", "tz"]].to_numpy()
+        dp = pred[["dx", "dy", "dz"]].to_numpy()
+        true = np.vstack([truth.error(p[i : i + 1], t[i]) for i in range(len(p))])
+        u = m.error_u(p, t)
+        assert (u > 1e-5).all() and (u < 5e-4).all()  # a real u: 0.01..0.5 µm, not 0 or huge
+        z = (dp - true) / u
+        assert np.abs(z).max() < Z_LIMIT, (seed, z)
+        cov = error_covariance(m, p, t)
+        assert np.sqrt(np.diag(cov)) == pytest.approx(u.ravel(), rel=1e-9)
+        d = (dp - true).ravel()
+        pooled.append(float(d @ np.linalg.solve(cov, d)))
+    assert sum(pooled) > CHI2_LOW, pooled
 
 
 def test_predict_is_the_hand_computed_legendre_sum(tmp_path, capsys) -> None:
