@@ -94,10 +94,15 @@ def volmap(*args: str) -> int:
     return 0 if code is None else int(code)
 
 
-def run_args(world: World, plan: Path, session: Path, *extra: str) -> list[str]:
+def attended_args(world: World, plan: Path, session: Path, *extra: str) -> list[str]:
+    """``volmap run`` of ``plan`` against ``world``'s simulators, attended (no ``--yes``)."""
     a = world.addresses
     return ["run", str(plan), "--machine", a.machine_url, "--tracker", a.tracker_url,
-            "--session", str(session), "--yes", *extra]
+            "--session", str(session), *extra]
+
+
+def run_args(world: World, plan: Path, session: Path, *extra: str) -> list[str]:
+    return attended_args(world, plan, session, "--yes", *extra)
 
 
 def readings(journal: Path) -> list[dict]:

@@ -19,7 +19,7 @@ from helpers_pty import Terminal
 from app.journal import Journal, read_journal
 from app.session import read_session
 from drivers.sim.world import World
-from tests.test_run import SMALL, run_args, volmap, write_plan
+from tests.test_run import SMALL, attended_args, run_args, volmap, write_plan
 from tests.test_traceability import visible
 
 
@@ -47,19 +47,7 @@ def test_files_edited_during_the_run_are_not_the_sessions(
     plan_before, machine_before = plan.read_text(), machine.read_text()
     assert "volumetric_max_um" in machine_before
     session = tmp_path / "s.h5"
-    a = world.addresses
-    term = Terminal(
-        [
-            "run",
-            str(plan),
-            "--machine",
-            a.machine_url,
-            "--tracker",
-            a.tracker_url,
-            "--session",
-            str(session),
-        ]
-    )
+    term = Terminal(attended_args(world, plan, session))
     try:
         term.wait_for(r"place the tracker at station S1.*press Enter")
         term.answer("")

@@ -23,7 +23,14 @@ from app.journal import Journal, read_journal
 from app.session import build_session, read_session
 from drivers.sim.world import World
 from procedures.plan import load_plan
-from tests.test_run import STATIONS, TIME_SCALE, plan_text, remove_rigid_motion, write_plan
+from tests.test_run import (
+    STATIONS,
+    TIME_SCALE,
+    attended_args,
+    plan_text,
+    remove_rigid_motion,
+    write_plan,
+)
 
 POINTS = 16  # 2 planes × 8 points, one offset, 5 stations: 80 stops
 
@@ -37,19 +44,7 @@ def skipped_run(tmp_path_factory):
     plan.write_text(plan_text(planes=2, points=8, stations=STATIONS), encoding="utf-8")
     session = folder / "skip.h5"
     with World(seed=3, time_scale=TIME_SCALE) as world:
-        a = world.addresses
-        term = Terminal(
-            [
-                "run",
-                str(plan),
-                "--machine",
-                a.machine_url,
-                "--tracker",
-                a.tracker_url,
-                "--session",
-                str(session),
-            ]
-        )
+        term = Terminal(attended_args(world, plan, session))
         try:
             for station in ("S1", "S2", "S3", "S4", "S5"):
                 term.wait_for(rf"place the tracker at station {station}\b.*press Enter")
@@ -171,19 +166,7 @@ def test_skips_that_leave_a_station_too_few_points_end_incomplete(tmp_path) -> N
     plan.write_text(plan_text(planes=2, points=4, stations=STATIONS), encoding="utf-8")
     session = tmp_path / "s.h5"
     with World(seed=2, time_scale=TIME_SCALE) as world:
-        a = world.addresses
-        term = Terminal(
-            [
-                "run",
-                str(plan),
-                "--machine",
-                a.machine_url,
-                "--tracker",
-                a.tracker_url,
-                "--session",
-                str(session),
-            ]
-        )
+        term = Terminal(attended_args(world, plan, session))
         try:
             for station in ("S1", "S2", "S3", "S4", "S5"):
                 term.wait_for(rf"place the tracker at station {station}\b.*press Enter")

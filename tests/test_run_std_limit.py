@@ -17,7 +17,7 @@ from helpers_pty import Terminal
 
 from app.journal import Journal, read_journal
 from drivers.sim.world import World
-from tests.test_run import SMALL, TIME_SCALE, run_args, volmap, write_plan
+from tests.test_run import SMALL, TIME_SCALE, attended_args, run_args, volmap, write_plan
 from tests.test_traceability import visible
 
 SHAKING_MM = 0.010  # per-sample noise of the vibrating stand, mm (the limit is 2 µm)
@@ -47,19 +47,7 @@ def test_attended_the_technician_chooses(world: World, tmp_path: Path) -> None:
     plan, session = plan_of(tmp_path), tmp_path / "s.h5"
     calm = world.tracker.sigma_sample
     assert calm * 10 < 0.002  # the simulator's own noise passes the limit
-    a = world.addresses
-    term = Terminal(
-        [
-            "run",
-            str(plan),
-            "--machine",
-            a.machine_url,
-            "--tracker",
-            a.tracker_url,
-            "--session",
-            str(session),
-        ]
-    )
+    term = Terminal(attended_args(world, plan, session))
     try:
         for station, answer in (("S1", "r"), ("S2", "s")):
             term.wait_for(rf"place the tracker at station {station}.*press Enter")
