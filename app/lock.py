@@ -4,7 +4,9 @@ A command that writes a session (``run`` for the whole run, ``solve``, ``map``, 
 :func:`app.session.write_results`) holds an exclusive OS lock (``fcntl.flock``) on the sidecar
 file ``<session>.lock`` for as long as it writes. A second writer is refused at once, in one
 line naming the holder (its pid and command, which the holder writes into the lock file); it
-never waits and never touches the session, ``--force`` included.
+never waits for the holder to finish and never touches the session, ``--force`` included. (A
+writer that finds the lock file empty, the holder being between its lock and its name, looks
+again for up to 0.1 s: it names the holder, or goes ahead if the holder was finishing.)
 
 The lock is on a sidecar, not on the session: the session is replaced by a rename on every
 write, and a lock on the old inode would not exclude a writer of the new one. The holder
@@ -26,6 +28,7 @@ import fcntl
 import os
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -55,9 +58,10 @@ def _command() -> str:
 def holder(session: str | os.PathLike[str]) -> str:
     """What the lock file says about its holder ("pid N: command"), or ""."""
     try:
-        return lock_path(session).read_text(encoding="utf-8", errors="replace").strip()
+        text = lock_path(session).read_text(encoding="utf-8", errors="replace")
     except OSError:
         return ""
+    return text.split("\n", 1)[0].strip()  # the first line: a longer old name's tail may follow
 
 
 def live_holder(session: str | os.PathLike[str]) -> str:
@@ -115,8 +119,9 @@ def session_lock(session: str | os.PathLike[str], command: str | None = None) ->
         yield
         return
     try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()}: {command or _command()}\n".encode(), 0)
+        name = f"pid {os.getpid()}: {command or _command()}\n".encode()
+        os.pwrite(fd, name, 0)  # over a killed holder's name, never an empty file between
+        os.ftruncate(fd, len(name))
         with _guard:
             _held[key] = entry = [fd, 1]
         try:
@@ -126,17 +131,26 @@ def session_lock(session: str | os.PathLike[str], command: str | None = None) ->
                 del _held[key]
     finally:
         try:
-            os.ftruncate(fd, 0)
             if _same_file(path, fd):  # never another writer's: only the holder removes it
                 os.unlink(path)
         except OSError:
-            pass
+            try:  # it stays: a holder's name without a holder must not
+                os.ftruncate(fd, 0)
+            except OSError:
+                pass
         os.close(fd)  # releases the lock, after the removal
 
 
 LOCK_ATTEMPTS = 100
 """Times a writer locks again when the path no longer names the file it locked (each time a
 holder removed it just then); more means something else keeps replacing the file."""
+
+
+UNNAMED_RETRIES = 20
+UNNAMED_WAIT_S = 0.005
+"""A refused writer that finds the lock file empty (the holder has locked it but not yet
+written its pid, or is removing it as it finishes) looks again this many times, this far apart
+(s), before it names "another process": the holder is either named or gone by then."""
 
 
 def _same_file(path: Path, fd: int) -> bool:
@@ -156,7 +170,8 @@ def _acquire(session, path: Path) -> int | None:
     SessionLocked
         Another process holds it, or the sidecar cannot be made.
     """
-    for _ in range(LOCK_ATTEMPTS):
+    unnamed = 0
+    for _ in range(LOCK_ATTEMPTS + UNNAMED_RETRIES):
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         except OSError as exc:
@@ -168,9 +183,14 @@ def _acquire(session, path: Path) -> int | None:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
-            who = holder(session) or "another process"
-            raise SessionLocked(f"{session}: in use by {who}; refused (one writer per "
-                                "session: wait for it to finish)") from None
+            who = holder(session)
+            if not who and unnamed < UNNAMED_RETRIES:
+                # the holder is between its lock and its pid, or is just releasing: look again
+                unnamed += 1
+                time.sleep(UNNAMED_WAIT_S)
+                continue
+            raise SessionLocked(f"{session}: in use by {who or 'another process'}; refused "
+                                "(one writer per session: wait for it to finish)") from None
         if _same_file(path, fd):
             return fd
         os.close(fd)  # removed by the holder it raced: lock what the path names now

@@ -84,6 +84,62 @@ def test_a_held_lock_refuses_every_writer_and_names_the_holder(tmp_path, capsys)
     assert "solve" in read_session(session).results
 
 
+def _bare_holder(sidecar: Path, name_after_s: float | None) -> subprocess.Popen:
+    """A process that flocks ``sidecar`` as a writer does, then writes its name after
+    ``name_after_s`` seconds (never if None): the window between a holder's lock and its name."""
+    return subprocess.Popen(
+        [sys.executable, "-c", "import fcntl, os, sys, time\n"
+         "fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT, 0o644)\n"
+         "fcntl.flock(fd, fcntl.LOCK_EX)\nprint('held', flush=True)\n"
+         "if sys.argv[2] != 'never':\n    time.sleep(float(sys.argv[2]))\n"
+         "    os.pwrite(fd, f'pid {os.getpid()}: volmap solve (late)\\n'.encode(), 0)\n"
+         "time.sleep(60)\n", str(sidecar), "never" if name_after_s is None else str(name_after_s)],
+        cwd=ROOT, stdout=subprocess.PIPE, text=True)
+
+
+def test_a_writer_refused_while_the_holder_is_not_yet_named_still_names_it(tmp_path) -> None:
+    """The CI failure of session 8: a writer refused in the instant between the holder's flock
+    and its name read an empty lock file and said "another process". It looks again (for up to
+    UNNAMED_RETRIES x UNNAMED_WAIT_S = 0.1 s) and names the holder."""
+    session = tmp_path / "s.h5"
+    child = _bare_holder(lock_path(session), 0.03)
+    try:
+        assert child.stdout.readline().strip() == "held"
+        with pytest.raises(SessionLocked, match=f"in use by pid {child.pid}: volmap solve "
+                                                r"\(late\); refused"):
+            with session_lock(session):
+                pass
+    finally:
+        reap(child)
+
+
+def test_a_holder_that_never_names_itself_is_another_process(tmp_path) -> None:
+    session = tmp_path / "s.h5"
+    child = _bare_holder(lock_path(session), None)
+    try:
+        assert child.stdout.readline().strip() == "held"
+        t0 = time.monotonic()
+        with pytest.raises(SessionLocked, match="in use by another process; refused") as info:
+            with session_lock(session):
+                pass
+        assert time.monotonic() - t0 < 5.0  # it never waits for the holder to finish
+        assert "\n" not in str(info.value)
+    finally:
+        reap(child)
+
+
+def test_a_killed_holders_longer_name_never_shows_through(tmp_path) -> None:
+    """A new holder writes its name over a killed holder's longer one and then cuts the file
+    to its own length; a reader in between sees only the first line, the new holder's."""
+    session = tmp_path / "s.h5"
+    lock_path(session).write_text("pid 1: volmap run a-very-long-plan-name.toml --session x\n")
+    with session_lock(session, "solve"):
+        assert holder(session) == f"pid {os.getpid()}: solve"
+        assert lock_path(session).read_text() == f"pid {os.getpid()}: solve\n"
+    lock_path(session).write_text(f"pid {os.getpid()}: solve\nun run a-very-long-plan\n")
+    assert holder(session) == f"pid {os.getpid()}: solve"
+
+
 def test_the_lock_is_reentrant_in_one_process_and_released_after(tmp_path) -> None:
     session = tmp_path / "s.h5"
     with session_lock(session, "outer"):
