@@ -214,8 +214,8 @@ def _ascii(text: str) -> str:
 def _from_linuxcnc(path: Path, inp, options: dict, label: str) -> Baseline:
     """T_old of a LinuxCNC trivkins set: joint j = axis X, Y, Z, its error −(forward +
     reverse)/2 of the COMP_FILE trims (the backlash ±b/2 cancels), read by LinuxCNC's rules
-    (drivers/sim/compensation.py)."""
-    from drivers.sim.compensation import read_linuxcnc
+    (drivers/linuxcnc_files.py)."""
+    from drivers.linuxcnc_files import read_linuxcnc
 
     try:
         comp = read_linuxcnc(path)

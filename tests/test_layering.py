@@ -129,3 +129,17 @@ def test_find_cycle_finds_a_planted_cycle() -> None:
     assert find_cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None  # a diamond is fine
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"x": {"y"}, "y": {"y2"}, "y2": {"y"}}) == ["y", "y2", "y"]
+
+
+def test_only_the_command_line_reaches_the_simulators() -> None:
+    """The simulators (``drivers/sim/``) are a stand-in for hardware: ``volmap sim`` and
+    ``volmap demo`` start them; nothing of the core, the procedures or the reports may depend on
+    them (app/export_baseline.py once read LinuxCNC sets through the simulated controller; the
+    reader is drivers/linuxcnc_files.py now)."""
+    files = [p for p in core_files() if ROOT / "drivers" not in p.parents]
+    names = {module_name(p) for p in files}
+    assert {"app.export_baseline", "app.session", "procedures.plan", "reports.html"} <= names
+    offenders = [f"{p.relative_to(ROOT)}:{line}: imports {target}"
+                 for p in files for line, target in imported(p)
+                 if target == "drivers.sim" or target.startswith("drivers.sim.")]
+    assert not offenders, "the core reaches the simulators:\n" + "\n".join(offenders)
