@@ -280,6 +280,11 @@ def completed_keys(records: list[dict], *, include_skipped: bool = True) -> set[
     return keys | skipped if include_skipped else keys
 
 
+SKIP_DECIDED_BY = ("technician", "station_finished")
+"""Who a ``skip`` event's ``by`` may name as having settled it: the technician, or a resume that
+found the stop's station finished (app/cli/run.py, ``settle_unconfirmed_skips``)."""
+
+
 def unconfirmed_skips(records: list[dict]) -> list[str]:
     """Keys of skipped stops whose journal does not say a technician skipped them.
 
@@ -287,7 +292,7 @@ def unconfirmed_skips(records: list[dict]) -> list[str]:
     ``skip`` too, after its retries, and a skip event did not say who chose it; since then every
     ``skip`` carries ``"by": "technician"``. A ``skip`` without ``by``, not taken back by a later
     ``reopen`` and with no reading of its stop, may be a stop nobody decided to leave out. In file
-    order, each key once.
+    order, each key once. A ``skip`` whose ``by`` is in :data:`SKIP_DECIDED_BY` settles it.
     """
     pending: dict[str, None] = {}
     for r in records:
@@ -298,7 +303,7 @@ def unconfirmed_skips(records: list[dict]) -> list[str]:
             continue
         kind = r.get("kind")
         if kind == "skip":
-            if r.get("by") == "technician":
+            if r.get("by") in SKIP_DECIDED_BY:
                 pending.pop(key, None)
             else:
                 pending[key] = None

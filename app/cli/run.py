@@ -920,13 +920,27 @@ def settle_unconfirmed_skips(journal, records: list[dict], screen: Screen, yes: 
     stop over" as a ``skip``, final on resume like a technician's (app/journal.py,
     :func:`~app.journal.unconfirmed_skips`). An attended resume asks once: ``y`` measures them in
     this run (a ``reopen`` event per stop), ``n`` keeps them skipped, now as the technician's
-    decision (a ``skip`` event with ``by``), so that no later resume asks again. An unattended
+    decision (a ``skip`` event with ``by``), so that no later resume asks again. A skip at a
+    station the run has left is not offered: measuring it would journal a new placement of the
+    tracker as that station; it stays skipped (``by`` "station_finished"). An unattended
     resume (``--yes``) keeps them skipped and says so: nobody is there to judge whether a stop
     was left out on purpose (a clamp in the way), and the machine must not go there unasked.
     """
+    from app.cli.damaged import finished_stations
     from app.journal import unconfirmed_skips
 
     keys = unconfirmed_skips(records)
+    finished = finished_stations(records)
+    for key in [k for k in keys if k.split("/", 1)[0] in finished]:
+        # never back to a station the run has left (review 3, finding 1): not offered
+        station = key.split("/", 1)[0]
+        message = (f"stop {key}, skipped in an earlier run, stays skipped: station {station} is "
+                   f"finished ({finished[station]}); a new placement of the tracker would be "
+                   "another station")
+        journal.append({"type": "event", "kind": "skip", "key": key, "by": "station_finished",
+                        "message": message})
+        screen.echo(f"note: {message}")
+    keys = [k for k in keys if k.split("/", 1)[0] not in finished]
     if not keys:
         return
     shown = ", ".join(keys[:UNCONFIRMED_SHOWN]) + (
