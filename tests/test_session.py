@@ -572,6 +572,10 @@ def test_import_export_round_trip(tmp_path: Path, volmap, capsys) -> None:
     t = session_to_table(s)
     pd.testing.assert_frame_equal(t.frame.drop(columns="line"),
                                   original.frame.drop(columns="line"), check_exact=True)
+    # "line N" in a message about an imported session names its row N of /observations, 1-based
+    # (review 5, J5: the imported branch lists "line" among its table columns)
+    assert "line" in s.table_columns
+    assert t.frame["line"].tolist() == list(range(1, len(t.frame) + 1))
     assert t.distance_mode == original.distance_mode and t.has_angles
     out = tmp_path / "out.csv"
     assert volmap("export", session, "--format", "csv", "-o", out) == 0
