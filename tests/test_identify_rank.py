@@ -279,3 +279,36 @@ def test_a_fixed_parameter_names_its_three_largest_partners() -> None:
     kept, fixed = resolve_rank(BRIDGE, params, Aw)
     assert kept == [0, 1, 2, 3]
     assert fixed == {"EXY[P3]": "not separable from EXX, EYY, EZZ: fixed to 0"}
+
+
+MACHINE_TOOL = Kinematics(("Z",), ("Y", "X"), TRAVEL, (0.0, 0.0, 0.0))
+"""Z on the column (tool chain); the table X rides on the saddle Y (work chain base → work)."""
+
+
+@pytest.mark.parametrize("kin, pair, fixed_one", [
+    (BRIDGE, ("EAY", "EAX"), "EAX"),  # the bridge's X rides on Y: X is further from the base
+    (BRIDGE, ("EBX", "EBZ"), "EBZ"),  # the ram Z, last of the tool chain
+    (MACHINE_TOOL, ("EAY", "EAX"), "EAX"),  # the table X on the saddle Y
+    (MACHINE_TOOL, ("ECY", "ECZ"), "ECZ"),  # the tool chain's rotations before the work chain's
+    (BRIDGE, ("EYY", "EAY"), "EAY"),  # a rotation before a translation of the same order
+], ids=["bridge-X-over-Y", "bridge-Z-over-X", "table-X-over-saddle-Y", "tool-before-work",
+        "rotation-before-translation"])
+def test_a_tie_between_two_axes_fixes_the_rotation_furthest_from_the_base(kin, pair,
+                                                                          fixed_one) -> None:
+    """docs/errormap.md's convention where it decides (review 5, E7): two parameters of the same
+    order whose columns are one (any lengths), among independent others; the one fixed is the
+    rotation of the axis furthest from the base (the tool chain's last axis first, then the
+    work chain's last), a rotation before any other component. Columns by hand, so the tie is
+    exact whatever the kinematics would make of real points."""
+    from app.errormap.model import Parameter
+
+    rng = np.random.default_rng(7)
+    Q, _ = np.linalg.qr(rng.normal(size=(10, 3)))
+    params = [Parameter("EXX", 1), Parameter(pair[0], 1), Parameter("EZZ", 1),
+              Parameter(pair[1], 1)]
+    Aw = np.column_stack([Q[:, 0] * 2.0, Q[:, 1] * 0.7, Q[:, 2], Q[:, 1] * 5.0])
+    kept, fixed = resolve_rank(kin, params, Aw)
+    assert list(fixed) == [f"{fixed_one}[P1]"], fixed
+    other = pair[0] if fixed_one == pair[1] else pair[1]
+    assert fixed[f"{fixed_one}[P1]"] == f"not separable from {other}: fixed to 0"
+    assert sorted(kept) == [j for j, q in enumerate(params) if q.name != fixed_one]
