@@ -494,6 +494,109 @@ def test_scripted_replies_map_to_typed_errors() -> None:
     assert server.errors == [] and server.script == []
 
 
+def move_pdu(target, feed: float, seq: int) -> bytes:
+    """The write of registers 0-17 a move sends: target and feed as float64 (most significant
+    word first), command 1, sequence number ``seq``."""
+    return struct.pack(">BHHB18H", 0x10, 0, 18, 36, *encode_words(target),
+                       *struct.unpack(">4H", struct.pack(">d", feed)), 1, seq)
+
+
+WRITE_OK = struct.pack(">BHH", 0x10, 0, 18)
+
+
+def test_scripted_move_skips_the_sequence_number_another_client_just_used() -> None:
+    """Connected at last_seq 7; before our move the machine reports 8 (another master's
+    command): 8 would be ignored as a repeat, so the move goes out as 9 (review 6, MB3)."""
+    target = (100.0, 200.0, -300.0)
+    script = [
+        (READ_STATUS, status_pdu((0, 0, 0), 0, 7, 0, 1)),  # connect
+        (READ_STATUS, status_pdu((0, 0, 0), 0, 8, 0, 2)),  # before the move: 8 taken
+        (move_pdu(target, 50.0, 9), WRITE_OK),
+        (READ_STATUS, status_pdu(target, 0, 9, 0, 3)),
+    ]
+    server = ScriptedServer(script)
+    try:
+        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL, feed=50.0)
+        m.connect()
+        m.move_to(*target, timeout=5.0)
+        m.close()
+    finally:
+        server.close()
+    assert server.errors == [] and server.script == []
+
+
+def test_scripted_command_of_another_master_during_the_move_is_refused() -> None:
+    """Our move is seq 8; the machine then reports seq 12 accepted, neither ours nor the one
+    before: another master commands the machine. A ProtocolError, never a resend that could
+    move it twice (review 6, MB7)."""
+    target = (100.0, 200.0, -300.0)
+    script = [
+        (READ_STATUS, status_pdu((0, 0, 0), 0, 7, 0, 1)),
+        (READ_STATUS, status_pdu((0, 0, 0), 0, 7, 0, 2)),
+        (move_pdu(target, 50.0, 8), WRITE_OK),
+        (READ_STATUS, status_pdu((5.0, 0, 0), 1, 12, 0, 3)),
+    ]
+    server = ScriptedServer(script)
+    try:
+        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL, feed=50.0)
+        m.connect()
+        with pytest.raises(ProtocolError, match=r"another client sent command seq 12 during the "
+                                                r"move .* \(ours: 8\); one master at a time"):
+            m.move_to(*target, timeout=5.0)
+        m.close()
+    finally:
+        server.close()
+    assert server.errors == [] and server.script == []
+
+
+def test_scripted_not_homed_machine_is_refused_before_any_write() -> None:
+    """State 4 (not homed, DESIGN.md register map): a MachineFault before the move is written
+    (the script holds no write: a write would be a script error) (review 6, MB6)."""
+    script = [
+        (READ_STATUS, status_pdu((0, 0, 0), 0, 3, 0, 1)),
+        (READ_STATUS, status_pdu((0, 0, 0), 4, 3, 0, 2)),
+    ]
+    server = ScriptedServer(script)
+    try:
+        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL, feed=50.0)
+        m.connect()
+        with pytest.raises(MachineFault, match=r"the machine is not homed \(before the move\)"):
+            m.move_to(1.0, 2.0, -3.0, timeout=5.0)
+        m.close()
+    finally:
+        server.close()
+    assert server.errors == [] and server.script == []
+
+
+@pytest.mark.parametrize("kind, table, register, word, scale, expected", [
+    ("int16", "input", 40, 2035, 0.01, 20.35),  # counts x scale (review 6, MB4)
+    ("int16", "holding", 41, 0xFFCE, 0.1, -5.0),  # two's complement: -50 counts (MB5)
+    ("uint16", "input", 40, 0xFFCE, 0.01, 654.86),  # unsigned: the same word is 65486 counts
+], ids=["int16-scaled", "int16-negative", "uint16"])
+def test_scripted_integer_temperature_register(kind, table, register, word, scale,
+                                               expected) -> None:
+    """An integer sensor register read over the wire (function 0x04 input, 0x03 holding) and
+    decoded by hand: value = counts x scale, int16 as two's complement."""
+    from drivers.modbus_machine import TemperatureSensor
+
+    function = 0x04 if table == "input" else 0x03
+    script = [
+        (READ_STATUS, status_pdu((0, 0, 0), 0, 3, 0, 1)),
+        (struct.pack(">BHH", function, register, 1), struct.pack(">BBH", function, 2, word)),
+    ]
+    server = ScriptedServer(script)
+    try:
+        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL,
+                          temperature=TemperatureSensor(register, table, kind, scale, 0.05))
+        m.connect()
+        value, u = m.read_temperature()
+        m.close()
+    finally:
+        server.close()
+    assert server.errors == [] and server.script == []
+    assert value == pytest.approx(expected, abs=1e-9) and u == 0.05
+
+
 # ---------------------------------------------------------------------- manual machine
 
 
