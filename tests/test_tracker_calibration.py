@@ -50,6 +50,8 @@ def volmap(*args) -> tuple[int, str]:
     ({**CERT, "started": "2027-03-02T00:00:00Z"}, "expired",
      "tracker calibration expired (due 2027-03-01, run 2027-03-02)"),
     ({**CERT, "started": "2027-03-01T23:00:00Z"}, "valid", ""),  # the due day is in the period
+    # the calibration day itself is in the period, at any hour (review 6, TC2)
+    ({**CERT, "started": "2026-03-01T00:00:00Z"}, "valid", ""),
     ({**CERT, "started": "2026-02-28T23:00:00Z"}, "after the run",
      "tracker calibrated 2026-03-01, after the run (2026-02-28)"),
     (CERT, "run date unknown", "tracker calibration's validity at the measurement unknown (the "
