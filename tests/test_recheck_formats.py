@@ -88,3 +88,21 @@ def test_an_export_that_predicts_no_recheck_is_refused_in_one_line(demo_run, tmp
     assert code == 2 and len(said.splitlines()) == 1, said
     assert "0 re-check predictions" in said and "only a 1-D export (linuxcnc, sinumerik, " \
         "heidenhain, fanuc)" in said and f"{fmt}/README.txt" in said, said
+
+
+def test_a_stated_prediction_must_be_the_exports_in_value_and_in_u(demo_run, tmp_path) -> None:
+    """``--rms V,U`` / ``--max V,U`` as printed (0.01 µm): the README's own pair goes on to the
+    verdict; 0.01 µm off in the value or in U alone is another prediction, refused in one line
+    (review 6, RC3: the U was not compared)."""
+    demo = demo_run(1).out
+    folder = demo / "compensation" / "sinumerik"
+    model = stand_in(demo, tmp_path)
+    p = stated((folder / "README.txt").read_text(encoding="utf-8"))
+    for key in ("rms", "max"):
+        value, big_u = p[key] * 1e3, 2 * p[f"u_{key}"] * 1e3  # as printed: µm, U = 2u
+        code, said = recheck(model, "--export", folder, f"--{key}", f"{value:.2f},{big_u:.2f}")
+        assert code == 1 and said.startswith("volmap recheck: re-check differs"), said
+        for wrong in (f"{value + 0.01:.2f},{big_u:.2f}", f"{value:.2f},{big_u + 0.01:.2f}"):
+            code, said = recheck(model, "--export", folder, f"--{key}", wrong)
+            assert code == 2 and len(said.splitlines()) == 1, said
+            assert f"--{key} {wrong}: not the prediction of --export" in said, said
