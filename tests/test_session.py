@@ -188,6 +188,22 @@ def test_mid_file_corruption_is_refused(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="out of sequence") as info:
         read_journal(path)
     assert info.value.line == 5
+    # a line written twice (a replayed or copied record) goes back in the sequence (review 6,
+    # JN3): seq 3 where 4 is due, at line 5
+    path.write_bytes(b"".join([*lines[:4], lines[3], *lines[4:]]))
+    with pytest.raises(InputError, match=r"has seq 3, expected 4 \(out of sequence\)") as info:
+        read_journal(path)
+    assert info.value.line == 5
+    # the checksum is 8 lower-case hex digits byte for byte: a letter's case changed is a
+    # changed byte, a damaged line (review 6, JN2)
+    at = next(i for i, ln in enumerate(lines[1:-1], 1)
+              if any(c in b"abcdef" for c in ln[len(b'{"crc":"'):len(b'{"crc":"') + 8]))
+    crc = slice(len(b'{"crc":"'), len(b'{"crc":"') + 8)
+    upper = lines[at][:crc.start] + lines[at][crc].upper() + lines[at][crc.stop:]
+    path.write_bytes(b"".join([*lines[:at], upper, *lines[at + 1:]]))
+    with pytest.raises(InputError, match=r"damaged journal line") as info:
+        read_journal(path)
+    assert info.value.line == at + 1
 
 
 def test_not_a_journal(tmp_path: Path) -> None:
