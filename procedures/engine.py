@@ -301,7 +301,8 @@ class RunEngine:
         fault = Fault(msg, exc, key, self._streak, self.measured)
         if getattr(exc, "redo_last", False) and self._last_stop is not None:
             return self._redo(messages, i, exc)
-        self._transition(State.PAUSED)
+        if self.state is not State.PAUSED:  # paused already: the reset or re-home of a choice
+            self._transition(State.PAUSED)  # failed, and this fault asks again
         self._event("interruption", fault.describe(), key=key, command=msg.command)
         self._safe_stop()
         if getattr(exc, "operator_abort", False):  # typed q at a prompt: no menu to answer

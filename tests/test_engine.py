@@ -297,3 +297,120 @@ def test_the_plan_is_consumed_one_stop_at_a_time() -> None:
     # stop k (0-based) ends at message 2 + 4 (k + 1); one look-ahead message at most
     for k, seen in enumerate(seen_at_reading):
         assert seen <= 2 + 4 * (k + 1) + 1, (k, seen)
+
+
+# ------------------------------------------------ review 6: the engine's survivors (EG6-EG11)
+
+
+class ResettableMachine(FakeMachine):
+    """A machine with the reset command; ``after_reset``: the state each reset leaves."""
+
+    def __init__(self, faults, after_reset) -> None:
+        super().__init__(faults)
+        self.after_reset = list(after_reset)
+        self.resets = 0
+
+    def reset(self):
+        self.resets += 1
+        return self.after_reset.pop(0)
+
+
+def test_a_reset_that_leaves_the_e_stop_pressed_asks_again_and_the_run_goes_on() -> None:
+    """Retry after a machine fault sends the reset; the e-stop is still pressed, so the reset
+    reports ESTOP: an EStop fault asks the technician again (it crashed the engine with 'cannot
+    go from paused to paused'; review 6, EG9), and the second retry's reset clears it."""
+    from drivers.base import MachineFault, MachineState
+
+    m = ResettableMachine({2: MachineFault("fault 5", code=5)},
+                          [MachineState.ESTOP, MachineState.IN_POSITION])
+    j = MemoryJournal()
+    asked = []
+    e = RunEngine(m, FakeTracker(m), j, decide=lambda f: asked.append(f) or Choice.RETRY,
+                  prompt=lambda text: None, sleep=lambda s: None)
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [type(f.error).__name__ for f in asked] == ["MachineFault", "EStop"]
+    assert "still in emergency stop after the reset" in str(asked[1].error)
+    assert m.resets == 2 and [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P1", "S1/P2"]
+    kinds = [r["kind"] for r in j.of("event")]
+    assert kinds.count("reset") == 2 and kinds.count("interruption") == 2
+
+
+def test_a_rehome_that_fails_asks_again() -> None:
+    """Re-home chosen after a beam break, and the home itself times out: asked again (the
+    same paused state), then aborted by the technician with the home's reason."""
+    m = FakeMachine()
+    t = FakeTracker(m, faults={2: BeamBroken("beam broken")})
+    homes = iter([None, DeviceTimeout("tracker silent")])
+
+    def home():
+        t.homes += 1
+        error = next(homes, None)
+        if error is not None:
+            raise error
+
+    t.home = home  # type: ignore[method-assign]
+    j = MemoryJournal()
+    e = engine(m, t, j, choices=[Choice.REHOME, Choice.ABORT])
+    assert e.run(plan(stations=("S1",))) is State.ABORTED
+    assert "DeviceTimeout during measure: tracker silent" in (e.abort_reason or "")
+
+
+def test_settle_s_is_the_wait_the_clock_saw() -> None:
+    """settle_s in a reading is the clock's time across the wait (a slow host sleeps longer
+    than asked), not the plan's figure (review 6, EG6)."""
+    now = [0.0]
+
+    def sleep(s: float) -> None:
+        now[0] += 1.5 * s  # the host overslept by half
+
+    m = FakeMachine()
+    j = MemoryJournal()
+    e = RunEngine(m, FakeTracker(m), j, decide=lambda f: Choice.ABORT, prompt=lambda t: None,
+                  sleep=sleep, clock=lambda: now[0])
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [r["settle_s"] for r in j.of("reading")] == pytest.approx([0.15] * 3, abs=1e-12)
+
+
+def test_a_redo_measures_the_last_stop_again_then_this_one() -> None:
+    """A fault that asks to redo the last stop (the manual tracker's ``r``): the previous stop
+    is measured again, without a second checkpoint, then this stop (review 6, EG8)."""
+    from drivers.base import DriverError
+
+    class Redo(DriverError):
+        redo_last = True
+
+    m = FakeMachine()
+    t = FakeTracker(m, faults={3: Redo("redo the last reading")})
+    j = MemoryJournal()
+    e = engine(m, t, j)
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P1", "S1/P1", "S1/P2"]
+    assert [r["key"] for r in j.of("event") if r["kind"] == "redo"] == ["S1/P1"]
+    assert e.progress.stops_done == 3  # the redone stop counted once
+
+
+def test_a_stop_deferred_at_the_very_end_of_a_plan_is_tried_once_more() -> None:
+    """A plan whose last message is a stop (no close_station after it): its deferred stop is
+    still tried again before the run finishes (review 6, EG10)."""
+    msgs = [m for m in plan(stations=("S1",)) if m.command != "close_station"]
+    m = FakeMachine(faults={3: DeviceTimeout("no answer")})  # move 3: S1/P2, the last stop
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m), j, choices=[Choice.DEFER])
+    assert e.run(msgs) is State.FINISHED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P1", "S1/P2"]
+    assert e.deferred == [] and [r["key"] for r in j.of("event")
+                                 if r["kind"] == "retry_deferred"] == ["S1/P2"]
+
+
+def test_the_streak_counts_deferrals_in_a_row_only() -> None:
+    """Fault.streak is the number of stops deferred since the last reading: a reading between
+    two deferrals starts it again (the unattended policy aborts at DEFER_LIMIT in a row;
+    review 6, EG11)."""
+    m = FakeMachine(faults={1: DeviceTimeout("a"), 3: DeviceTimeout("b"), 4: DeviceTimeout("c")})
+    j = MemoryJournal()
+    seen = []
+    e = RunEngine(m, FakeTracker(m), j, decide=lambda f: seen.append(f.streak) or Choice.DEFER,
+                  prompt=lambda t: None, sleep=lambda s: None)
+    e.run(plan(stations=("S1",), points=5))
+    # P0 deferred (0 before), P1 read, P2 deferred (0), P3 deferred (1 in a row), ...
+    assert seen[:3] == [0, 0, 1], seen
