@@ -243,6 +243,19 @@ def test_a_copy_of_an_out_folder_is_refused_like_the_original(tmp_path, capsys) 
     one_line_error(code, err, "holds earlier results (point_covariance.csv")
 
 
+def test_a_dangling_link_named_as_a_result_is_an_earlier_result(tmp_path, capsys) -> None:
+    """A symbolic link named summary.json whose target is gone is still a file of the folder
+    (exists() says no): refused like any earlier result, the link left as it is (review 6,
+    PA2)."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "summary.json").symlink_to(tmp_path / "gone.json")
+    code, _, err = volmap(capsys, "solve", SEED000, "--out", out)
+    one_line_error(code, err, "holds earlier results (summary.json); --force replaces them")
+    assert (out / "summary.json").is_symlink() and not (tmp_path / "gone.json").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+
+
 def test_force_leaves_no_file_of_the_earlier_run(tmp_path, capsys) -> None:
     """--force replaces the earlier results as a whole: an earlier --monte-carlo's
     monte_carlo.csv, an earlier --direct map's stations.csv and residuals.csv do not stay
