@@ -232,3 +232,23 @@ def test_with_expansion_u_is_the_spread_of_drawn_temperatures_and_coefficients()
             (np.mean(d[:, i] ** 4) - s * s) / n)
         z = (s - got.cov[idx[i], idx[j]]) / se
         assert abs(z) < limit, (i, j, z)
+
+
+def test_axes_on_both_sides_of_20_c_are_anticorrelated_through_the_shared_alpha() -> None:
+    """One steel, two thermometers: X at 21.5 °C, Z at 18.5 °C (below 20). An α drawn high
+    makes k_X larger and k_Z more negative: cov(k_X, k_Z) = u²(α) (T_X − 20)(T_Z − 20) < 0
+    (review 6, TH2: the sign of ΔT was dropped, which made it positive)."""
+    s = ScaleExpansion((21.5, 21.5, 18.5), (0.1, 0.1, 0.2), (0, 0, 1),
+                       (11.5, 11.5, 11.5), (1.0, 1.0, 1.0), (0, 0, 0))
+    xz = UA * UA * 1.5 * -1.5
+    assert s.cov_k()[0, 2] == pytest.approx(xz, rel=1e-12) and xz < 0
+    assert s.cov_k()[2, 0] == s.cov_k()[0, 2]
+    # the spread of k over drawn inputs says the same (correlation −0.9x, not +)
+    rng = np.random.default_rng(5)
+    n = 200_000
+    alpha = A + UA * rng.standard_normal(n)
+    t1, t2 = 21.5 + 0.1 * rng.standard_normal(n), 18.5 + 0.2 * rng.standard_normal(n)
+    drawn = np.cov(alpha * (t1 - 20.0), alpha * (t2 - 20.0))[0, 1]
+    # the sample covariance of n draws: its sd ~ sqrt((var_x var_z + cov²) / n), 5 sd at most
+    vx, vz = s.cov_k()[0, 0], s.cov_k()[2, 2]
+    assert abs(drawn - xz) < 5 * math.sqrt((vx * vz + xz * xz) / n)
