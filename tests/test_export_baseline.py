@@ -241,3 +241,33 @@ def test_mismatched_baselines_are_refused_in_one_line(loop, capsys) -> None:
                               "--format", "linuxcnc", *BACKLASH, "--baseline", loop["old"])
     assert code == 2 and "--baseline applies to a map measured with the controller's " \
         "compensation on" in err and err.count("\n") == 1, err
+
+
+def test_sinumerik_baseline_conventions_encoders_and_a_pair_in_two_tables(loop, capsys) -> None:
+    """What the K3 files mean, read as the control reads them (review 6, BL3-BL5):
+    ``cec_holds=correction``: the CEC values are corrections, the new file holds
+    old + increment in the same convention; the second encoder's table ($AA_ENC_COMP[1,...])
+    is not the export's (encoder 0) and is left alone; two CEC tables of one (input, output)
+    pair add up (the control sums every table of an output axis)."""
+    root = loop["root"]
+    q = {a: loop["full_tables"][a][:, 0] for a in "XYZ"}
+    old = _k3_files(root / "k3c", q, cec_pairs=(("Y", "X"), ("Y", "X")))
+    enc = root / "k3c" / "AX_EEC.INI"
+    step = q["X"][1] - q["X"][0]
+    second = [f"$AA_ENC_COMP[1,{n},X1]=0.500000" for n in range(len(q["X"]))]
+    second += [f"$AA_ENC_COMP_STEP[1,X1]={step:g}", f"$AA_ENC_COMP_MIN[1,X1]={q['X'][0]:g}",
+               f"$AA_ENC_COMP_MAX[1,X1]={q['X'][-1]:g}", "$AA_ENC_COMP_IS_MODULO[1,X1]=0"]
+    enc.write_text(enc.read_text().replace("M17", "\n".join(second) + "\nM17"))
+    mode = ("--set", "cec_holds=correction")
+    code, _, err = volmap_cap(capsys, "export", loop["recheck"], "--format", "sinumerik",
+                              "-o", root / "c_inc", "--increment", *mode)
+    assert code == 0, err
+    code, _, err = volmap_cap(capsys, "export", loop["recheck"], "--format", "sinumerik",
+                              "-o", root / "c_new", "--baseline", root / "k3c", *mode)
+    assert code == 0, err
+    inc, new = _k3_read(root / "c_inc"), _k3_read(root / "c_new")
+    assert set(new) == set(inc) and len(new) == 9
+    for key, v in new.items():
+        # in the files' own terms: the two old tables of (Y, X) summed, the encoder-1 table not
+        want = inc[key] + (2.0 * old[key] if key == ("Y", "X") else old.get(key, 0.0))
+        np.testing.assert_allclose(v, want, rtol=0, atol=2.1e-6, err_msg=str(key))
