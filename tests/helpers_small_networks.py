@@ -80,3 +80,21 @@ def dense_jacobian_by_differences(net: Network, state: State, sigma: np.ndarray)
     if net.relative:
         shifted("dead_path")
     return np.column_stack(columns)
+
+
+def seen_by_all(stations: np.ndarray, n: int = 12, seed: int = 1,
+                noise: float = 2e-4) -> tuple[Network, np.ndarray, np.ndarray]:
+    """Relative distances from every station to each of ``n`` points (one segment per station,
+    dead paths 100..300 mm, noise ``noise`` mm); nominal = truth + 0.05 mm. Returns the network,
+    the true points and the true dead paths, mm."""
+    rng = np.random.default_rng(seed)
+    truth = rng.uniform(-400, 400, (n, 3)) * [1, 1, 0.5]
+    m = len(stations)
+    point, segment = np.repeat(np.arange(n), m), np.tile(np.arange(m), n)
+    dead = rng.uniform(100, 300, m)
+    observed = np.linalg.norm(truth[point] - stations[segment], axis=1) - dead[segment]
+    observed += noise * rng.standard_normal(len(point))
+    names = [f"S{k + 1}" for k in range(m)]
+    net = Network([f"P{i}" for i in range(n)], truth + rng.normal(0, 0.05, truth.shape), names,
+                  names, np.arange(m), point, segment, observed, True)
+    return net, truth, dead

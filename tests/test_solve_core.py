@@ -8,16 +8,17 @@ mutation testing can run it for every mutant (docs/testing.md)."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from helpers_small_networks import STATIONS, build, dense_jacobian_by_differences
+from helpers_small_networks import STATIONS, build, dense_jacobian_by_differences, seen_by_all
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from app.adjustment.model import ARCSEC, State, ranges, residuals, rigid_motion_basis
-from app.adjustment.network import DATUM_DEFECT, DISTANCE, Network
+from app.adjustment.network import DATUM_DEFECT, DISTANCE, Network, NetworkError
 from app.adjustment.solve import Instrument, SolveOptions, adjust
 from app.adjustment.start import self_calibrate
 from app.adjustment.statistics import BAARDA_CRITICAL
@@ -311,8 +312,6 @@ def test_an_unknown_solver_is_named() -> None:
 
 
 def test_an_adjustment_that_has_not_converged_is_refused_not_returned() -> None:
-    from app.adjustment.network import NetworkError
-
     net, _ = build(False)
     iterations = adjust(net).iterations
     assert iterations >= 2
@@ -333,3 +332,108 @@ def test_the_iteration_count_is_the_number_of_gauss_newton_steps(monkeypatch) ->
     net, _ = build(False)
     result = solve.adjust(net)
     assert len(calls) == result.iterations + 1
+
+
+@pytest.mark.parametrize("solver", ["sparse", "svd"])
+def test_four_stations_at_one_height_are_refused_as_weak_geometry(solver: str) -> None:
+    """Coplanar stations with relative distances leave the network undetermined beyond the
+    datum: the Jacobian at the truth (central differences, not the solver's) has more than 6
+    null directions, while lifting one station out of the plane leaves exactly the 6."""
+    def null_directions(stations: np.ndarray) -> int:
+        net, truth, dead = seen_by_all(stations)
+        J = dense_jacobian_by_differences(net, State(truth.copy(), stations.copy(), dead.copy()),
+                                          np.full(net.n_observations, 1e-4))
+        s = np.linalg.svd(J, compute_uv=False)
+        return J.shape[1] - int(np.sum(s > 1e-7 * s[0]))
+
+    flat = STATIONS[:4].copy()
+    flat[:, 2] = 400.0
+    lifted = flat.copy()
+    lifted[3, 2] = 900.0
+    assert null_directions(flat) > DATUM_DEFECT
+    assert null_directions(lifted) == DATUM_DEFECT
+    assert adjust(seen_by_all(lifted)[0], SolveOptions(solver=solver)).converged
+    with pytest.raises(NetworkError, match=(
+            r"^degenerate layout: the 4 stations \(S1, S2, S3, S4\) are all at one height "
+            r"\(out-of-plane spread [0-9.]+ mm\): 1 rank defect\(s\) beyond the 6 of the datum; "
+            r"move at least one station out of that plane$")):
+        adjust(seen_by_all(flat)[0], SolveOptions(solver=solver))
+
+
+def test_a_correction_beyond_a_metre_is_refused_as_divergence(monkeypatch) -> None:
+    """A start outside the linear region (every station 100 times too close to the origin): the
+    first Gauss-Newton step, written out here as the bordered normal equations with the
+    Jacobian by central differences, is larger than DIVERGED_MM (1 m); the refusal names the
+    iteration and that step's largest component."""
+    import app.adjustment.solve as solve
+
+    net, _ = build(False)
+    start = State(net.nominal.copy(), STATIONS / 100, np.zeros(net.n_segments))
+    monkeypatch.setattr(solve, "self_calibrate", lambda _net: start.copy())
+    sigma = 1e-4 + 0.15e-6 * ranges(net, start)  # the default instrument, σ = offset + ppm R
+    J = dense_jacobian_by_differences(net, start, sigma)
+    n3 = 3 * net.n_points
+    centre = net.nominal.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((net.nominal - centre) ** 2, axis=1))))
+    C = np.zeros((J.shape[1], 6))
+    C[:n3] = rigid_motion_basis(net.nominal, centre, scale).reshape(n3, 6)
+    K = np.block([[J.T @ J, C], [C.T, np.zeros((6, 6))]])
+    f = residuals(net, start) / sigma
+    delta = np.linalg.solve(K, np.concatenate([-J.T @ f, np.zeros(6)]))[: J.shape[1]]
+    largest = float(np.abs(delta).max())
+    assert largest > solve.DIVERGED_MM
+    text = f"the adjustment diverged at iteration 1 (correction of {largest:.3g} mm)"
+    with pytest.raises(NetworkError, match=f"^{re.escape(text)}$"):
+        solve.adjust(net)
+
+
+def test_the_flat_layout_warning_states_the_largest_scaled_point_uncertainty() -> None:
+    """Stations squeezed to a tenth of their height spread (flatness ~0.03 < 0.1), with too
+    optimistic σ (covariance scaled by σ0² ~ 270): the warning's max u is √(max trace) of the
+    returned (scaled) point covariances, in µm; flatness and spread from the SVD of the
+    adjusted stations about their centroid."""
+    import helpers_small_networks
+
+    squeezed = STATIONS.copy()
+    z0 = squeezed[:, 2].mean()
+    squeezed[:, 2] = z0 + 0.1 * (squeezed[:, 2] - z0)
+    saved = helpers_small_networks.STATIONS
+    helpers_small_networks.STATIONS = squeezed
+    try:
+        net, _ = build(False)
+    finally:
+        helpers_small_networks.STATIONS = saved
+    result = adjust(net, SolveOptions(sigma_offset=1e-5, sigma_ppm=0.0))
+    assert result.covariance_scale > 100
+    u = np.sqrt(max(np.trace(c) for c in result.cov_points))
+    assert 1e-3 < u < 1e-2  # mm: a few µm, the a-priori one a tenth of it
+    s = np.linalg.svd(result.state.stations - result.state.stations.mean(axis=0),
+                      compute_uv=False)
+    assert s[-1] / s[0] < 0.1
+    assert result.warnings[-1] == (
+        f"weak layout: the 6 stations (S1, S2, S3, S4, S5, S6) lie nearly in one plane "
+        f"(flatness {s[-1] / s[0]:.2g} < 0.1, out-of-plane spread {s[-1] / np.sqrt(6):.3g} mm): "
+        f"the point uncertainty grows as 1 / flatness (max u = {u * 1e3:.1f} µm); move at "
+        "least one station out of that plane")
+
+
+@pytest.mark.parametrize("case", ["a station largest", "an orientation largest"])
+def test_the_largest_correction_counts_orientations_at_the_network_size(case: str) -> None:
+    """Points, station positions and dead paths in mm as they are; the orientation (rad) times
+    the network's size: hand-set corrections on the layout of the network with angles (S1's
+    orientation columns 18..20, then the 7 dead paths)."""
+    from app.adjustment.layout import Layout
+    from app.adjustment.solve import _largest_correction
+
+    net, _ = build(True)
+    cols = Layout.of(net)
+    assert list(cols.rotation) == [18, -1, -1, -1, -1, -1] and cols.dead_path[0] == 21
+    delta_p = np.zeros((net.n_points, 3))
+    delta_p[3, 1] = -1e-3
+    delta_s = np.zeros(cols.q)
+    delta_s[[19, 20]] = [2e-7, -1e-5]  # rad: 4e-3 mm at 400 mm
+    delta_s[21] = 3e-3  # S1's dead path, the column after its orientation
+    delta_s[7] = 5e-3 if case == "a station largest" else -2e-3  # S3's y
+    expected = 5e-3 if case == "a station largest" else 400.0 * 1e-5
+    assert _largest_correction(delta_p, delta_s, cols, 400.0) == pytest.approx(expected,
+                                                                             rel=1e-12)

@@ -357,7 +357,7 @@ def _adjust_once(net: Network, options: SolveOptions) -> AdjustmentResult:
         red = sparse.reduce(net, lin, cols, G_soa, h)
         # every iteration: start values may sit just off a degenerate geometry (e.g. coplanar
         # stations) that the iteration then converges onto
-        defect, _, _ = checks.station_rank_defect(red.R_ss, red.N_ss)
+        defect, _, condition = checks.station_rank_defect(red.R_ss, red.N_ss)
         if defect > DATUM_DEFECT:
             raise NetworkError(checks.describe_weak_geometry(net, state, defect))
         if options.solver == "sparse":
@@ -385,11 +385,9 @@ def _adjust_once(net: Network, options: SolveOptions) -> AdjustmentResult:
             f"(last correction {largest:.3g} mm > {options.tolerance:g} mm)"))
 
     # Statistics at the solution; the last iteration's factorization is reused (it was formed
-    # less than the tolerance away, so its Jacobian agrees to ~1e-12 relative).
+    # less than the tolerance away, so its Jacobian agrees to ~1e-12 relative), and so are its
+    # rank defect, checked in the loop, and the station system's condition number.
     lin = linearize(net, state, sigma)
-    defect, _, condition = checks.station_rank_defect(red.R_ss, red.N_ss)
-    if defect > DATUM_DEFECT:
-        raise NetworkError(checks.describe_weak_geometry(net, state, defect))
     if options.solver == "sparse":
         Qpp, Qss = sparse.covariance(red)
         redundancy = redundancy_numbers(net, lin, cols, red, Qss)
