@@ -82,11 +82,13 @@ def dense_jacobian_by_differences(net: Network, state: State, sigma: np.ndarray)
     return np.column_stack(columns)
 
 
-def seen_by_all(stations: np.ndarray, n: int = 12, seed: int = 1,
-                noise: float = 2e-4) -> tuple[Network, np.ndarray, np.ndarray]:
+def seen_by_all(stations: np.ndarray, n: int = 12, seed: int = 1, noise: float = 2e-4,
+                turns: np.ndarray | None = None) -> tuple[Network, np.ndarray, np.ndarray]:
     """Relative distances from every station to each of ``n`` points (one segment per station,
-    dead paths 100..300 mm, noise ``noise`` mm); nominal = truth + 0.05 mm. Returns the network,
-    the true points and the true dead paths, mm."""
+    dead paths 100..300 mm, noise ``noise`` mm); nominal = truth + 0.05 mm. With ``turns``
+    (m, 3, 3), the rotations from each tracker's frame to the network frame, every reading has
+    hz and vt too (noise ``noise`` / 1000 rad), measured in the tracker's frame
+    x_l = R_kᵀ (p_i − S_k). Returns the network, the true points and the true dead paths, mm."""
     rng = np.random.default_rng(seed)
     truth = rng.uniform(-400, 400, (n, 3)) * [1, 1, 0.5]
     m = len(stations)
@@ -94,7 +96,16 @@ def seen_by_all(stations: np.ndarray, n: int = 12, seed: int = 1,
     dead = rng.uniform(100, 300, m)
     observed = np.linalg.norm(truth[point] - stations[segment], axis=1) - dead[segment]
     observed += noise * rng.standard_normal(len(point))
+    kind = np.full(len(point), DISTANCE, dtype=np.int8)
+    if turns is not None:
+        local = np.einsum("nji,nj->ni", turns[segment], truth[point] - stations[segment])
+        hz = np.arctan2(local[:, 1], local[:, 0])
+        vt = np.arctan2(np.hypot(local[:, 0], local[:, 1]), local[:, 2])
+        angles = np.column_stack([hz, vt]) + noise / 1000 * rng.standard_normal((len(point), 2))
+        observed = np.column_stack([observed, angles]).ravel()
+        kind = np.tile(np.array([DISTANCE, HZ, VT], dtype=np.int8), len(point))
+        point, segment = np.repeat(point, 3), np.repeat(segment, 3)
     names = [f"S{k + 1}" for k in range(m)]
     net = Network([f"P{i}" for i in range(n)], truth + rng.normal(0, 0.05, truth.shape), names,
-                  names, np.arange(m), point, segment, observed, True)
+                  names, np.arange(m), point, segment, observed, True, obs_kind=kind)
     return net, truth, dead
