@@ -1,0 +1,178 @@
+"""Start values (app/adjustment/start.py): with noise-free readings and the nominal points at
+the truth, the linear self-calibration of eq. 9-13 is exact, so the stations, dead paths and
+orientations it returns are the simulated ones; its refusals word for word with the numbers
+worked out here. Fast, for mutation testing (docs/testing.md)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from helpers_small_networks import STATIONS, build, seen_by_all
+from scipy.spatial.transform import Rotation
+
+from app.adjustment.network import DISTANCE, HZ, VT, Network, NetworkError
+from app.adjustment.start import START_MISFIT_MM, self_calibrate
+
+TURNS = Rotation.from_rotvec([[0.3, -0.2, 1.1], [-0.4, 0.25, -2.0], [1.0, 0.5, 0.2],
+                              [0.0, 0.0, 3.0]]).as_matrix()
+
+
+def exact(turns: np.ndarray | None = None, n: int = 12) -> tuple[Network, np.ndarray]:
+    """4 stations see every point, noise-free, nominal = truth; returns it and the dead paths."""
+    net, truth, dead = seen_by_all(STATIONS[:4], n=n, noise=0.0, turns=turns)
+    return replace(net, nominal=truth), dead
+
+
+def test_noise_free_readings_give_the_true_stations_and_dead_paths() -> None:
+    net, dead = exact()
+    st = self_calibrate(net)
+    np.testing.assert_array_equal(st.points, net.nominal)
+    assert st.points is not net.nominal
+    np.testing.assert_allclose(st.stations, STATIONS[:4], atol=1e-6)
+    np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)
+    np.testing.assert_array_equal(st.orientation, np.repeat(np.eye(3)[None], 4, axis=0))
+
+
+def test_a_re_homed_station_shares_its_position_and_has_two_dead_paths() -> None:
+    net, truth = build(False)
+    diff = truth[net.obs_point] - STATIONS[net.obs_station]
+    dead = 100.0 + 25.0 * np.arange(net.n_segments)
+    observed = np.linalg.norm(diff, axis=1) - dead[net.obs_segment]
+    st = self_calibrate(replace(net, nominal=truth, observed=observed))
+    np.testing.assert_allclose(st.stations, STATIONS, atol=1e-6)
+    np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)  # S2 and S2b apart
+    absolute = replace(net, nominal=truth, observed=np.linalg.norm(diff, axis=1), relative=False)
+    st = self_calibrate(absolute)
+    np.testing.assert_allclose(st.stations, STATIONS, atol=1e-6)
+    np.testing.assert_array_equal(st.dead_path, 0.0)
+
+
+def test_the_orientation_of_trackers_with_angles() -> None:
+    net, dead = exact(TURNS)
+    st = self_calibrate(net)
+    np.testing.assert_allclose(st.orientation, TURNS, atol=1e-9)
+    np.testing.assert_allclose(st.stations, STATIONS[:4], atol=1e-6)
+    # absolute distances: the range is the reading itself
+    absolute = replace(net, relative=False,
+                       observed=np.where(net.obs_kind == DISTANCE,
+                                         net.observed + dead[net.obs_segment], net.observed))
+    np.testing.assert_allclose(self_calibrate(absolute).orientation, TURNS, atol=1e-9)
+
+
+def test_angles_at_fewer_than_3_points_cannot_start_an_orientation() -> None:
+    net, _ = exact(TURNS[:4])
+    # S3 keeps its angles at P1 and P2 only (and its distances everywhere)
+    keep = ~((net.obs_station == 2) & (net.obs_kind != DISTANCE) & (net.obs_point >= 2))
+    with pytest.raises(NetworkError, match=(
+            r"^station S3 observes angles but has fewer than 3 points with a distance and both "
+            r"angles: its orientation cannot be started$")):
+        self_calibrate(net.subset(keep))
+    # three points with both angles are enough; a point with hz only does not count
+    keep = ~((net.obs_station == 2) & (net.obs_kind != DISTANCE) & (net.obs_point >= 3))
+    keep |= (net.obs_station == 2) & (net.obs_kind == HZ) & (net.obs_point == 5)
+    st = self_calibrate(net.subset(keep))
+    np.testing.assert_allclose(st.orientation[2], TURNS[2], atol=1e-9)
+    keep = ~((net.obs_station == 2) & (net.obs_kind == VT) & (net.obs_point >= 2))
+    with pytest.raises(NetworkError, match=r"^station S3 observes angles but has fewer than 3"):
+        self_calibrate(net.subset(keep))
+
+
+def test_a_blunder_beyond_the_points_extent_is_named() -> None:
+    """extent = |ptp of the nominal points| + 50 mm; a reading further than that from its
+    segment's median is refused by name (before the fit), one just within it is left to the
+    fit."""
+    net, _ = exact()
+    extent = float(np.linalg.norm(np.ptp(net.nominal, axis=0))) + 50.0
+    rows = np.flatnonzero(net.obs_station == 1)
+    j = int(rows[3])
+    for factor in (1.05, 0.95):
+        observed = net.observed.copy()
+        observed[j] = np.median(net.observed[rows]) + factor * extent
+        off = abs(observed[j] - np.median(observed[rows]))
+        blunder = replace(net, observed=observed)
+        with pytest.raises(NetworkError) as exc:
+            self_calibrate(blunder)
+        if factor > 1:
+            assert off > extent
+            assert str(exc.value) == (
+                f"station S2: the reading {observed[j]:.6g} mm of point "
+                f"{net.point_ids[net.obs_point[j]]} differs from the segment's median reading by "
+                f"{off:.4g} mm, more than the points' extent ({extent:.0f} mm): a blunder")
+            assert (exc.value.observation, exc.value.column) == (j, "distance")
+        else:
+            assert off < extent
+            assert "off the sphere" in str(exc.value)  # caught by the fit instead
+
+
+def test_a_reading_off_the_sphere_is_named_with_its_misfit() -> None:
+    """A 30 mm slip in one of S2's 12 readings: below the extent test, above START_MISFIT_MM;
+    its misfit is that of the station's linear fit, recomputed here with numpy's lstsq."""
+    net, _ = exact()
+    j = int(np.flatnonzero(net.obs_station == 1)[3])
+    observed = net.observed.copy()
+    observed[j] += 30.0
+    rows = np.flatnonzero(net.obs_station == 1)
+    c = net.nominal.mean(axis=0)
+    p = net.nominal[net.obs_point[rows]] - c
+    ell = observed[rows]
+    design = np.column_stack([2 * p, 2 * ell, -np.ones(len(rows))])
+    x = np.linalg.lstsq(design, np.sum(p * p, axis=1) - ell**2, rcond=None)[0]
+    misfit = np.abs(np.linalg.norm(p - x[:3], axis=1) - x[3] - ell)
+    worst = int(np.argmax(misfit))
+    assert misfit[worst] > START_MISFIT_MM == 10.0
+    with pytest.raises(NetworkError) as exc:
+        self_calibrate(replace(net, observed=observed))
+    assert str(exc.value) == (
+        f"station S2: the reading {observed[rows[worst]]:.6g} mm of point "
+        f"{net.point_ids[net.obs_point[rows[worst]]]} is {misfit[worst]:.4g} mm off the sphere "
+        "the station's readings fit (eq. 9-13): a blunder, or a wrong station or point id")
+    assert (exc.value.observation, exc.value.column) == (int(rows[worst]), "distance")
+    observed[j] -= 30.0 - 5.0  # 5 mm: within START_MISFIT_MM, left to the adjustment
+    self_calibrate(replace(net, observed=observed))
+
+
+def test_readings_that_overflow_are_refused() -> None:
+    net, _ = exact()
+    rows = np.flatnonzero(net.obs_station == 2)
+    observed = net.observed.copy()
+    observed[rows] = 1e200  # all alike: no blunder by the median, but ell² overflows
+    with pytest.raises(NetworkError) as exc:
+        self_calibrate(replace(net, observed=observed))
+    assert str(exc.value) == ("station S3: the readings cannot be fitted (eq. 9-13 overflow); "
+                              "implausible reading 1e+200 mm")
+    assert (exc.value.observation, exc.value.column) == (int(rows[0]), "distance")
+
+
+def test_points_in_one_plane_leave_the_linear_start_rank_deficient() -> None:
+    """Absolute distances to points in one plane: refused; relative distances re-homed at a
+    plane change (each segment's points in one plane): the nonlinear start finds the station."""
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-400, 400, (10, 2))
+    flat = np.column_stack([xy, np.zeros(10)])
+    m = 4
+    point, segment = np.repeat(np.arange(10), m), np.tile(np.arange(m), 10)
+    length = np.linalg.norm(flat[point] - STATIONS[segment], axis=1)
+    names = [f"S{k + 1}" for k in range(m)]
+    net = Network([f"P{i}" for i in range(10)], flat, names, names, np.arange(m), point,
+                  segment, length, False)
+    with pytest.raises(NetworkError, match=(
+            r"^station S1: the linear self-calibration \(eq\. 9-13\) is rank deficient \(rank 3 "
+            r"of 4\); the points it sees do not span 3D space$")):
+        self_calibrate(net)
+    # relative, one segment per station, points in one plane: refused too
+    rel = replace(net, relative=True, observed=length - 50.0)
+    with pytest.raises(NetworkError, match=r"rank deficient \(rank 4 of 5\)"):
+        self_calibrate(rel)
+    # two planes z = 0 and z = 300, S1 re-homed between them: segments S1, S1b
+    pts = np.vstack([flat, flat[:6] + np.array([0, 0, 300.0])])
+    point = np.concatenate([np.arange(10), np.arange(10, 16)])
+    seg = np.array([0] * 10 + [1] * 6)
+    dead = np.array([50.0, 80.0])
+    ell = np.linalg.norm(pts[point] - STATIONS[0], axis=1) - dead[seg]
+    one = Network([f"P{i}" for i in range(16)], pts, ["S1"], ["S1", "S1b"], np.array([0, 0]),
+                  point, seg, ell, True)
+    st = self_calibrate(one)
+    np.testing.assert_allclose(st.stations[0], STATIONS[0], atol=1e-6)
+    np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)
