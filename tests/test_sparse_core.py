@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers_small_networks import build, dense_jacobian_by_differences
+from helpers_small_networks import STATIONS, build, dense_jacobian_by_differences, seen_by_all
+from scipy.spatial.transform import Rotation
 
 from app.adjustment import sparse
 from app.adjustment.layout import Layout
@@ -17,16 +18,22 @@ from app.adjustment.network import NetworkError
 from app.adjustment.start import self_calibrate
 
 
-def linearized(angles: bool):
-    """(net, state, sigma, lin, layout, J) at the start values of the small network."""
-    net, _ = build(angles)
+def linearized(case: str):
+    """(net, state, sigma, lin, layout, J) at the start values of a small network: the
+    shuffled one of helpers_small_networks.build, with or without S1's angles, or one whose
+    every (segment, kind) group reads every point in order (the solver's contiguous path)."""
+    if case == "in-order":
+        turns = Rotation.from_rotvec(np.linspace(-1, 1, 15).reshape(5, 3)).as_matrix()
+        net = seen_by_all(STATIONS[:5], n=10, turns=turns)[0]
+    else:
+        net, _ = build(case == "with-angles")
     state = self_calibrate(net)
     sigma = sigma_model(net, ranges(net, state), 1e-4, 0.15)
     return (net, state, sigma, linearize(net, state, sigma), Layout.of(net),
             dense_jacobian_by_differences(net, state, sigma))
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["distances", "with-angles"])
+@pytest.fixture(scope="module", params=["distances", "with-angles", "in-order"])
 def small(request):
     return linearized(request.param)
 
@@ -94,6 +101,8 @@ def test_the_reduced_system_is_the_bordered_schur_complement(small) -> None:
 
 def test_station_normals_are_those_of_the_station_columns(small) -> None:
     net, _, _, lin, layout, J = small
+    every = [g.all_points for g in layout.groups]
+    assert all(every) if net.n_stations == 5 else not any(every)
     values = [layout.values(g, lin) for g in layout.groups]
     Nss, gs = sparse.station_normals(lin, layout, values)
     Js = J[:, 3 * net.n_points:]
@@ -132,3 +141,21 @@ def test_a_singular_station_system_is_refused_not_solved(small) -> None:
     red.R[:, 0] = red.R[0] = 0.0
     with pytest.raises(NetworkError, match=r"^the station system is singular beyond the datum$"):
         sparse.solve_step(red)
+
+
+def test_a_point_in_the_plane_of_its_three_stations_is_refused_in_the_reduction() -> None:
+    """P11 is seen by 3 stations only; moved into their plane, its directions span 2-D."""
+    net, _ = build(False)
+    state = self_calibrate(net)
+    i = 10
+    k = np.unique(net.obs_station[net.obs_point == i])
+    assert len(k) == 3
+    a, b, c = state.stations[k]
+    normal = np.cross(b - a, c - a)
+    normal /= np.linalg.norm(normal)
+    state.points[i] -= normal * ((state.points[i] - a) @ normal)
+    sigma = sigma_model(net, ranges(net, state), 1e-4, 0.15)
+    G = rigid_motion_basis(net.nominal, net.nominal.mean(axis=0), 300.0)
+    with pytest.raises(NetworkError, match=r"^point\(s\) P10: the station directions do not span"):
+        sparse.reduce(net, linearize(net, state, sigma), Layout.of(net),
+                      np.ascontiguousarray(G.transpose(2, 1, 0)), np.zeros(6))
