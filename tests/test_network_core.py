@@ -28,7 +28,9 @@ def tiny(**kw) -> Network:
 def test_defaults_and_counts() -> None:
     net = tiny()
     np.testing.assert_array_equal(net.obs_rows, [-1] * 7)
+    assert net.obs_rows.dtype.kind == "i"  # file lines, printed in messages ("line -1")
     np.testing.assert_array_equal(net.station_angles, [True, True])
+    assert net.station_angles.dtype == bool
     np.testing.assert_array_equal(net.obs_station, [0, 0, 0, 1, 1, 1, 1])
     assert (net.n_points, net.n_stations, net.n_segments, net.n_observations) == (3, 2, 3, 7)
     assert net.relative and net.refraction is None and net.n_oriented == 2
@@ -59,17 +61,19 @@ def test_observed_geometric_divides_by_the_air_index() -> None:
 def test_subset_keeps_ids_and_indices() -> None:
     n = 1.0 + np.arange(7) * 1e-5
     net = tiny(obs_rows=np.arange(7) + 20, refraction=n)
-    keep = np.array([True, False, True, True, False, True, False])
+    keep = np.array([True, True, True, False, False, True, False])
     sub = net.subset(keep)
     assert (sub.point_ids, sub.station_ids, sub.segment_ids) == (net.point_ids, net.station_ids,
                                                                  net.segment_ids)
     assert sub.nominal is net.nominal and sub.relative
     np.testing.assert_array_equal(sub.segment_station, [0, 1, 0])
-    np.testing.assert_array_equal(sub.obs_point, [0, 2, 0, 1])
-    np.testing.assert_array_equal(sub.obs_segment, [0, 2, 1, 1])
-    np.testing.assert_array_equal(sub.observed, [100.0, 300.0, 400.0, 600.0])
-    np.testing.assert_array_equal(sub.obs_rows, [20, 22, 23, 25])
-    np.testing.assert_array_equal(sub.obs_kind, [DISTANCE] * 4)
+    np.testing.assert_array_equal(sub.obs_point, [0, 1, 2, 1])
+    np.testing.assert_array_equal(sub.obs_segment, [0, 0, 2, 1])
+    np.testing.assert_array_equal(sub.observed, [100.0, 0.5, 300.0, 600.0])
+    np.testing.assert_array_equal(sub.obs_rows, [20, 21, 22, 25])
+    np.testing.assert_array_equal(sub.obs_kind, [DISTANCE, HZ, DISTANCE, DISTANCE])
+    flags = net.subset(keep.astype(int).tolist())  # 0/1 flags, not indices
+    np.testing.assert_array_equal(flags.obs_rows, sub.obs_rows)
     np.testing.assert_array_equal(sub.refraction, n[keep])
     np.testing.assert_array_equal(sub.station_angles, [True, True])  # kept, not re-derived
     assert tiny(relative=False).subset(keep).relative is False
