@@ -113,6 +113,16 @@ def test_a_segment_of_one_observation_is_named() -> None:
     absolute = Network(net.point_ids, net.nominal, net.station_ids, net.segment_ids,
                        net.segment_station, net.obs_point, obs_segment, net.observed, False)
     checks.check_counts(absolute)  # no dead path to absorb it
+    obs_segment[8] = 4  # two observations: enough
+    checks.check_counts(Network(net.point_ids, net.nominal, net.station_ids, net.segment_ids,
+                                net.segment_station, net.obs_point, obs_segment, net.observed,
+                                True))
+    obs_segment[[7, 8]] = 0  # none: the last segment is still named
+    e = refusal(Network(net.point_ids, net.nominal, net.station_ids, net.segment_ids,
+                        net.segment_station, net.obs_point, obs_segment, net.observed, True))
+    assert str(e) == ("segment G5 has 0 observation; its dead path would absorb it (a segment "
+                      "needs at least 2)")
+    assert e.observation is None
 
 
 def test_too_few_observations_name_the_count_rule() -> None:
@@ -180,6 +190,9 @@ def test_station_rank_defect_of_hand_made_systems() -> None:
     assert checks.station_rank_defect(small, np.eye(q))[0] == 7  # not 1e-10 × 0.5
     small = (basis @ np.diag([0, 0, 0, 0, 0, 0, 2e-10, 1e-3, 0.5]) @ basis.T)
     assert checks.station_rank_defect(small, np.eye(q))[0] == 6
+    # a largest eigenvalue above 1 scales the tolerance up
+    large = (basis @ np.diag([0, 0, 0, 0, 0, 0, 2e-10, 0.5, 3.0]) @ basis.T)
+    assert checks.station_rank_defect(large, np.eye(q))[0] == 7
     # an empty diagonal entry (a dead path without readings) does not divide by zero
     d0 = d.copy()
     d0[4] = 0.0
@@ -191,47 +204,61 @@ def state_of(stations: np.ndarray) -> State:
     return State(np.zeros((1, 3)), np.asarray(stations, dtype=float), np.zeros(len(stations)))
 
 
-def four(z: np.ndarray, angles: bool = False) -> Network:
-    seen = {k: list(range(5)) for k in range(len(z))}
-    return network(seen, 5, angles={0: [0]} if angles else None)
+def stations_network(m: int, angles: bool = False) -> Network:
+    return network({k: list(range(5)) for k in range(m)}, 5, angles={0: [0]} if angles else None)
+
+
+RECT = np.array([[0, 0], [4000, 0], [4000, 1000], [0, 1000]], dtype=float)
+"""Four stations on a 4 × 1 m rectangle: centred singular values 4000 and 1000 mm in the plane
+(the largest and the middle one differ)."""
+
+
+def on_rect(z) -> np.ndarray:
+    return np.column_stack([RECT, np.asarray(z, dtype=float)])
+
+
+def svals(stations: np.ndarray) -> np.ndarray:
+    return np.linalg.svd(stations - stations.mean(axis=0), compute_uv=False)
 
 
 def test_flat_layout_warning() -> None:
     """Flatness = s_min / s_max of the centred stations; the out-of-plane spread s_min / √m."""
-    xy = np.array([[0, 0], [2000, 0], [2000, 2000], [0, 2000]], dtype=float)
-    z = np.array([0.0, 0.0, 0.0, 100.0])
-    stations = np.column_stack([xy, z])
-    s = np.linalg.svd(stations - stations.mean(axis=0), compute_uv=False)
-    assert s[-1] / s[0] < 0.1
-    net = four(z)
-    assert checks.flat_layout_warning(net, state_of(stations), 0.0123) == [
+    stations = on_rect([0.0, 0.0, 0.0, 200.0])
+    s = svals(stations)
+    assert s[-1] / s[0] < 0.1 and abs(s[-1] / s[1] - s[-1] / s[0]) > 0.05
+    net = stations_network(4)
+    assert checks.flat_layout_warning(net, state_of(stations), 0.9876) == [
         f"weak layout: the 4 stations (S1, S2, S3, S4) lie nearly in one plane (flatness "
         f"{s[-1] / s[0]:.2g} < 0.1, out-of-plane spread {s[-1] / 2:.3g} mm): the point "
-        "uncertainty grows as 1 / flatness (max u = 12.3 µm); move at least one station out of "
+        "uncertainty grows as 1 / flatness (max u = 987.6 µm); move at least one station out of "
         "that plane"]
-    assert checks.flat_layout_warning(four(z, angles=True), state_of(stations), 0.01) == []
-    assert checks.flat_layout_warning(network({k: [0, 1, 2, 3, 4] for k in range(3)}, 5),
-                                      state_of(stations[:3]), 0.01) == []
-    lifted = stations.copy()
-    lifted[3, 2] = 10 * 2000 * 0.1 / 2  # well above the 0.1 ratio
+    assert checks.flat_layout_warning(stations_network(4, angles=True), state_of(stations),
+                                      0.01) == []
+    assert checks.flat_layout_warning(stations_network(3), state_of(stations[:3]), 0.01) == []
+    lifted = on_rect([0.0, 0.0, 0.0, 2000.0])
+    assert svals(lifted)[-1] / svals(lifted)[0] > 0.1
     assert checks.flat_layout_warning(net, state_of(lifted), 0.01) == []
-    # at the ratio: not flat
+    # a solid layout a millimetre across is not flat; coincident stations are (flatness 0)
+    tiny = np.array([[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0], [0, 0, 0.5]])
+    assert checks.flat_layout_warning(net, state_of(tiny), 0.01) == []
+    assert "(flatness 0 < 0.1" in checks.flat_layout_warning(net, state_of(np.zeros((4, 3))),
+                                                             0.0)[0]
+    # either side of the ratio
     t = np.array([1.0, -1.0, 1.0, -1.0])
-    square = np.column_stack([xy - 1000, 0.1 * 1000 * t])
-    s = np.linalg.svd(square - square.mean(axis=0), compute_uv=False)
-    assert s[-1] / s[0] == pytest.approx(0.1, rel=1e-12)
+    square = np.column_stack([[-1000.0, 1000.0, 1000.0, -1000.0],
+                              [-1000.0, -1000.0, 1000.0, 1000.0], 100.0 * t])
+    ratio = svals(square)[-1] / svals(square)[0]
+    assert ratio == pytest.approx(0.1, rel=1e-12)
     assert checks.flat_layout_warning(net, state_of(square * [1, 1, 1.001]), 0.01) == []
     assert len(checks.flat_layout_warning(net, state_of(square * [1, 1, 0.999]), 0.01)) == 1
-    # every station at one place: flatness 0
-    assert "flatness 0 <" in checks.flat_layout_warning(net, state_of(np.zeros((4, 3))), 0.0)[0]
 
 
 def test_failure_cause_names_nearly_coplanar_stations() -> None:
-    xy = np.array([[0, 0], [2000, 0], [2000, 2000], [0, 2000]], dtype=float)
-    net = four(np.zeros(4))
-    for height, named in ((5.0, True), (50.0, False)):  # s_min/s_max: 0.0025, 0.025 vs 1e-2
-        st = np.column_stack([xy, [0.0, 0.0, 0.0, height]])
-        s = np.linalg.svd(st - st.mean(axis=0), compute_uv=False)
+    net = stations_network(4)
+    for height, named in ((30.0, True), (100.0, False)):
+        st = on_rect([0.0, 0.0, 0.0, height])
+        s = svals(st)
+        assert (s[-1] < 1e-2 * s[0]) == named and s[-1] > 1e-2 * s[1]
         text = checks.failure_cause(net, state_of(st), "it diverged")
         if named:
             assert text == ("degenerate layout: the 4 stations (S1, S2, S3, S4) lie nearly in "
@@ -239,33 +266,37 @@ def test_failure_cause_names_nearly_coplanar_stations() -> None:
                             "diverged; move at least one station out of that plane")
         else:
             assert text == "it diverged"
-    two = network({0: [0, 1, 2], 1: [0, 1, 2]}, 3)
+    two = stations_network(2)
     assert checks.failure_cause(two, state_of(np.zeros((2, 3))), "it diverged") == "it diverged"
-    three = network({k: [0, 1, 2] for k in range(3)}, 3)
     st3 = np.array([[0, 0, 0], [1000, 0, 0], [0, 1000, 0.0]])
-    assert checks.failure_cause(three, state_of(st3), "x").startswith("degenerate layout: the 3")
+    assert checks.failure_cause(stations_network(3), state_of(st3), "x").startswith(
+        "degenerate layout: the 3 stations (S1, S2, S3) lie nearly in one plane")
 
 
 def test_weak_geometry_names_the_plane_or_the_height() -> None:
-    xy = np.array([[0, 0], [2000, 0], [2000, 2000], [0, 2000]], dtype=float)
-    net = four(np.zeros(4))
-    flat = np.column_stack([xy, [300.0, 300.0, 300.0, 300.5]])  # 0.5 mm: below 1e-3 × s_max
-    s = np.linalg.svd(flat - flat.mean(axis=0), compute_uv=False)
+    net = stations_network(4)
+    flat = on_rect([300.0, 300.0, 300.0, 303.0])  # 3 mm: below 1e-3 × 4000, above 1e-3 × 1000
+    s = svals(flat)
+    assert s[-1] > 1e-3 * s[1]
     assert checks.describe_weak_geometry(net, state_of(flat), 7) == (
         f"degenerate layout: the 4 stations (S1, S2, S3, S4) are all at one height (out-of-plane "
         f"spread {s[-1] / 2:.3f} mm): 1 rank defect(s) beyond the 6 of the datum; move at least "
         "one station out of that plane")
-    tilted = np.column_stack([xy, 0.5 * xy[:, 0]])  # a tilted plane: heights 0..1000 mm
+    tilted = on_rect(0.5 * RECT[:, 0])  # a tilted plane: heights 0..2000 mm
     assert checks.describe_weak_geometry(net, state_of(tilted), 8) == (
         "degenerate layout: the 4 stations (S1, S2, S3, S4) are in one plane (out-of-plane "
         "spread 0.000 mm): 2 rank defect(s) beyond the 6 of the datum; move at least one station "
         "out of that plane")
-    solid = np.column_stack([xy, [0.0, 0.0, 0.0, 800.0]])
+    solid = on_rect([0.0, 0.0, 0.0, 800.0])
     assert checks.describe_weak_geometry(net, state_of(solid), 7) == (
         "degenerate layout: 1 rank defect(s) beyond the 6 of the datum; the station geometry "
         "(S1, S2, S3, S4) does not determine the network")
-    two = network({0: [0, 1, 2], 1: [0, 1, 2]}, 3)
+    three = np.array([[0.0, 0.0, 0.0], [1000.0, 0.0, 500.0], [0.0, 1000.0, 0.0]])
+    assert checks.describe_weak_geometry(stations_network(3), state_of(three), 7) == (
+        "degenerate layout: the 3 stations (S1, S2, S3) are in one plane (out-of-plane spread "
+        "0.000 mm): 1 rank defect(s) beyond the 6 of the datum; move at least one station out "
+        "of that plane")
     pair = np.array([[0.0, 0.0, 0.0], [1000.0, 0.0, 0.0]])  # fewer than 3: no plane named
-    assert checks.describe_weak_geometry(two, state_of(pair), 7) == (
+    assert checks.describe_weak_geometry(stations_network(2), state_of(pair), 7) == (
         "degenerate layout: 1 rank defect(s) beyond the 6 of the datum; the station geometry "
         "(S1, S2) does not determine the network")
