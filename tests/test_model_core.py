@@ -137,6 +137,7 @@ def test_sigma_is_offset_plus_ppm_and_arc_seconds_divided_by_the_weight() -> Non
     sigma = sigma_model(net, r, per * 1e-3, per, per)
     np.testing.assert_allclose(sigma[d], per[d] * 1e-3 + per[d] * 1e-6 * r[d], rtol=1e-14)
     np.testing.assert_allclose(sigma[~d], per[~d] * ARCSEC, rtol=1e-14)
+    np.testing.assert_allclose(sigma_model(net, r, 1e-4, 0.15)[~d], ARCSEC, rtol=1e-14)  # 1"
     plain, _ = build(False)
     np.testing.assert_allclose(sigma_model(plain, np.full(plain.n_observations, 1e3), 1e-4, 0.15),
                                1e-4 + 0.15e-3, rtol=1e-14)
