@@ -176,3 +176,70 @@ def test_points_in_one_plane_leave_the_linear_start_rank_deficient() -> None:
     st = self_calibrate(one)
     np.testing.assert_allclose(st.stations[0], STATIONS[0], atol=1e-6)
     np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)
+
+
+def test_the_start_is_the_linear_least_squares_solution_of_eq_9_13() -> None:
+    """With the nominal points 0.05 mm off the truth the readings fit no sphere exactly: the
+    start is then the least-squares solution of x² + y² + z² − l² = 2xX + 2yY + 2zZ + 2l d_g − a_g
+    (points centred on the network's centroid; a station's segments share X, Y, Z), written out
+    here with numpy's lstsq, not a nonlinear fit of the distances."""
+    net, _ = build(False)
+    st = self_calibrate(net)
+    centre = net.nominal.mean(axis=0)
+    for k in range(net.n_stations):
+        rows = np.flatnonzero(net.obs_station == k)
+        segments = np.flatnonzero(net.segment_station == k)
+        p = net.nominal[net.obs_point[rows]] - centre
+        ell = net.observed[rows]
+        design = np.zeros((len(rows), 3 + 2 * len(segments)))
+        design[:, :3] = 2 * p
+        for c, g in enumerate(segments):
+            mine = net.obs_segment[rows] == g
+            design[mine, 3 + 2 * c] = 2 * ell[mine]
+            design[mine, 4 + 2 * c] = -1.0
+        x = np.linalg.lstsq(design, np.sum(p * p, axis=1) - ell**2, rcond=None)[0]
+        np.testing.assert_allclose(st.stations[k], x[:3] + centre, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(st.dead_path[segments], x[3::2], rtol=0, atol=1e-7)
+    assert len(np.flatnonzero(net.segment_station == 1)) == 2  # S2 re-homed: two d_g
+
+
+def test_a_reading_that_is_not_a_number_is_named_without_numpy_warnings() -> None:
+    import warnings
+
+    net, _ = exact()
+    rows = np.flatnonzero(net.obs_station == 2)
+    observed = net.observed.copy()
+    observed[rows[5]] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the overflow is refused, not warned about
+        with pytest.raises(NetworkError) as exc:
+            self_calibrate(replace(net, observed=observed))
+        observed[rows] = 1e200
+        with pytest.raises(NetworkError, match=r"eq\. 9-13 overflow"):
+            self_calibrate(replace(net, observed=observed))
+    assert str(exc.value) == ("station S3: the readings cannot be fitted (eq. 9-13 overflow); "
+                              "implausible reading nan mm")
+    assert exc.value.observation == int(rows[5])
+
+
+def test_a_station_whose_points_lie_in_a_plane_off_the_centre_is_refused() -> None:
+    """S1 sees only the points of the plane z = 0 while the others see points at z = 300 mm
+    too: S1's points are centred on their own mean before their spread is judged."""
+    rng = np.random.default_rng(6)
+    low = np.column_stack([rng.uniform(-400, 400, (8, 2)), np.zeros(8)])
+    high = np.column_stack([rng.uniform(-400, 400, (6, 2)), np.full(6, 300.0)])
+    pts = np.vstack([low, high])
+    point, segment = [], []
+    for k in range(4):
+        for i in range(8 if k == 0 else 14):
+            point.append(i)
+            segment.append(k)
+    point, segment = np.array(point), np.array(segment)
+    ell = np.linalg.norm(pts[point] - STATIONS[segment], axis=1) - 100.0
+    names = [f"S{k + 1}" for k in range(4)]
+    net = Network([f"P{i}" for i in range(14)], pts, names, names, np.arange(4), point, segment,
+                  ell, True)
+    with pytest.raises(NetworkError, match=(
+            r"^station S1: the linear self-calibration \(eq\. 9-13\) is rank deficient \(rank 4 "
+            r"of 5\); the points it sees do not span 3D space$")):
+        self_calibrate(net)
