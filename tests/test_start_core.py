@@ -243,3 +243,22 @@ def test_a_station_whose_points_lie_in_a_plane_off_the_centre_is_refused() -> No
             r"^station S1: the linear self-calibration \(eq\. 9-13\) is rank deficient \(rank 4 "
             r"of 5\); the points it sees do not span 3D space$")):
         self_calibrate(net)
+
+
+@pytest.mark.parametrize("gap", [2.0, 5.0])
+@pytest.mark.parametrize("k", [0, 5], ids=["above", "below"])
+def test_the_nonlinear_start_of_two_close_planes_tries_both_sides(k: int, gap: float) -> None:
+    """A station re-homed between two planes only ``gap`` mm apart: eq. 9-13 lose its height,
+    and its mirror image through the planes nearly fits; the nonlinear start, tried on both
+    sides along the planes' normal, keeps the true side (S1 above the planes, S6 below)."""
+    rng = np.random.default_rng(3)
+    flat = np.column_stack([rng.uniform(-400, 400, (10, 2)), np.zeros(10)])
+    pts = np.vstack([flat, flat[:6] + np.array([0, 0, gap])])
+    seg = np.array([0] * 10 + [1] * 6)
+    dead = np.array([50.0, 80.0])
+    ell = np.linalg.norm(pts - STATIONS[k], axis=1) - dead[seg]
+    one = Network([f"P{i}" for i in range(16)], pts, ["S"], ["S", "Sb"], np.array([0, 0]),
+                  np.arange(16), seg, ell, True)
+    st = self_calibrate(one)
+    np.testing.assert_allclose(st.stations[0], STATIONS[k], atol=1e-6)
+    np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)
