@@ -154,10 +154,41 @@ def chromium(tmp_path_factory) -> Iterator[Callable[[], Chromium]]:
 FIRST = ("test_linuxcnc.py", "test_report.py", "test_report_layout.py")
 
 
+def module_fixture_groups(items: list[pytest.Item]) -> dict[str, str]:
+    """The modules (path → xdist group name) whose tests use a module-scoped fixture defined in
+    the module itself, FIRST's and the modules with a group of their own apart.
+
+    ``--dist loadgroup`` hands out every test without a group as a work unit of its own, so the
+    tests of one module land on all the workers, and each worker made the module's fixture again
+    (session 9: test_machine_state's ``maps`` three times, 2.7 s each; test_export_baseline's
+    ``loop`` twice, 4.4 s). In one group per module the fixture is made once. FIRST's modules
+    (the browser's) are spread on purpose: their tests wait on Chromium."""
+    groups: dict[str, str] = {}
+    for item in items:
+        path = getattr(item, "path", None)
+        info = getattr(item, "_fixtureinfo", None)
+        if path is None or info is None or path.name in FIRST or path in groups:
+            continue
+        if item.get_closest_marker("xdist_group") is not None:
+            continue
+        module_id = item.nodeid.split("::", 1)[0]
+        for defs in info.name2fixturedefs.values():
+            if any(d.scope == "module" and getattr(d, "baseid", None) == module_id
+                   for d in defs):
+                groups[path] = f"module:{path.stem}"
+                break
+    return groups
+
+
 def pytest_collection_modifyitems(config, items: list[pytest.Item]) -> None:
     """FIRST's modules first; then the other xdist groups (each one work unit of many tests,
     its module fixture made once: the longest units start early); then the rest, as collected.
+    A module with a module-scoped fixture of its own is one group (:func:`module_fixture_groups`).
     The sort is stable: modules stay whole (tests/test_schedule.py)."""
+    groups = module_fixture_groups(items)
+    for item in items:
+        if getattr(item, "path", None) in groups:
+            item.add_marker(pytest.mark.xdist_group(groups[item.path]))
     rank = {name: i for i, name in enumerate(FIRST)}
 
     def key(item: pytest.Item) -> int:
