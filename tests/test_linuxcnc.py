@@ -30,12 +30,21 @@ from drivers.sim.machine_model import ErrorModel
 
 #: |trim| ≤ 0.1 mm: float32 rounding of trim and slope ≤ 6e-9 mm each; HAL doubles ≪ that.
 TRIM_TOL_MM = 2e-8
-#: The table tests' moves: the axes' limits of HeadlessConfig's defaults, 2000 mm/s and
-#: 20000 mm/s². Not faster: LinuxCNC holds a joint's trim from the last servo cycle in which it
-#: moved (``compute_screw_comp``), short of the target by more the harder the axis brakes
-#: (tried, 2026-12-22: at 1e6 mm/s² the least-squares test read X's trim 2.5e-7 mm off the
-#: table at 150 mm, above TRIM_TOL_MM; at 2e4 the worst of every test is ~4e-9 mm).
-FEED = 120000.0  # mm/min
+#: The table tests' axes (:func:`table_config`), mm/s and mm/s², and their moves between the
+#: stops, mm/min: as fast as the driver test's. LinuxCNC holds a joint's trim from the last servo
+#: cycle in which it moved (``compute_screw_comp``), short of the target by more the harder the
+#: axis brakes (tried, 2026-12-22: at 1e6 mm/s² the least-squares test read X's trim 2.5e-7 mm
+#: off the table at 150 mm, above TRIM_TOL_MM; at 2e4 the worst of every test is ~4e-9 mm), so
+#: each move ends :data:`APPROACH_MM` short of its stop, along each joint's way to it, and the
+#: last APPROACH_MM are one more move at :data:`APPROACH_FEED`: its last moving cycle covers
+#: ≤ 2 mm/s · 1 ms = 2 µm, not the ~0.5 mm of a stop braked at 1e6 mm/s² (at 2 m/s and
+#: 2e4 mm/s², as before session 9: moves of up to 0.3 s, ~3 s of a test's 17 stops).
+TABLE_VELOCITY, TABLE_ACCELERATION = 20000.0, 1.0e6
+FEED = 60.0 * TABLE_VELOCITY  # mm/min
+APPROACH_MM = 0.02
+APPROACH_FEED = 120.0  # mm/min
+#: Between two reads of the pins at a stop (:func:`settled_pins`), s: two servo periods.
+SETTLE_S = 2 * HeadlessConfig.servo_period_ns * 1e-9
 #: The driver test's and the closed loop's axes, mm/s and mm/s²: their stops read no trims
 #: against float32 tolerances (the closed loop's budget: ``loop_config``).
 AXIS_VELOCITY, AXIS_ACCELERATION = 20000.0, 1.0e6
@@ -46,7 +55,15 @@ pytestmark = pytest.mark.xdist_group("linuxcnc")
 
 
 @pytest.fixture(scope="module")
-def linuxcnc_here(tmp_path_factory) -> Iterator[concurrent.futures.Future]:
+def helper() -> Iterator[concurrent.futures.ProcessPoolExecutor]:
+    """The module's one :func:`background` worker: the tables' map, and the closed loop's maps
+    and table fits, made while LinuxCNC runs (spawned and its imports done once)."""
+    with background() as pool:
+        yield pool
+
+
+@pytest.fixture(scope="module")
+def linuxcnc_here(helper, tmp_path_factory) -> Iterator[concurrent.futures.Future]:
     """LinuxCNC is here (else a skip, or with ``CI=true`` a failure). The tables' map
     (:func:`mapped`, ~3 s of CPU) is started here, in the background, while the first tests
     drive LinuxCNC (the loader's rules need no map); the value is its future."""
@@ -55,8 +72,7 @@ def linuxcnc_here(tmp_path_factory) -> Iterator[concurrent.futures.Future]:
         if os.environ.get("CI") == "true":
             pytest.fail(f"CI=true and {reason}")
         pytest.skip(reason)
-    with background() as pool:
-        yield pool.submit(make_mapped, tmp_path_factory.mktemp("lcmap"))
+    yield helper.submit(make_mapped, tmp_path_factory.mktemp("lcmap"))
 
 
 def make_mapped(tmp: Path) -> tuple[Path, Path, dict]:
@@ -91,11 +107,18 @@ def mapped(linuxcnc_here: concurrent.futures.Future) -> tuple[Path, Path, dict]:
     return linuxcnc_here.result()
 
 
+def table_config(travel: dict) -> HeadlessConfig:
+    """The table tests' LinuxCNC: HeadlessConfig's, its axes at TABLE_VELOCITY and
+    TABLE_ACCELERATION (the moves of :func:`measure`)."""
+    return HeadlessConfig(travel, axis_velocity=TABLE_VELOCITY,
+                          axis_acceleration=TABLE_ACCELERATION)
+
+
 def install(comp: Path, folder: Path, travel: dict, config: HeadlessConfig | None = None
             ) -> Path:
     """docs/export-linuxcnc.md, "Installing on the machine": the files next to the machine's
-    INI, ini-snippet.ini merged into it."""
-    ini = (config or HeadlessConfig(travel)).write(folder)
+    INI, ini-snippet.ini merged into it (the table tests' :func:`table_config` by default)."""
+    ini = (config or table_config(travel)).write(folder)
     for f in comp.iterdir():
         if f.name != "ini-snippet.ini":
             shutil.copy(f, folder / f.name)
@@ -116,19 +139,50 @@ def stops(travel: dict) -> tuple[np.ndarray, np.ndarray]:
     return at(f_up), at(f_down)
 
 
+def approach(bridge, at: np.ndarray, target: np.ndarray) -> None:
+    """From ``at`` to ``target``: at FEED to APPROACH_MM short of it along each axis's way
+    (an axis that moves no more than that, and one that stays, go with the last move alone),
+    then the rest at APPROACH_FEED: every axis ends its way at 2 mm/s at most."""
+    way = target - at
+    far = np.abs(way) > APPROACH_MM
+    if far.any():
+        bridge.move(target - np.where(far, APPROACH_MM * np.sign(way), way), FEED)
+    bridge.move(target, APPROACH_FEED)
+
+
+def settled_pins(bridge, names: list[str], reads: int = 100) -> dict[str, float]:
+    """The HAL pins ``names`` once they stand still: read again, :data:`SETTLE_S` apart (two
+    servo periods), until two reads agree. Arrived (the bridge's in-position), a joint's trim
+    filter (``backlash-filt``) may still take the last trim step of the approach, up to
+    2 µm · slope ≈ 1e-7 mm, one servo cycle later; a read in that cycle shows ``pos-fb`` off
+    ``pos-cmd`` by it."""
+    import time
+
+    last = bridge.pins(names)
+    for _ in range(reads):
+        time.sleep(SETTLE_S)
+        now = bridge.pins(names)
+        if now == last:
+            return now
+        last = now
+    raise AssertionError(f"LinuxCNC's pins still change after {reads} reads: {last}")
+
+
 def measure(ini: Path, travel: dict, messages: list[str] | None = None) -> list[dict]:
-    """Start LinuxCNC, enable and home, visit the stops; per stop and joint the HAL pins.
-    LinuxCNC's start-up messages are appended to ``messages``."""
+    """Start LinuxCNC, enable and home (at 0), visit the stops (:func:`approach`); per stop and
+    joint the HAL pins. LinuxCNC's start-up messages are appended to ``messages``."""
     up, down = stops(travel)
     rows = []
     with LinuxCNC(ini) as lc, lc.bridge() as b:
         started = b.enable()
         if messages is not None:
             messages += started["messages"]
+        at = np.zeros(3)  # homed where it stands (HOME_SEARCH_VEL = 0), at HOME = 0
         for direction, targets in ((1.0, up), (-1.0, down)):
             for target in targets:
-                b.move(target, FEED)
-                pins = b.pins([f"joint.{j}.{p}" for j in range(3) for p in PINS])
+                approach(b, at, target)
+                at = target
+                pins = settled_pins(b, [f"joint.{j}.{p}" for j in range(3) for p in PINS])
                 for j in range(3):
                     row = {p: pins[f"joint.{j}.{p}"] for p in PINS}
                     rows.append({"joint": j, "direction": direction, "target": target[j],
@@ -143,7 +197,7 @@ def test_linuxcnc_loader_rules_as_volmap_reads_them(linuxcnc_here, tmp_path: Pat
     first 256 of 300 entries."""
     travel = {"X": (0.0, 1000.0), "Y": (0.0, 1000.0), "Z": (0.0, 1000.0)}
     folder = tmp_path / "machine"
-    ini = HeadlessConfig(travel).write(folder)
+    ini = table_config(travel).write(folder)
 
     def line(q: float, trim: float, reverse: float | None = None) -> str:
         return f"{q:.6f} {trim:.9f} {trim if reverse is None else reverse:.9f}\n"
@@ -609,7 +663,8 @@ def loop_config(travel: dict) -> HeadlessConfig:
                           joint_acceleration=4.0e6)
 
 
-def test_closed_loop_through_linuxcnc(linuxcnc_here, tmp_path: Path, sessions: Path) -> None:
+def test_closed_loop_through_linuxcnc(linuxcnc_here, helper, tmp_path: Path, sessions: Path
+                                      ) -> None:
     """Calibrate a headless LinuxCNC with a demo-like plan, map, export (defaults: trivkins),
     restart LinuxCNC with the export merged as the docs say, calibrate again: the positioning
     errors are gone to within the maps' accuracy, as volmap's simulated controller predicts."""
@@ -629,16 +684,15 @@ def test_closed_loop_through_linuxcnc(linuxcnc_here, tmp_path: Path, sessions: P
         with pytest.raises(SystemExit) as info:
             main(["export", str(first), "--format", "linuxcnc", "--set", "backlash=0", *args])
         assert info.value.code == 0
+    # the least-squares tables' columns (map 1's alone) while LinuxCNC runs the second and
+    # third calibrations, map 2 while it runs the third
+    columns = helper.submit(table_columns, first)
     run_loop(install(comp, tmp_path / "after", travel, fast), plan_path, sessions / "after.h5",
              model, seed=2)
-    # map 2 and the least-squares tables' columns while LinuxCNC runs the third calibration:
-    # that needs map 1 only
-    with background() as pool:
-        second = pool.submit(map_session, sessions / "after.h5", plan_path)
-        columns = pool.submit(table_columns, first)
-        third = calibrate(install(comp_lsq, tmp_path / "after-lsq", travel, fast), plan_path,
-                          sessions / "after-lsq.h5", model, seed=3)
-        second, columns = second.result(), columns.result()
+    second = helper.submit(map_session, sessions / "after.h5", plan_path)
+    third = calibrate(install(comp_lsq, tmp_path / "after-lsq", travel, fast), plan_path,
+                      sessions / "after-lsq.h5", model, seed=3)
+    second, columns = second.result(), columns.result()
 
     m1, _ = load_map(first)
     m2, _ = load_map(second)
