@@ -28,7 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from reports.export.base import AXES, CompensationInput, ExportError
-from reports.export.sinumerik import AxisTable, check_values, effective_tables
+from reports.export.sinumerik import (
+    AxisTable,
+    _line_tables,
+    check_values,
+    effective_tables,
+)
 
 DEFAULT_AXIS_NAMES = {"X": "X", "Y": "Y", "Z": "Z"}
 
@@ -77,6 +82,12 @@ def _row(cells: list[str], widths: list[int]) -> str:
 def _header(cells: list[str], widths: list[int]) -> str:
     # The header keeps its trailing spaces: the column names' positions define the columns.
     return "".join(cell.ljust(width) for cell, width in zip(cells, widths, strict=True))
+
+
+def _label(prefix: str, names: Mapping[str, str], axis: str) -> str:
+    """The table of input ``axis`` as a message names it: its file and columns."""
+    return f"{prefix}{names[axis]}.COM ({names[axis]} = F({names[axis]}), " + ", ".join(
+        f"{names[o]} = F({names[axis]})" for o in AXES if o != axis) + ")"
 
 
 def _fmt(value: float, decimals: int) -> str:
@@ -165,6 +176,24 @@ def write_heidenhain(
     if not re.fullmatch(r"[A-Z0-9_]+\.CMA", cma_name.upper()):
         raise ExportError(f"cma_name {cma_name!r} must be a file name ending in .cma")
 
+    # the number of points does not depend on the values: refused before the fit (seconds at
+    # a fine pitch), from the tables' positions, which the fit keeps
+    line_tables, _ = _line_tables(inp, squareness)
+    total = 0
+    for axis in AXES:
+        q = next(t.positions for t in line_tables if t.input_axis == t.output_axis == axis)
+        n = len(q)
+        total += n
+        if n > max_points:
+            lo, hi = float(q[0]), float(q[-1])
+            raise ExportError(f"{_label(prefix, names, axis)}: {n} compensation points (travel "
+                              f"{lo:g}..{hi:g} mm at pitch {(hi - lo) / (n - 1):g} mm) exceed "
+                              f"the {max_points} allowed per table; use a pitch of at least "
+                              f"{(hi - lo) / (max_points - 1):g} mm")
+    if max_total_points is not None and total > max_total_points:
+        raise ExportError(f"the tables of {cma_name} hold {total} compensation points, beyond "
+                          f"the {max_total_points} allowed in total")
+
     tables = effective_tables(inp, squareness=squareness, tables=tables,
                               extrapolation=extrapolation, volume=volume)
     by_input: dict[str, dict[str, AxisTable]] = {a: {} for a in AXES}
@@ -172,21 +201,12 @@ def write_heidenhain(
         by_input[t.input_axis][t.output_axis] = t
 
     files: dict[str, str] = {}
-    total = 0
     for axis in AXES:
         fname = f"{prefix}{names[axis]}.COM"
         columns = by_input[axis]
         q = columns[axis].positions
         n = len(q)
-        total += n
-        label = f"{fname} ({names[axis]} = F({names[axis]}), " + ", ".join(
-            f"{names[o]} = F({names[axis]})" for o in AXES if o != axis) + ")"
-        if n > max_points:
-            lo, hi = float(q[0]), float(q[-1])
-            raise ExportError(f"{label}: {n} compensation points (travel {lo:g}..{hi:g} mm at "
-                              f"pitch {(hi - lo) / (n - 1):g} mm) exceed the {max_points} "
-                              f"allowed per table; use a pitch of at least "
-                              f"{(hi - lo) / (max_points - 1):g} mm")
+        label = _label(prefix, names, axis)
         for out in AXES:
             check_values(f"{fname} column {names[out]}", columns[out], columns[out].values,
                          max_abs_value, "volmap's plausibility limit")
@@ -203,9 +223,6 @@ def write_heidenhain(
             lines.append(_row(cells, widths))
         lines.append("[END]")
         files[fname] = "\n".join(lines) + "\n"
-    if max_total_points is not None and total > max_total_points:
-        raise ExportError(f"the tables of {cma_name} hold {total} compensation points, beyond "
-                          f"the {max_total_points} allowed in total")
 
     com_names = [f"{prefix}{names[a]}.COM" for a in AXES]
     width = max(VALUE_WIDTH, max(len(c) for c in com_names) + 2)

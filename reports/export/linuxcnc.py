@@ -247,13 +247,7 @@ def plan_linuxcnc(
 
     from reports.export.tables import describe, export_fit
 
-    fit = export_fit(inp, "linuxcnc", {"tables": tables, "extrapolation": extrapolation,
-                                       "volume": volume, "kinematics": kinematics})
-    tables_method = tables
-    tables: dict[str, str] = {}
-    trims: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    slopes: dict[str, float] = {}
-    for axis in AXES:
+    for axis in AXES:  # the number of points needs no fit: refused before it (seconds, finely)
         nominal = inp.positions(axis)
         if nominal.size > EMCMOT_COMP_SIZE:
             lo, hi = inp.travel[axis]
@@ -262,6 +256,14 @@ def plan_linuxcnc(
                 f"axis {axis}: {nominal.size} compensation points (pitch {inp.pitch[axis]:g} mm "
                 f"over {lo:g} … {hi:g} mm); LinuxCNC accepts at most {EMCMOT_COMP_SIZE} per joint "
                 f"(EMCMOT_COMP_SIZE): use a pitch of at least {coarsest:g} mm")
+    fit = export_fit(inp, "linuxcnc", {"tables": tables, "extrapolation": extrapolation,
+                                       "volume": volume, "kinematics": kinematics})
+    tables_method = tables
+    tables: dict[str, str] = {}
+    trims: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    slopes: dict[str, float] = {}
+    for axis in AXES:
+        nominal = inp.positions(axis)
         sign = _chain_sign(inp, axis)
         component = sign * _sampled(inp, POSITIONING[axis], nominal)
         fwd_err = fit.table(axis, axis)

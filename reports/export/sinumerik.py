@@ -190,15 +190,18 @@ def _line_tables(inp: CompensationInput, squareness: str
 
 
 def _fitted(inp: CompensationInput, tables: list[AxisTable], squareness: str, *,
-            tables_method: str, extrapolation: str, volume, reference_point=None
+            tables_method: str, extrapolation: str, volume, reference_point=None, fit=None
             ) -> list[AxisTable]:
     """The tables' values replaced by those of reports/export/tables.py (the squareness part
-    of a straightness table kept out when it has a table of its own or is left out)."""
+    of a straightness table kept out when it has a table of its own or is left out); ``fit``:
+    that fit already made with these options (:func:`write_sinumerik`)."""
     from reports.export.tables import export_fit
 
-    fit = export_fit(inp, "sinumerik", {"tables": tables_method, "extrapolation": extrapolation,
-                                        "volume": volume, "squareness": squareness,
-                                        "reference_point": reference_point})
+    if fit is None:
+        fit = export_fit(inp, "sinumerik", {"tables": tables_method,
+                                            "extrapolation": extrapolation, "volume": volume,
+                                            "squareness": squareness,
+                                            "reference_point": reference_point})
     return [AxisTable(t.input_axis, t.output_axis, t.positions,
                       fit.table(t.input_axis, t.output_axis), t.sources) for t in tables]
 
@@ -382,18 +385,22 @@ def write_sinumerik(
     # at a fine pitch)
     _check_points(_line_tables(inp, squareness), names, encoder, first_cec_table, max_points,
                   cec_max_points)
-    tables_method = tables
-    tables = effective_tables(inp, squareness=squareness, tables=tables,
-                              extrapolation=extrapolation, volume=volume, reference_point=pin)
-    lec = [t for t in tables if t.kind == "positioning"]
-    cec = [t for t in tables if t.kind == "cross"]
-    cov = coverage(inp, tables, extrapolation=extrapolation, volume=volume)
     from reports.export.stated import reference_value_warnings
     from reports.export.tables import describe, export_fit
 
+    tables_method = tables
+    # the fit once, for the tables (effective_tables) and the header (an input without a
+    # map's fingerprint, as the tests make them, is not kept by fit_tables: fitted twice)
     fit = export_fit(inp, "sinumerik", {"tables": tables_method, "extrapolation": extrapolation,
                                         "volume": volume, "squareness": squareness,
                                         "reference_point": pin})
+    lines, extra = _line_tables(inp, squareness)
+    tables = _fitted(inp, lines, squareness, tables_method=tables_method,
+                     extrapolation=extrapolation, volume=volume, reference_point=pin,
+                     fit=fit) + extra
+    lec = [t for t in tables if t.kind == "positioning"]
+    cec = [t for t in tables if t.kind == "cross"]
+    cov = coverage(inp, tables, extrapolation=extrapolation, volume=volume)
     from reports.export.stated import reference_warnings
 
     header = _header(inp, cov, squareness) + (
