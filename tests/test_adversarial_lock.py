@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-from test_run import planned_keys, readings, write_plan
+from test_run import TIME_SCALE, planned_keys, readings, write_plan
 
 from app.cli import main
 from app.journal import read_journal
@@ -197,30 +198,25 @@ def test_refused_runs_leave_no_lock_file(tmp_path, capsys) -> None:
 
 
 @pytest.fixture
-def slow_world():
-    worlds: list[World] = []
-
-    def make() -> World:
-        # 20x real time, and a settle waited in real time (0.1 s per stop, 120 stops): the run lasts
-        # ~20 s, long enough for the second and third writers to start and be refused
-        w = World(seed=1, time_scale=20.0)
-        worlds.append(w)
-        w.start()
-        return w
-
-    yield make
-    for w in worlds:
+def world():
+    w = World(seed=1, time_scale=TIME_SCALE)  # tests/test_run.py's fast machine
+    w.start()
+    try:
+        yield w
+    finally:
         w.stop()
 
 
-def test_a_second_run_and_run_force_are_refused_while_a_run_is_active(tmp_path,
-                                                                       slow_world) -> None:
+def test_a_second_run_and_run_force_are_refused_while_a_run_is_active(tmp_path, world) -> None:
     """Two ``run --resume --yes`` at once and a ``run --force`` during an active run: the
     second and third are refused in one line naming the first; the first run finishes with
-    every planned reading, its journal intact and in sequence."""
-    world = slow_world()
+    every planned reading, its journal intact and in sequence.
+
+    Active for sure: the first run is stopped (SIGSTOP) after its third reading, holding its
+    lock, until both others have been refused, then continued (SIGCONT) to its end (before
+    session 9 it was kept busy by 0.1 s of real-time settle per stop, ~12 s, in the hope that
+    the others were refused meanwhile)."""
     plan = write_plan(tmp_path)
-    plan.write_text(plan.read_text().replace("settle_s = 0.0", "settle_s = 0.1"))
     session = tmp_path / "s.h5"
     journal = Path(str(session) + ".journal")
     a = world.addresses
@@ -230,15 +226,19 @@ def test_a_second_run_and_run_force_are_refused_while_a_run_is_active(tmp_path,
     others: list[subprocess.Popen] = []
     try:
         wait_for(lambda: journal.exists() and len(readings(journal)) >= 3)
+        os.kill(first.pid, signal.SIGSTOP)
         others = [start(*common, "--resume"), start(*common, "--force")]
         for proc in others:
             _, err = proc.communicate(timeout=120)
             assert proc.returncode == 2, err
             assert err.count("\n") == 1 and f"in use by pid {first.pid}" in err, err
         assert first.poll() is None, "the first run ended before the others were refused"
+        os.kill(first.pid, signal.SIGCONT)
         _out, err = first.communicate(timeout=300)
         assert first.returncode == 0, err
     finally:
+        if first.poll() is None:
+            os.kill(first.pid, signal.SIGCONT)
         reap(first, *others)
     got = [r["key"] for r in readings(journal)]
     assert sorted(got) == sorted(planned_keys(plan))  # nothing lost, nothing twice

@@ -94,16 +94,26 @@ def run(folder: Path, seed: int, compensation: Path | None = None) -> Path:
     return session
 
 
-def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
-    first = run(tmp_path / "first", 3)
-    out = volmap("export", first, "--format", "linuxcnc", "-o", tmp_path / "lc")
+@pytest.fixture(scope="module")
+def loop(tmp_path_factory) -> tuple[Path, Path, str, Path]:
+    """The loop both tests start from, made once (each test read it only): the first run
+    (seed 3) and its map, its default LinuxCNC export (the folder, and what the export said),
+    and the re-check: the same machine run again with those tables loaded (seed 4), mapped."""
+    root = tmp_path_factory.mktemp("loop")
+    first = run(root / "first", 3)
+    out = volmap("export", first, "--format", "linuxcnc", "-o", root / "lc")
+    again = run(root / "again", 4, root / "lc" / "ini-snippet.ini")
+    return first, root / "lc", out, again
+
+
+def test_recheck_shows_what_the_export_predicts(loop, tmp_path: Path) -> None:
+    first, lc, out, again = loop
     stated = RECHECK.search(out)
     assert stated, out
     rms, u_rms, peak, u_peak = (float(v) * 1e-3 for v in stated.groups())
     u_rms, u_peak = u_rms / 2, u_peak / 2  # printed as U = 2u
     raw = re.search(r"left by the tables: RMS ([\d.]+) um, max ([\d.]+) um", out)
     assert raw, out
-    again = run(tmp_path / "again", 4, tmp_path / "lc" / "ini-snippet.ini")
     summary = json.loads((again.parent / "s.map" / "summary.json").read_text())
     model = json.loads((first.parent / "s.map" / "model.json").read_text())
     assert summary["machine_state"]["compensation"] == "on"
@@ -133,7 +143,6 @@ def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
     # the same verdict by volmap recheck, from the numbers the export printed
     printed = [f"{a},{b}" for a, b in zip(stated.groups()[::2], stated.groups()[1::2],
                                            strict=True)]
-    lc = tmp_path / "lc"
     for given in ((), ("--rms", printed[0], "--max", printed[1])):
         code, said = recheck(again, "--export", lc, *given)
         assert code == 0 and said.splitlines()[0] == f"volmap recheck: {verdict['text']}", said
@@ -166,15 +175,13 @@ def test_recheck_shows_what_the_export_predicts(tmp_path: Path) -> None:
     assert abs(raw_rms - z["datum_free_rms_mm"]) > verdict["rms"]["band"]
 
 
-def test_recheck_judges_the_exports_volume_and_tool_offset(tmp_path: Path) -> None:
+def test_recheck_judges_the_exports_volume_and_tool_offset(loop, tmp_path: Path) -> None:
     """Review 5: the prediction is over the export's fit volume at its tool offset
     (README.txt), the re-check map's summary.json datum over its measured region at its
     ``volmap map --tool-offset``: a mismatch is recomputed over the export's volume at its
     offset, or refused when the re-check does not measure that volume."""
-    first = run(tmp_path / "first", 3)
-    volmap("export", first, "--format", "linuxcnc", "-o", tmp_path / "lc")
-    again = run(tmp_path / "again", 4, tmp_path / "lc" / "ini-snippet.ini")
-    code, said = recheck(again, "--export", tmp_path / "lc", "--json")
+    first, lc, _, again = loop
+    code, said = recheck(again, "--export", lc, "--json")
     assert code == 0, said
     at_zero = json.loads(said)
     assert "summary.json's datum (" in at_zero["where"], at_zero
@@ -187,7 +194,7 @@ def test_recheck_judges_the_exports_volume_and_tool_offset(tmp_path: Path) -> No
     datum = json.loads((moved.parent / "s.map" / "summary.json").read_text())["datum"]
     assert datum["tool_offset_mm"] == [0.0, 0.0, -100.0]
     assert abs(datum["datum_free_rms_mm"] - at_zero["rms"]["found"]) > 1e-4  # premise
-    code, said = recheck(moved, "--export", tmp_path / "lc", "--json")
+    code, said = recheck(moved, "--export", lc, "--json")
     v = json.loads(said)
     assert code == 0 and all(v[f][k] == pytest.approx(at_zero[f][k], abs=1e-6) for f in (
         "rms", "max") for k in ("z", "found", "u_found")), said

@@ -481,10 +481,14 @@ def test_estop_aborts_an_unattended_run(tmp_path: Path, capsys, make_world) -> N
 
     def press_estop_after_five_readings() -> None:
         deadline = time.monotonic() + 30
+        seen = None
         while time.monotonic() < deadline:
-            if journal.exists() and journal.read_bytes().count(b'"type":"reading"') >= 5:
-                world.set_faults({"estop": 1.0})
-                return
+            now = file_signature(journal)  # the journal read again only when it changed
+            if now is not None and now != seen:
+                seen = now
+                if journal.read_bytes().count(b'"type":"reading"') >= 5:
+                    world.set_faults({"estop": 1.0})
+                    return
             time.sleep(0.001)
 
     watcher = threading.Thread(target=press_estop_after_five_readings, daemon=True)
@@ -575,8 +579,12 @@ class Runner:
         the journal has stayed the same for that long (a reader can see an ordinary append
         half done under load: the torn-write hook is the state that lasts)."""
         deadline = time.monotonic() + timeout
+        seen, data = None, b""
         while True:
-            data = self.journal.read_bytes() if self.journal.exists() else b""
+            now = file_signature(self.journal)  # read again only when the journal changed
+            if now != seen:
+                seen = now
+                data = self.journal.read_bytes() if now is not None else b""
             if ready(data):
                 if not still:
                     break
@@ -605,6 +613,16 @@ class Runner:
             proc.wait(timeout=10)
             if proc.stderr is not None:
                 proc.stderr.close()
+
+
+def file_signature(path: Path) -> tuple[int, int, int] | None:
+    """(inode, size, mtime in ns) of ``path``, None when it is not there: a poll of a growing
+    file that reads it only when this changed (the 1 ms polls read a journal of ~100 kB)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
 
 
 def count(data: bytes, what: bytes) -> int:

@@ -91,8 +91,11 @@ def test_an_interrupt_during_a_move_stops_the_machine_and_builds_the_session(
 
     if how != "Ctrl-C":
         return
-    # and --resume picks up where it stopped, to the end of the plan
-    machine.max_feed = 5000.0  # the rest of the plan at the machine file's 250 mm/s
+    # and --resume picks up where it stopped, to the end of the plan: at the machine file's
+    # 250 mm/s, and 100 times real time (the rest of the plan ~0.1 s, not ~12 s: the
+    # interruption above needed a slow move, the resume does not)
+    machine.max_feed = 5000.0
+    slow_world.clock.set_scale(100.0)
     term = Terminal(run_args(slow_world, plan, session, "--yes", "--resume"))
     try:
         term.wait_for(r"volmap run: finished")

@@ -29,6 +29,7 @@ from tests.test_run import (
     SMALL,
     STATIONS,
     events,
+    file_signature,
     make_world,
     planned_keys,
     readings,
@@ -196,16 +197,27 @@ def test_an_old_journals_deferred_stop_at_a_finished_station_is_not_measured_aga
 def test_a_killed_simulator_aborts_quickly_and_loses_no_stop(tmp_path: Path, capsys,
                                                              make_world) -> None:
     plan = write_plan(tmp_path, **SMALL)
+    # the driver's reconnects 10 times faster than its default back-off (0.05 s doubling:
+    # 1.55 s of sleeps for each of the 1 + CONNECTION_RETRIES lost connections, ~80 % of the
+    # test); the same attempts, and the back-off itself is tests/test_modbus_machine.py's
+    machine = tmp_path / "machine.toml"
+    machine.write_text(machine.read_text().replace("timeout = 1.0\n",
+                                                   "timeout = 1.0\nbackoff = 0.005\n", 1))
+    assert "backoff = 0.005" in machine.read_text()
     session = tmp_path / "session.h5"
     journal = Journal.journal_path(session)
     world = make_world()
 
     def kill_after_three_readings() -> None:
         deadline = time.monotonic() + 60
+        seen = None
         while time.monotonic() < deadline:
-            if journal.exists() and journal.read_bytes().count(b'"type":"reading"') >= 3:
-                world.stop()
-                return
+            now = file_signature(journal)  # the journal read again only when it changed
+            if now is not None and now != seen:
+                seen = now
+                if journal.read_bytes().count(b'"type":"reading"') >= 3:
+                    world.stop()
+                    return
             time.sleep(0.001)
 
     killer = threading.Thread(target=kill_after_three_readings, daemon=True)

@@ -45,6 +45,27 @@ def test_clock_scales_host_time_and_sleeps() -> None:
     assert clock.host_seconds(50.0) == pytest.approx(0.2, rel=1e-12)
 
 
+def test_a_new_scale_goes_on_from_the_present_without_a_jump() -> None:
+    """``set_scale``: simulated time before the change is the old rate's, after it the new
+    rate's, and ``now`` is continuous at the change; a bad scale is refused and changes
+    nothing."""
+    host, slept = HostClock(), []
+    clock = SimClock(1.0, source=host, sleeper=slept.append)
+    host.t += 3.0
+    clock.set_scale(100.0)
+    assert clock.now() == pytest.approx(3.0, rel=1e-12) and clock.scale == 100.0
+    host.t += 0.5
+    assert clock.now() == pytest.approx(53.0, rel=1e-12)  # 3 s, then 0.5 s at 100
+    clock.sleep(10.0)
+    assert slept == [pytest.approx(0.1, rel=1e-12)]
+    clock.set_scale(2.0)
+    host.t += 1.0
+    assert clock.now() == pytest.approx(55.0, rel=1e-12)
+    with pytest.raises(ValueError, match="time scale"):
+        clock.set_scale(0.0)
+    assert clock.scale == 2.0 and clock.now() == pytest.approx(55.0, rel=1e-12)
+
+
 @pytest.mark.parametrize("bad", [0, -1.0, math.nan, math.inf, True, "fast", None])
 def test_clock_refuses_a_scale_that_is_not_a_positive_number(bad) -> None:
     with pytest.raises(ValueError, match="time scale"):

@@ -38,14 +38,30 @@ class SimClock:
         source: Callable[[], float] = time.monotonic,
         sleeper: Callable[[float], None] = time.sleep,
     ) -> None:
-        self.scale = check_scale(scale)
         self._source = source
         self._sleeper = sleeper
-        self._start = source()
+        # (scale, t_sim at t_host0, t_host0): one attribute, so that a reader in another thread
+        # sees one rate or the other, never half of a change (set_scale)
+        self._rate = (check_scale(scale), 0.0, source())
+
+    @property
+    def scale(self) -> float:
+        """Simulated seconds per host second, now."""
+        return self._rate[0]
 
     def now(self) -> float:
         """Simulated seconds since the clock was made."""
-        return self.scale * (self._source() - self._start)
+        scale, sim0, host0 = self._rate
+        return sim0 + scale * (self._source() - host0)
+
+    def set_scale(self, scale: float) -> None:
+        """Run at ``scale`` from now on: simulated time goes on from where it is, at the new rate
+        (a clock that never jumps; e.g. a test that needs real time up to one moment, then the
+        rest fast). ValueError as for the constructor."""
+        scale = check_scale(scale)
+        host = self._source()
+        old, sim0, host0 = self._rate
+        self._rate = (scale, sim0 + old * (host - host0), host)
 
     def host_seconds(self, seconds: float) -> float:
         """How long ``seconds`` of simulated time last on the host, s."""
