@@ -247,7 +247,10 @@ def plan_linuxcnc(
 
     from reports.export.tables import describe, export_fit
 
-    for axis in AXES:  # the number of points needs no fit: refused before it (seconds, finely)
+    # what needs no fit is refused before it (the fit takes seconds at a fine pitch): the
+    # number of points, the components, the reverse tables, the nominals as written
+    components: dict[str, np.ndarray] = {}
+    for axis in AXES:
         nominal = inp.positions(axis)
         if nominal.size > EMCMOT_COMP_SIZE:
             lo, hi = inp.travel[axis]
@@ -256,6 +259,14 @@ def plan_linuxcnc(
                 f"axis {axis}: {nominal.size} compensation points (pitch {inp.pitch[axis]:g} mm "
                 f"over {lo:g} … {hi:g} mm); LinuxCNC accepts at most {EMCMOT_COMP_SIZE} per joint "
                 f"(EMCMOT_COMP_SIZE): use a pitch of at least {coarsest:g} mm")
+        components[axis] = _chain_sign(inp, axis) * _sampled(inp, POSITIONING[axis], nominal)
+        if axis in reverse:
+            rev = np.asarray(reverse[axis], dtype=float)
+            if rev.shape != nominal.shape:
+                raise ExportError(f"reverse.{axis}: needs {nominal.size} values (one per table "
+                                  f"position), got {rev.size}")
+            _check_finite(rev, f"reverse.{axis}", nominal)
+        _table_text(axis, nominal, np.zeros_like(nominal), np.zeros_like(nominal))
     fit = export_fit(inp, "linuxcnc", {"tables": tables, "extrapolation": extrapolation,
                                        "volume": volume, "kinematics": kinematics})
     tables_method = tables
@@ -265,14 +276,10 @@ def plan_linuxcnc(
     for axis in AXES:
         nominal = inp.positions(axis)
         sign = _chain_sign(inp, axis)
-        component = sign * _sampled(inp, POSITIONING[axis], nominal)
+        component = components[axis]
         fwd_err = fit.table(axis, axis)
         if axis in reverse:
             rev = np.asarray(reverse[axis], dtype=float)
-            if rev.shape != nominal.shape:
-                raise ExportError(f"reverse.{axis}: needs {nominal.size} values (one per table "
-                                  f"position), got {rev.size}")
-            _check_finite(rev, f"reverse.{axis}", nominal)
             rev_err = fwd_err + sign * rev - component  # the fitted table + the reversal
         else:
             rev_err = fwd_err
