@@ -240,6 +240,103 @@ def test_linuxcnc_loader_rules_as_volmap_reads_them(linuxcnc_here, tmp_path: Pat
                                                    abs=TRIM_TOL_MM)
 
 
+# ------------------------------------------------------------------ the machine driver
+# (before the table tests that need ``mapped``: its map is made in the background meanwhile)
+
+
+def estop_from_outside(lc: LinuxCNC) -> None:
+    """Press e-stop as an operator would (another program's command to task)."""
+    import subprocess
+
+    from drivers.linuxcnc_headless import SYSTEM_PYTHON
+
+    code = ("import linuxcnc; c = linuxcnc.command(); c.state(linuxcnc.STATE_ESTOP); "
+            "c.wait_complete()")
+    done = subprocess.run([SYSTEM_PYTHON, "-c", code], env=lc._bridge_env(),
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr
+
+
+def following_error_from_outside(lc: LinuxCNC) -> None:
+    """A motor that no longer follows: joint 0's feedback cut from the (simulated) motor and
+    held 150 mm away (FERROR = 10 mm)."""
+    import subprocess
+
+    from drivers.linuxcnc_headless import SYSTEM_PYTHON
+
+    code = ("import hal; c = hal.component('volmap-test-ferror'); c.ready(); "
+            "hal.disconnect('joint.0.motor-pos-fb'); hal.set_p('joint.0.motor-pos-fb', '150')")
+    done = subprocess.run([SYSTEM_PYTHON, "-c", code], env=lc._bridge_env(),
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr
+
+
+def test_driver_moves_refuses_and_reports_typed_faults(linuxcnc_here, tmp_path: Path) -> None:
+    """``linuxcnc://``: home, MDI moves in position; outside the machine file's travel nothing is
+    sent; not homed, LinuxCNC's own limit refusal, e-stop, a following error and a lost bridge
+    arrive as typed faults. The simulated tracker reads the carriages from HAL and applies the
+    machine's errors."""
+    from drivers.base import DeviceTimeout, EStop, MachineFault, MachineState, OutOfTravel
+    from drivers.linuxcnc_machine import LinuxCNCMachine
+    from drivers.linuxcnc_tracker import LinuxCNCTracker
+    from drivers.serial_tracker import SerialTracker
+
+    travel = {"X": (0.0, 1500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
+    machine_travel = {a.lower(): v for a, v in travel.items()}
+    ini = HeadlessConfig(travel, axis_velocity=AXIS_VELOCITY,
+                         axis_acceleration=AXIS_ACCELERATION).write(tmp_path / "machine")
+    model = ErrorModel.default()
+    station = np.array([-300.0, -300.0, -800.0])
+    with LinuxCNC(ini) as lc, lc.bridge() as pins:
+        with LinuxCNCMachine(travel=machine_travel, bridge_factory=lc.bridge, home=False) as cold:
+            assert cold.state() == MachineState.NOT_HOMED  # e-stop reset and on, not homed
+            with pytest.raises(MachineFault) as fault:
+                cold.move_to(10.0, 10.0, -10.0, timeout=30.0)
+            assert fault.value.code == 4
+        machine = LinuxCNCMachine(travel=machine_travel, feed=AXIS_VELOCITY,
+                                  bridge_factory=lc.bridge)
+        wide = LinuxCNCMachine(travel={**machine_travel, "x": (0.0, 1600.0)}, feed=AXIS_VELOCITY,
+                               bridge_factory=lc.bridge, home=False)
+        with machine, wide, LinuxCNCTracker(pins, model, station, sigma_offset=0.0,
+                                            sigma_ppm=0.0) as sim, \
+                SerialTracker(sim.url) as tracker:
+            assert machine.state() == MachineState.IN_POSITION
+            tracker.home()  # at the home position (0, 0, 0)
+            home = model.actual(np.zeros(3))[0]
+            for target in ([100.0, 200.0, -300.0], [1400.0, 50.0, -900.0]):
+                machine.move_to(*target, timeout=30.0)
+                assert machine.position() == pytest.approx(target, abs=1e-6)
+                reading = tracker.measure(1).distance
+                truth = (np.linalg.norm(model.actual(np.array(target))[0] - station)
+                         - np.linalg.norm(home - station))
+                assert reading == pytest.approx(truth, abs=1e-9)  # the errors of the model
+            before = machine.position()
+            with pytest.raises(OutOfTravel):
+                machine.move_to(1500.5, 0.0, 0.0, timeout=30.0)
+            assert machine.position() == before  # nothing sent
+            with pytest.raises(MachineFault) as fault:  # LinuxCNC's limit, not volmap's
+                wide.move_to(1550.0, 0.0, 0.0, timeout=30.0)
+            assert fault.value.code == 2 and "limit" in str(fault.value)
+            estop_from_outside(lc)
+            assert machine.state() == MachineState.ESTOP
+            with pytest.raises(EStop):
+                machine.move_to(10.0, 10.0, -10.0, timeout=30.0)
+            machine.connect()  # e-stop reset, on (still homed)
+            machine.move_to(10.0, 10.0, -10.0, timeout=30.0)
+            following_error_from_outside(lc)
+            with pytest.raises(MachineFault) as fault:
+                machine.move_to(20.0, 20.0, -20.0, timeout=30.0)
+            assert fault.value.code == 1 and "following error" in str(fault.value)
+            assert machine.state() == MachineState.FAULT  # LinuxCNC switched the machine off
+            machine._bridge.proc.kill()  # the bridge dies
+            machine._bridge.proc.wait()
+            with pytest.raises(DeviceTimeout):
+                machine.move_to(20.0, 20.0, -20.0, timeout=30.0)
+
+
+# ------------------------------------------------------------------ the tables
+
+
 def test_exported_tables_load_whole_and_linuxcnc_applies_minus_the_map_error(
         linuxcnc_here, mapped, tmp_path: Path) -> None:
     from app.compensation import load_map
@@ -421,99 +518,6 @@ def test_volmapkins_compensates_squareness_and_scale_in_linuxcnc_29(
           f"{worst_sim * 1e6:.3f} nm, vs p − (positioning + squareness error of the map) "
           f"{worst_map * 1e6:.1f} nm")
     assert worst_map < 2e-5  # interpolation between table nodes (≈10 nm) + second order
-
-
-# ------------------------------------------------------------------ the machine driver
-
-
-def estop_from_outside(lc: LinuxCNC) -> None:
-    """Press e-stop as an operator would (another program's command to task)."""
-    import subprocess
-
-    from drivers.linuxcnc_headless import SYSTEM_PYTHON
-
-    code = ("import linuxcnc; c = linuxcnc.command(); c.state(linuxcnc.STATE_ESTOP); "
-            "c.wait_complete()")
-    done = subprocess.run([SYSTEM_PYTHON, "-c", code], env=lc._bridge_env(),
-                          capture_output=True, text=True, timeout=30)
-    assert done.returncode == 0, done.stderr
-
-
-def following_error_from_outside(lc: LinuxCNC) -> None:
-    """A motor that no longer follows: joint 0's feedback cut from the (simulated) motor and
-    held 150 mm away (FERROR = 10 mm)."""
-    import subprocess
-
-    from drivers.linuxcnc_headless import SYSTEM_PYTHON
-
-    code = ("import hal; c = hal.component('volmap-test-ferror'); c.ready(); "
-            "hal.disconnect('joint.0.motor-pos-fb'); hal.set_p('joint.0.motor-pos-fb', '150')")
-    done = subprocess.run([SYSTEM_PYTHON, "-c", code], env=lc._bridge_env(),
-                          capture_output=True, text=True, timeout=30)
-    assert done.returncode == 0, done.stderr
-
-
-def test_driver_moves_refuses_and_reports_typed_faults(linuxcnc_here, tmp_path: Path) -> None:
-    """``linuxcnc://``: home, MDI moves in position; outside the machine file's travel nothing is
-    sent; not homed, LinuxCNC's own limit refusal, e-stop, a following error and a lost bridge
-    arrive as typed faults. The simulated tracker reads the carriages from HAL and applies the
-    machine's errors."""
-    from drivers.base import DeviceTimeout, EStop, MachineFault, MachineState, OutOfTravel
-    from drivers.linuxcnc_machine import LinuxCNCMachine
-    from drivers.linuxcnc_tracker import LinuxCNCTracker
-    from drivers.serial_tracker import SerialTracker
-
-    travel = {"X": (0.0, 1500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
-    machine_travel = {a.lower(): v for a, v in travel.items()}
-    ini = HeadlessConfig(travel, axis_velocity=AXIS_VELOCITY,
-                         axis_acceleration=AXIS_ACCELERATION).write(tmp_path / "machine")
-    model = ErrorModel.default()
-    station = np.array([-300.0, -300.0, -800.0])
-    with LinuxCNC(ini) as lc, lc.bridge() as pins:
-        with LinuxCNCMachine(travel=machine_travel, bridge_factory=lc.bridge, home=False) as cold:
-            assert cold.state() == MachineState.NOT_HOMED  # e-stop reset and on, not homed
-            with pytest.raises(MachineFault) as fault:
-                cold.move_to(10.0, 10.0, -10.0, timeout=30.0)
-            assert fault.value.code == 4
-        machine = LinuxCNCMachine(travel=machine_travel, feed=AXIS_VELOCITY,
-                                  bridge_factory=lc.bridge)
-        wide = LinuxCNCMachine(travel={**machine_travel, "x": (0.0, 1600.0)}, feed=AXIS_VELOCITY,
-                               bridge_factory=lc.bridge, home=False)
-        with machine, wide, LinuxCNCTracker(pins, model, station, sigma_offset=0.0,
-                                            sigma_ppm=0.0) as sim, \
-                SerialTracker(sim.url) as tracker:
-            assert machine.state() == MachineState.IN_POSITION
-            tracker.home()  # at the home position (0, 0, 0)
-            home = model.actual(np.zeros(3))[0]
-            for target in ([100.0, 200.0, -300.0], [1400.0, 50.0, -900.0]):
-                machine.move_to(*target, timeout=30.0)
-                assert machine.position() == pytest.approx(target, abs=1e-6)
-                reading = tracker.measure(1).distance
-                truth = (np.linalg.norm(model.actual(np.array(target))[0] - station)
-                         - np.linalg.norm(home - station))
-                assert reading == pytest.approx(truth, abs=1e-9)  # the errors of the model
-            before = machine.position()
-            with pytest.raises(OutOfTravel):
-                machine.move_to(1500.5, 0.0, 0.0, timeout=30.0)
-            assert machine.position() == before  # nothing sent
-            with pytest.raises(MachineFault) as fault:  # LinuxCNC's limit, not volmap's
-                wide.move_to(1550.0, 0.0, 0.0, timeout=30.0)
-            assert fault.value.code == 2 and "limit" in str(fault.value)
-            estop_from_outside(lc)
-            assert machine.state() == MachineState.ESTOP
-            with pytest.raises(EStop):
-                machine.move_to(10.0, 10.0, -10.0, timeout=30.0)
-            machine.connect()  # e-stop reset, on (still homed)
-            machine.move_to(10.0, 10.0, -10.0, timeout=30.0)
-            following_error_from_outside(lc)
-            with pytest.raises(MachineFault) as fault:
-                machine.move_to(20.0, 20.0, -20.0, timeout=30.0)
-            assert fault.value.code == 1 and "following error" in str(fault.value)
-            assert machine.state() == MachineState.FAULT  # LinuxCNC switched the machine off
-            machine._bridge.proc.kill()  # the bridge dies
-            machine._bridge.proc.wait()
-            with pytest.raises(DeviceTimeout):
-                machine.move_to(20.0, 20.0, -20.0, timeout=30.0)
 
 
 # ------------------------------------------------------------------ the closed loop
