@@ -27,10 +27,12 @@ import shutil
 import signal
 import subprocess
 import tempfile
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 SYSTEM_PYTHON = "/usr/bin/python3"
 BRIDGE = Path(__file__).with_name("linuxcnc_bridge.py")
@@ -258,11 +260,21 @@ class LinuxCNC:
     own sessions).
     """
 
+    #: Shutdowns still running (:meth:`stop` with ``wait=False``): every :meth:`start` in this
+    #: process waits for them first (the lock alone would not: under ``flock LOCK_PATH pytest``
+    #: it counts as held, :func:`held_by_ancestor`).
+    _stopping: ClassVar[list[threading.Thread]] = []
+    _stopping_guard: ClassVar[threading.Lock] = threading.Lock()
+
     def __init__(self, ini: str | Path, ready_timeout: float = 30.0,
-                 lock_timeout: float = 900.0) -> None:
+                 lock_timeout: float = 900.0, stop_in_background: bool = False) -> None:
+        """``stop_in_background``: leaving the ``with`` block starts the shutdown and returns
+        (the ``linuxcnc`` script's ~1 s of it overlaps what the caller does next); the next
+        start waits for it."""
         self.ini = Path(ini).resolve()
         self.ready_timeout = ready_timeout
         self.lock_timeout = lock_timeout
+        self.stop_in_background = stop_in_background
         self._lock_file = None
         self.proc: subprocess.Popen | None = None
         self._rt_dir: Path | None = None
@@ -293,7 +305,16 @@ class LinuxCNC:
             self._lock_file.close()
             self._lock_file = None
 
+    @classmethod
+    def wait_for_stops(cls) -> None:
+        """Until every shutdown started with ``stop(wait=False)`` in this process has ended."""
+        with cls._stopping_guard:
+            pending, cls._stopping[:] = list(cls._stopping), []
+        for thread in pending:
+            thread.join()
+
     def start(self) -> LinuxCNC:
+        self.wait_for_stops()
         self._acquire()
         # rtapi_app (uid 65534) creates its socket here: a folder of its own in /tmp (every
         # parent traversable), writable by that uid
@@ -367,9 +388,18 @@ class LinuxCNC:
             return "(no log)"
         return " | ".join(text[-lines:])
 
-    def stop(self, timeout: float = 15.0) -> None:
+    def stop(self, timeout: float = 15.0, wait: bool = True) -> None:
         """Shut LinuxCNC down: SIGTERM to the display, then the script's process group
-        (SIGTERM, then SIGKILL), then leftovers of this instance. Never raises."""
+        (SIGTERM, then SIGKILL), then leftovers of this instance. Never raises. ``wait=False``:
+        in a thread of its own (not a daemon: the interpreter's exit waits for it), which the
+        next :meth:`start` in this process joins."""
+        if not wait and self.proc is not None:
+            thread = threading.Thread(target=self.stop, args=(timeout,),
+                                      name=f"stop LinuxCNC {self.ini}")
+            with self._stopping_guard:
+                self._stopping.append(thread)
+            thread.start()
+            return
         if self.proc is None:
             self._release()
             return
@@ -434,7 +464,7 @@ class LinuxCNC:
         return self.start()
 
     def __exit__(self, *exc) -> None:
-        self.stop()
+        self.stop(wait=not self.stop_in_background)
 
     # ------------------------------------------------------------------ bridge
 

@@ -173,7 +173,7 @@ def measure(ini: Path, travel: dict, messages: list[str] | None = None) -> list[
     joint the HAL pins. LinuxCNC's start-up messages are appended to ``messages``."""
     up, down = stops(travel)
     rows = []
-    with LinuxCNC(ini) as lc, lc.bridge() as b:
+    with LinuxCNC(ini, stop_in_background=True) as lc, lc.bridge() as b:
         started = b.enable()
         if messages is not None:
             messages += started["messages"]
@@ -578,7 +578,8 @@ def run_loop(ini: Path, plan_path: Path, session: Path, model: ErrorModel, seed:
     from drivers.linuxcnc_tracker import LinuxCNCTracker
 
     quiet = Console(stderr=True, quiet=True)
-    with LinuxCNC(ini) as lc, lc.bridge() as pins, LinuxCNCTracker(pins, model, seed=seed) as sim:
+    with LinuxCNC(ini, stop_in_background=True) as lc, lc.bridge() as pins, \
+            LinuxCNCTracker(pins, model, seed=seed) as sim:
         run = execute(plan_path, "linuxcnc://", sim.url, session, resume=False, yes=True,
                       operator="test", force=False, console=quiet)
     assert run["status"] == "finished", run
@@ -1066,3 +1067,40 @@ def test_the_lock_of_an_enclosing_flock_counts_as_held(tmp_path: Path, wait_unti
         assert run(probe) == "False"  # held, but not by an ancestor
     finally:
         holder.communicate(b"", timeout=30)
+
+
+def test_a_start_waits_for_the_shutdowns_left_running(tmp_path: Path, monkeypatch) -> None:
+    """``stop(wait=False)`` (``stop_in_background``) returns at once; the next start in this
+    process waits for that shutdown before it takes the lock (which a ``flock LOCK_PATH
+    pytest`` counts as held: one LinuxCNC at a time rests on this wait). A shutdown that takes
+    0.3 s, without LinuxCNC (the script's process faked)."""
+    import threading
+
+    ini = HeadlessConfig({"X": (0.0, 1.0), "Y": (0.0, 1.0), "Z": (0.0, 1.0)}).write(tmp_path)
+    ended = threading.Event()
+
+    class SlowScript:
+        pid = -1
+
+        def wait(self, timeout=None) -> int:
+            ended.wait(0.3)
+            return 0
+
+    old = LinuxCNC(ini, stop_in_background=True)
+    old.proc, old._log_file = SlowScript(), open(tmp_path / "old.log", "wb")
+    old.__exit__(None, None, None)
+    assert old.proc is not None  # still shutting down: the call returned before the end
+    seen = []
+
+    class Refused(Exception):
+        pass
+
+    def acquire() -> None:
+        seen.append(old.proc)
+        raise Refused
+
+    new = LinuxCNC(ini)
+    monkeypatch.setattr(new, "_acquire", acquire)
+    with pytest.raises(Refused):
+        new.start()
+    assert seen == [None] and old._log_file.closed  # the old one had ended first
