@@ -377,26 +377,12 @@ def test_grid_writer_refuses_beyond_one_mm(tmp_path) -> None:
 
 
 # -- rule 7: damaged sessions, FIFOs, read-only and full folders ---------------------------------
-def corrupted(raw: bytes, rng: np.random.Generator, variant: int) -> bytes:
-    b = bytearray(raw)
-    off = int(rng.integers(0, len(b)))
-    if variant == 0:  # random bytes
-        b[off:off + 8] = rng.integers(0, 256, len(b[off:off + 8]), dtype=np.uint8).tobytes()
-    elif variant == 1:  # a zeroed block
-        b[off:off + 512] = bytes(len(b[off:off + 512]))
-    elif variant == 2:  # one bit
-        b[off] ^= 1 << int(rng.integers(0, 8))
-    else:  # truncated
-        del b[off:]
-    return bytes(b)
-
-
 CORRUPTION_CHILD = r"""
 import contextlib, io, json, sys
 from pathlib import Path
 import numpy as np
 sys.path.insert(0, "tests")
-from test_adversarial_io import corrupted
+from helpers_corruption import corrupted
 from app.cli import main
 raw, first, n = Path(sys.argv[1]).read_bytes(), int(sys.argv[2]), int(sys.argv[3])
 rng = np.random.default_rng(11)
@@ -430,9 +416,17 @@ def test_damaged_sessions_fail_in_one_line(tmp_path, session_file) -> None:
     truncation, at uniformly drawn offsets, seed 11), each read by ``export`` (csv) and
     ``export --format grid``: every one works or is refused in one line naming the file,
     exit 2. A read that HDF5 never finishes (a zeroed global heap) is probed in a forked
-    process first and given up after VOLMAP_READ_TIMEOUT (here 5 s) in one line."""
+    process first and given up after VOLMAP_READ_TIMEOUT (here 1 s, + 2 s per MB: 1.5 s for
+    this 0.24 MB session) in one line.
+
+    The limit is what the test's CPU is: the probe of a read that never ends spins until it is
+    killed, and three of the 60 never end (cases 8, 25, 45; each read twice): at 5 s they
+    were 33 of the test's 38.5 s of CPU on a quiet machine. A good read of this session takes
+    ~0.06 s of CPU, 25 times less than the limit; one given up by a very loaded machine is
+    still refused in one line naming the file, so the shorter limit cannot make the test fail
+    wrongly."""
     n, first, outcomes = 60, 0, []
-    env = {**os.environ, "VOLMAP_READ_TIMEOUT": "5"}
+    env = {**os.environ, "VOLMAP_READ_TIMEOUT": "1"}
     while first < n:
         proc = subprocess.run([sys.executable, "-c", CORRUPTION_CHILD, str(session_file),
                                str(first), str(n), str(tmp_path)], capture_output=True,
