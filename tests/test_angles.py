@@ -67,7 +67,7 @@ def bound(sim, sigma: np.ndarray, noise_sigma: np.ndarray | None = None) -> np.n
     J = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(net.n_observations, n_par))
     W = sp.diags(1.0 / sigma**2)
-    N = (J.T @ W @ J).toarray()
+    N = J.T @ W @ J
     centred = net.nominal - net.nominal.mean(axis=0)
     G = np.zeros((n_par, 6))
     for a in range(3):
@@ -76,13 +76,32 @@ def bound(sim, sigma: np.ndarray, noise_sigma: np.ndarray | None = None) -> np.n
     G[3 * np.arange(n), 4], G[3 * np.arange(n), 5] = z, -y
     G[3 * np.arange(n) + 1, 3], G[3 * np.arange(n) + 1, 5] = -z, x
     G[3 * np.arange(n) + 2, 3], G[3 * np.arange(n) + 2, 4] = y, -x
-    M = np.block([[N, G], [G.T, np.zeros((6, 6))]])
-    Q = np.linalg.inv(M)[:n_par, :n_par]
-    if noise_sigma is not None:
+    idx = 3 * np.arange(n)[:, None] + np.arange(3)
+    if noise_sigma is not None:  # the sandwich needs all of Q: dense (the small networks)
+        M = np.block([[N.toarray(), G], [G.T, np.zeros((6, 6))]])
+        Q = np.linalg.inv(M)[:n_par, :n_par]
         B = (J.T @ sp.diags(noise_sigma**2 / sigma**4) @ J).toarray()
         Q = Q @ B @ Q
-    idx = 3 * np.arange(n)[:, None] + np.arange(3)
-    return Q[idx[:, :, None], idx[:, None, :]]
+        return Q[idx[:, :, None], idx[:, None, :]]
+    # the bound needs only the points' 3x3 blocks of Q = M⁻¹. The points' block of M is block
+    # diagonal (a point's readings involve no other point), so by the inverse of a
+    # partitioned matrix, with A those 3x3 blocks, B the points' rows of the other columns
+    # (stations, orientations, the datum's G) and D the rest:
+    #     Q_pp = A⁻¹ + A⁻¹ B S⁻¹ Bᵀ A⁻¹,  S = D − Bᵀ A⁻¹ B  (42 x 42 for seed 001)
+    # the same numbers as the dense inverse of M (4530 x 4530: 8 s of CPU), to 1e-12
+    P = 3 * n
+    Ncoo = N.tocoo()
+    pp = (Ncoo.row < P) & (Ncoo.col < P)
+    assert np.all(Ncoo.row[pp] // 3 == Ncoo.col[pp] // 3)  # block diagonal
+    A = np.zeros((n, 3, 3))
+    np.add.at(A, (Ncoo.row[pp] // 3, Ncoo.row[pp] % 3, Ncoo.col[pp] % 3), Ncoo.data[pp])
+    Ncsr = N.tocsr()
+    B = np.hstack([Ncsr[:P, P:].toarray(), G[:P]]).reshape(n, 3, -1)
+    D = np.block([[Ncsr[P:, P:].toarray(), G[P:]], [G[P:].T, np.zeros((6, 6))]])
+    A_inv = np.linalg.inv(A)
+    AiB = A_inv @ B
+    S = D - np.einsum("nij,nik->jk", B, AiB)
+    return A_inv + AiB @ np.linalg.inv(S) @ AiB.transpose(0, 2, 1)
 
 
 def noise_sigma(sim) -> np.ndarray:
