@@ -58,7 +58,7 @@ import scipy.linalg
 from app.adjustment.model import rigid_motion_basis
 
 from .memo import Memo, fingerprint, items
-from .model import AXES, FRAME, SQUARENESS, design
+from .model import AXES, FRAME, SQUARENESS, design, evaluate
 from .volumetric import (
     _gauss_legendre,
     _machine_design,
@@ -115,6 +115,20 @@ class RigidFree:
         return A - np.einsum("nia,aj->nij", self._rigid(p), self.rigid_of)
 
 
+def _machine_error(model, use: list[int], coef: np.ndarray, p: np.ndarray, t,
+                   shared: bool) -> np.ndarray:
+    """The map's error A(p) θ at commanded p (n, 3) with tool offset t (3,), over the
+    parameters ``use`` (frame terms excluded), mm (n, 3). ``shared``: from the kept design of
+    the positions (the region's nodes and quadrature points, :func:`.volumetric.
+    _machine_design`); else by :func:`.model.evaluate` without the design matrix (the
+    refinement's positions, new at every level and map: the same sum to rounding, ~1e-16 of
+    |e|, at a fraction of the time, as :func:`.volumetric.volumetric_with_u`'s refinement)."""
+    if shared:
+        return _machine_design(model, p, t, shared=True)[0] @ coef
+    tt = np.broadcast_to(np.asarray(t, float), p.shape)
+    return evaluate(model.kinematics, [model.params[j] for j in use], coef, p, tt)
+
+
 def datum_free_with_u(model, pitch: dict | None = None, region: dict | None = None,
                       t=(0.0, 0.0, 0.0)) -> dict:
     """Max and RMS of the modelled |error| at tool offset ``t`` (mm) over ``region`` (axis ->
@@ -149,7 +163,7 @@ def _datum_free(model, pitch, region, t) -> dict:
     rho = rf.rigid_of @ coef
 
     def error(p: np.ndarray, shared: bool = False) -> np.ndarray:  # e'(p) = A θ − G(p + t) ρ
-        return _machine_design(model, p, t, shared)[0] @ coef - rf._rigid(p) @ rho  # (eq. 1)
+        return _machine_error(model, rf.use, coef, p, t, shared) - rf._rigid(p) @ rho  # (eq. 1)
 
     # the nodes and quadrature points: the region's shared design (the refinement's own)
     found = max_and_rms(lambda p: error(p, shared=True), axes, error)
@@ -236,7 +250,7 @@ def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
     coef, C = model.coef[rf.use], figure_model(model).cov[np.ix_(rf.use, rf.use)]
 
     def field(p: np.ndarray, shared: bool = False) -> np.ndarray:
-        return _machine_design(model, p, t3, shared)[0] @ coef - np.asarray(other(p), float)
+        return _machine_error(model, rf.use, coef, p, t3, shared) - np.asarray(other(p), float)
 
     # the nodes and quadrature points: the region's shared design (the refinement's own)
     found = rigid_free_figures(lambda p: field(p, shared=True), axes, t3, field)

@@ -121,17 +121,38 @@ def basis(kin: Kinematics, name: str, order: int, q: np.ndarray) -> np.ndarray:
     reference position; for straightness also without slope of its least-squares line."""
     axis = name[2]
     u = kin.normalized(axis, q)
-    u_ref = kin.normalized(axis, kin.reference[AXES.index(axis)])
     if kin.basis == "legendre":
-        c = np.zeros(order + 1)
-        c[order] = 1.0
-        return legendre.legval(u, c) - legendre.legval(u_ref, c)
+        return _legendre(u, order) - _legendre_at_reference(kin, axis, order)
+    u_ref = kin.normalized(axis, kin.reference[AXES.index(axis)])
     value, ref = _bspline(kin, order, u), _bspline(kin, order, np.array(u_ref))
     if is_straightness(name):  # remove the slope of its least-squares line over the travel
         grid = np.linspace(-1.0, 1.0, 401)
         slope = np.polyfit(grid, _bspline(kin, order, grid), 1)[0]
         value, ref = value - slope * u, ref - slope * u_ref
     return value - ref
+
+
+def _legendre(u: np.ndarray, order: int) -> np.ndarray:
+    """The Legendre polynomial P_order at u (numpy's ``legval``, Clenshaw)."""
+    c = np.zeros(order + 1)
+    c[order] = 1.0
+    return legendre.legval(u, c)
+
+
+_AT_REFERENCE: dict[tuple[float, float, float, int], np.float64] = {}
+"""P_order at the normalized reference coordinate of an axis, by (lo, hi, reference, order):
+the same number every call (:func:`basis` asks for it once per basis function and call, tens
+of thousands of times in a Monte Carlo study)."""
+
+
+def _legendre_at_reference(kin: Kinematics, axis: str, order: int) -> np.float64:
+    lo, hi = kin.travel[axis]
+    ref = kin.reference[AXES.index(axis)]
+    key = (float(lo), float(hi), float(ref), order)
+    value = _AT_REFERENCE.get(key)
+    if value is None:
+        value = _AT_REFERENCE[key] = _legendre(kin.normalized(axis, ref), order)
+    return value
 
 
 def parameters(degree: int, frame: bool = True, kin: Kinematics | None = None
@@ -160,12 +181,20 @@ def _shared_basis(kin: Kinematics, par: Parameter, p: np.ndarray,
                   bases: dict[tuple[str, int, bool], np.ndarray]) -> np.ndarray:
     """The basis function of ``par`` at p (n, 3), from ``bases`` when another parameter of
     the same axis and order has it: the components of one axis share them, the straightness
-    B-splines aside, which lose their slope ((axis, order, own slope) -> f)."""
+    B-splines aside, which lose their slope ((axis, order, own slope) -> f; (axis, -1, False)
+    holds the axis's normalized coordinate of the Legendre basis)."""
     axis = par.name[2]
     key = (axis, par.order, kin.basis != "legendre" and is_straightness(par.name))
     f = bases.get(key)
     if f is None:
-        f = bases[key] = basis(kin, par.name, par.order, p[:, AXES.index(axis)])
+        if kin.basis == "legendre":  # basis(), with the axis's normalized u computed once
+            u = bases.get((axis, -1, False))
+            if u is None:
+                u = bases[(axis, -1, False)] = kin.normalized(axis, p[:, AXES.index(axis)])
+            f = bases[key] = _legendre(u, par.order) - _legendre_at_reference(kin, axis,
+                                                                               par.order)
+        else:
+            f = bases[key] = basis(kin, par.name, par.order, p[:, AXES.index(axis)])
     return f
 
 
