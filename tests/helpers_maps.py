@@ -60,15 +60,26 @@ class Maps:
         self.kin = _kin(truth)
         self.cov = np.tile(np.eye(3) * SIGMA**2, (len(self.p), 1, 1))
         self.rng = np.random.default_rng(20261215)
+        self._true_error: dict[str, np.ndarray] = {}
         self.first = identify(self.kin, self.p, self.t, self.corrections(truth), self.cov, 3)
         A = design(self.kin, self.first.params, self.p, self.t).reshape(-1,
                                                                          len(self.first.params))
         # weighted least squares with W = I / SIGMA²: coef = (AᵀA)⁻¹ Aᵀ d
         self.estimator = np.linalg.solve(A.T @ A, A.T)
 
+    def true_error(self, truth: ErrorModel) -> np.ndarray:
+        """The machine's error at the points, mm (n, 3): the same for every draw of one
+        machine, so computed once per machine (by its repr) and kept; a copy each call."""
+        key = repr(truth)
+        kept = self._true_error.get(key)
+        if kept is None:
+            kept = self._true_error[key] = np.concatenate(
+                [truth.error(self.grid, np.array(o)) for o in OFFSETS4])
+        return kept.copy()
+
     def corrections(self, truth: ErrorModel) -> np.ndarray:
         """The adjusted − nominal corrections of one measurement, mm (n, 3)."""
-        error = np.concatenate([truth.error(self.grid, np.array(o)) for o in OFFSETS4])
+        error = self.true_error(truth)
         datum = (self.rng.normal(0.0, 2e-3, 3)
                  + np.cross(self.rng.normal(0.0, 3e-6, 3), self.p + self.t))
         return error + datum + SIGMA * self.rng.standard_normal(error.shape)

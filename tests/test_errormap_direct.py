@@ -52,10 +52,26 @@ def simulate(truth: ErrorModel, p, t, stations, rng, noise: float = 1.0):
     """Relative distances of every station to the true reflector positions (one segment per
     station, new dead paths per call)."""
     ids = [f"P{i:03d}" for i in range(len(p))]
-    actual = np.concatenate([truth.actual(p[i:i + 1], t[i]) for i in range(len(p))])
     sim = _build("direct-test", SIM | {"noise": noise}, ids, np.zeros(len(p), int), p, p + t,
-                 actual, stations, rng.uniform(150.0, 450.0, len(stations)), rng)
+                 true_positions(truth, p, t), stations, rng.uniform(150.0, 450.0,
+                                                                   len(stations)), rng)
     return sim.network()
+
+
+_TRUE_POSITIONS: dict[tuple, np.ndarray] = {}
+
+
+def true_positions(truth: ErrorModel, p, t) -> np.ndarray:
+    """The machine's actual reflector positions at commanded p with offsets t (n, 3) mm, point
+    by point (``truth.actual``), kept for the next draw of the same machine and geometry: a
+    Monte Carlo study draws new noise, never a new machine (100 draws of test_direct_reject's
+    rate: 9 of its 12.8 s of CPU were these 81 positions again). A copy each call."""
+    p, t = np.asarray(p, float), np.asarray(t, float)
+    key = (repr(truth), p.shape, p.tobytes(), t.shape, t.tobytes())
+    if key not in _TRUE_POSITIONS:
+        _TRUE_POSITIONS[key] = np.concatenate([truth.actual(p[i:i + 1], t[i])
+                                               for i in range(len(p))])
+    return _TRUE_POSITIONS[key].copy()
 
 
 def occluded(net):

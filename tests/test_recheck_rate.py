@@ -67,9 +67,9 @@ def loops() -> list[tuple[dict, dict]]:
         fit = fit_tables(compensation_input(maps.draw(truth), data, pitch), "positioning")
         predicted = {"rms": fit.rms_recheck, "u_rms": fit.u_rms_recheck,
                      "max": fit.max_recheck, "u_max": fit.u_max_recheck}
-        left = np.concatenate([truth.error(maps.grid, np.array(o))
-                               - table_sum(fit.tables, fit.positions, maps.grid)
-                               for o in OFFSETS4])
+        # e − T at every offset (the tables are a function of the position only)
+        left = maps.true_error(truth) - np.tile(table_sum(fit.tables, fit.positions, maps.grid),
+                                                (len(OFFSETS4), 1))
         datum = (maps.rng.normal(0.0, 2e-3, 3)
                  + np.cross(maps.rng.normal(0.0, 3e-6, 3), maps.p + maps.t))
         d = left + datum + NOISE_RATIO * SIGMA * maps.rng.standard_normal(left.shape)
