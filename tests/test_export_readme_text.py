@@ -7,9 +7,10 @@ sections "Machine, map, session", "Units and conventions", "Sign", "What the tab
 leave", "Backlash ([JOINT_n] BACKLASH)" (only when stated), "Warnings" (only when any but the
 sign's), "Thermal basis and compensation state", "Files", each title underlined with "-", one
 statement a line; user text (machine, source, session, options, software) with every control
-character app/textcheck.py refuses escaped (TAB is allowed) and cut at 200 characters; volmap's own words in ASCII (µ -> u, ± -> +-,
-… -> ..., − -> -, × -> x, ² -> ^2, ≤ -> <=). No error map, no fit, no files: each test well
-under a CPU-second (mutation testing: docs/testing.md).
+character app/textcheck.py refuses escaped (TAB is allowed) and cut at 200 characters;
+volmap's own words in ASCII (µ -> u, ± -> +-, … -> ..., − -> -, × -> x, ² -> ^2, ≤ -> <=).
+No error map, no fit, no files: each test well under a CPU-second (mutation testing:
+docs/testing.md).
 """
 
 from __future__ import annotations
