@@ -567,3 +567,19 @@ def test_write_fanuc_makes_the_folder_and_returns_both_files(tmp_path: Path) -> 
     assert files[1].read_bytes() == parameters_text(inp, plan).encode("utf-8")
     assert "Fräse µ".encode() in files[1].read_bytes()
     assert sorted(p.name for p in out.iterdir()) == ["PARAMETERS.TXT", "PITCH.TXT"]
+
+
+def test_the_machine_name_is_checked_by_the_plan_and_by_the_text() -> None:
+    """A format character (U+200B, which the input itself lets pass) is refused by the plan and
+    by parameters_text given a plan of another input; an empty name is "machine"."""
+    with pytest.raises(ExportError) as err:
+        plan_fanuc(line_map(name="Mill\u200b7"))
+    assert str(err.value) == ("machine name: character '\\u200b' at position 4 is a control or "
+                              "separator character; remove it")
+    plan = plan_fanuc(line_map())
+    with pytest.raises(ExportError) as err:
+        parameters_text(line_map(name="M\u200b"), plan)
+    assert str(err.value) == ("machine name: character '\\u200b' at position 1 is a control or "
+                              "separator character; remove it")
+    assert parameters_text(line_map(name=""), plan).startswith(
+        "volmap: FANUC pitch error compensation for machine\n")
