@@ -46,9 +46,10 @@ UNIT = 0.001
 
 
 def line_map(*, travel=None, nodes=None, values=None, pitch=None, work=(), name="hand map",
-             **fields) -> CompensationInput:
+             tilt=0.0, **fields) -> CompensationInput:
     """A map of positioning errors ``values`` at ``nodes`` (linear between, the end values
-    beyond), sampled at ``pitch``; the axes in ``work`` on the work chain."""
+    beyond), sampled at ``pitch``; the axes in ``work`` on the work chain; ``tilt`` (rad) adds
+    ``tilt · t_z · x / 400`` to the y error (a roll seen through the tool offset t)."""
     travel = {**TRAVEL, **(travel or {})}
     nodes = {**NODES, **(nodes or {})}
     values = {**VALUES, **(values or {})}
@@ -63,8 +64,10 @@ def line_map(*, travel=None, nodes=None, values=None, pitch=None, work=(), name=
     comps = pd.DataFrame(rows, columns=["axis", "position", "component", "value", "u"])
 
     def volumetric(p: np.ndarray, t: np.ndarray) -> np.ndarray:
-        return np.stack([sign[a] * np.interp(p[:, i], nodes[a], values[a])
-                         for i, a in enumerate("XYZ")], axis=1)
+        e = np.stack([sign[a] * np.interp(p[:, i], nodes[a], values[a])
+                      for i, a in enumerate("XYZ")], axis=1)
+        e[:, 1] += tilt * t[2] * p[:, 0] / 400.0
+        return e
 
     tool = tuple(a for a in "XYZ" if a not in work)
     return CompensationInput(name, travel, pitch, tool, tuple(work), comps, {}, volumetric,
@@ -453,15 +456,35 @@ def test_the_parameters_text(tmp_path: Path) -> None:
 
 def test_rounding_left_at_the_points_is_relative_to_the_reference() -> None:
     """With the reference position at X 200 the rounding left at the points is taken relative
-    to the reference's point: corrections +3, +1.5, 0, 0, 0 um at 0 … 400 mm are 3, 2 (half to
-    even), 0, 0, 0 units, increments −1, −2, 0, 0 from point 0: 0.5 um left at 100 mm (the sum
-    from the first boundary, not from the reference, would be 3 um off)."""
-    inp = line_map(values={"X": [-0.003, -0.0015, 0.0, 0.0, 0.0]})
+    to the reference's point: corrections +3.4, +1.5, 0, 0, 0 um at 0 … 400 mm are 3, 2 (half
+    to even), 0, 0, 0 units, increments −1, −2, 0, 0 from point 0: 0.4 and 0.5 um left at 0 and
+    100 mm (the sum from the first boundary, not from the reference, would be 3 um off; taken
+    relative to the first boundary 0.9 um)."""
+    inp = line_map(values={"X": [-0.0034, -0.0015, 0.0, 0.0, 0.0]})
     plan = plan_fanuc(inp, reference_position={"X": 200.0})
     assert plan["axes"]["X"].values.tolist() == [-1, -2, 0, 0]
     assert ("axis X: reference position 200 mm = point 1; points 0 … 3: sections of 100 mm "
-            "from 0 to 400 mm; correction +0.00 … +3.00 um; rounding leaves at most 0.50 um at "
+            "from 0 to 400 mm; correction +0.00 … +3.40 um; rounding leaves at most 0.50 um at "
             "the points\n") in parameters_text(inp, plan)
+
+
+def test_a_large_error_at_a_large_magnification() -> None:
+    """Corrections 0, +64, −36, −36, −36 um at X 0 … 400 mm: at m = 14 (14 um) 64 / 14 = 4.57
+    and −36 / 14 = −2.57 round to 5 and −3, an increment of −8; at m = 15: 4 and −2 (−2.4),
+    increments 4, −6, leaving 4 and 6 um at 100 and 200 mm."""
+    inp = line_map(values={"X": [0.0, -0.064, 0.036, 0.036, 0.036]})
+    plan = plan_fanuc(inp)
+    x = plan["axes"]["X"]
+    assert (x.magnification, x.values.tolist()) == (15, [0, 4, -6, 0, 0])
+    text = parameters_text(inp, plan)
+    assert ("axis X: reference position 0 mm = point 0; points 0 … 4: sections of 100 mm from "
+            "-100 to 400 mm; correction -36.00 … +64.00 um; rounding leaves at most 6.00 um at "
+            "the points\n") in text
+    assert "at most X 90.00 um, Y 3.00 um, Z 2.00 um" in plan["between"]  # 6 x 15 um
+    params = read_parameters(text)
+    data = read_pitch(pitch_text(plan))
+    assert [compensation(data, params["X"], k, UNIT) for k in range(5)] == pytest.approx(
+        [0.0, 0.06, -0.03, -0.03, -0.03], abs=1e-15)
 
 
 def test_a_parameter_that_does_not_fit_its_column_is_refused(tmp_path: Path) -> None:
@@ -581,5 +604,47 @@ def test_the_machine_name_is_checked_by_the_plan_and_by_the_text() -> None:
         parameters_text(line_map(name="M\u200b"), plan)
     assert str(err.value) == ("machine name: character '\\u200b' at position 1 is a control or "
                               "separator character; remove it")
+    # no override or state note: the series follows the title
     assert parameters_text(line_map(name=""), plan).startswith(
-        "volmap: FANUC pitch error compensation for machine\n")
+        "volmap: FANUC pitch error compensation for machine\nSeries: FANUC Series 0i; ")
+
+
+def test_the_stated_residual_is_the_files_read_by_the_manual_over_the_fit_volume() -> None:
+    """What the files leave, read here: each axis's compensation by the sums at its points
+    ref + k·I, linear between them, the end value beyond; of the map's error at the tool offset
+    (0, 0, 30) mm (a roll 1e-4 rad seen through it), on the nodes, mid-points and edges of the
+    fit volume X 100 … 300, Y 0 … 200, Z −200 … 0 mm (reports/export/tables.evaluation_grid):
+    its RMS and max; and a re-check map's figure of the same files over that volume."""
+    from reports.export.tables import recheck
+
+    inp = line_map(tilt=1e-4, tool_offset=(0.0, 0.0, 30.0))
+    volume = {"X": (100.0, 300.0), "Y": (0.0, 200.0), "Z": (-200.0, 0.0)}
+    plan = plan_fanuc(inp, volume=volume, interval={"Y": 50.0})
+    params = read_parameters(parameters_text(inp, plan))
+    data = read_pitch(pitch_text(plan))
+
+    def read_back(p: np.ndarray) -> np.ndarray:
+        """The error the files remove at commanded positions (n, 3): −compensation."""
+        out = []
+        for i, a in enumerate("XYZ"):
+            r, lo, hi = (int(params[a][n]) for n in ("3620", "3621", "3622"))
+            step = float(params[a]["3624"].split(" mm")[0])
+            ks = range(lo - 1 - r, hi - r + 1)
+            at = [0.0 + step * k for k in ks]  # the reference positions are 0
+            out.append(-np.interp(p[:, i], at, [compensation(data, params[a], k, UNIT)
+                                                for k in ks]))
+        return np.stack(out, axis=1)
+
+    axes = [np.array([100.0, 150.0, 200.0, 250.0, 300.0]), np.arange(0.0, 201.0, 50.0),
+            np.arange(-200.0, 1.0, 50.0)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    left = np.linalg.norm(inp.volumetric(grid, np.array([0.0, 0.0, 30.0])) - read_back(grid),
+                          axis=1)
+    fit = plan["applied"]
+    assert left.max() > 1e-3  # the roll: 3 um · x / 400, which the tables cannot take
+    assert fit.max_after == pytest.approx(left.max(), abs=1e-12)
+    assert fit.rms_after == pytest.approx(np.sqrt(np.mean(left**2)), abs=1e-12)
+    again = recheck(inp, volume, (0.0, 0.0, 30.0), read_back)
+    assert fit.rms_recheck == pytest.approx(again["rms_recheck"], abs=1e-12)
+    assert fit.max_recheck == pytest.approx(again["max_recheck"], abs=1e-12)
+    assert fit.notes["left"].endswith("every X 100, Y 50, Z 100 mm, linear between them")
