@@ -653,3 +653,16 @@ def test_the_stated_residual_is_the_files_read_by_the_manual_over_the_fit_volume
     assert fit.rms_recheck == pytest.approx(again["rms_recheck"], abs=1e-12)
     assert fit.max_recheck == pytest.approx(again["max_recheck"], abs=1e-12)
     assert fit.notes["left"].endswith("every X 100, Y 50, Z 100 mm, linear between them")
+
+
+def test_the_stepwise_bound_counts_the_negative_direction_table() -> None:
+    """A control that applies each section's value stepwise leaves up to one point's value more
+    in either direction of travel: the bound is the largest |value| of both tables. X's
+    negative-direction error 5 um more than forward from 100 mm on: its table's 100 mm section
+    holds −7 (−2 − 5) units against the positive direction's largest 3."""
+    inp = line_map()
+    rev = {"X": np.array(VALUES["X"]) + np.array([0.0, 0.005, 0.005, 0.005, 0.005])}
+    plan = plan_fanuc(inp, reverse=rev)
+    assert plan["axes"]["X"].reverse_values.tolist() == [0, -7, -1, 2, 3]
+    assert plan["axes"]["X"].values.tolist() == [0, -2, -1, 2, 3]
+    assert "at most X 7.00 um, Y 3.00 um, Z 2.00 um (docs/export-fanuc.md)" in plan["between"]

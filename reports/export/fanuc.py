@@ -370,8 +370,11 @@ def plan_fanuc(
     from reports.export.stated import reference_warnings
 
     applied = applied_fit(inp, fit, axes, unit)
-    steps = {a: float(np.max(np.abs(p.values), initial=0)) * unit * p.magnification
-             for a, p in axes.items()}
+    # the largest |value| of either direction's table: a stepwise control applies the
+    # negative-direction table's sections while the axis moves down
+    steps = {a: float(np.max(np.abs(np.r_[p.values, [] if p.reverse_values is None
+                                          else p.reverse_values]), initial=0))
+             * unit * p.magnification for a, p in axes.items()}
     between = ("between the compensation points the residual assumes the control interpolates "
                "linearly; one that applies each section's value stepwise leaves up to one "
                "point's value more on the axis: at most "
