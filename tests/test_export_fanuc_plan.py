@@ -548,6 +548,8 @@ def test_a_parameter_that_does_not_fit_its_column_is_refused(tmp_path: Path) -> 
      "reverse.X: needs 5 finite values (one per position of 0 … 400 mm at the pitch)"),
     ({"reverse": {"X": [0.0, 0.0, np.nan, 0.0, 0.0]}},
      "reverse.X: needs 5 finite values (one per position of 0 … 400 mm at the pitch)"),
+    ({"reverse": {"X": [0.0, None, 0.0, 0.0, 0.0]}},
+     "reverse.X: needs 5 finite values (one per position of 0 … 400 mm at the pitch)"),
     ({"reverse": {"X": [0.0] * 5}, "reverse_first": {"X": 2.5}},
      "reverse_first.X: must be an integer, not 2.5"),
     ({"reverse": {"X": [0.0] * 5}, "reverse_first": {"X": 1020}},
@@ -666,3 +668,63 @@ def test_the_stepwise_bound_counts_the_negative_direction_table() -> None:
     assert plan["axes"]["X"].reverse_values.tolist() == [0, -7, -1, 2, 3]
     assert plan["axes"]["X"].values.tolist() == [0, -2, -1, 2, 3]
     assert "at most X 7.00 um, Y 3.00 um, Z 2.00 um (docs/export-fanuc.md)" in plan["between"]
+
+
+def test_the_fit_is_constrained_to_zero_at_the_reference_position() -> None:
+    """FANUC's compensation is 0 at the reference position (X 200 here, where EXX is 3 um): the
+    least-squares tables under that constraint (docs/export-tables.md) leave at most what the
+    map's own tables with 0 put at 200 mm leave — a hat of 3 um over 100 … 300 mm, RMS
+    √(1.5) um over X 0, 50 … 400 — plus half a unit of rounding; the map's tables shifted by
+    −3 um to pass through 0 there would leave 3 um everywhere."""
+    inp = line_map()
+    plan = plan_fanuc(inp, reference_position={"X": 200.0})
+    assert plan["axes"]["X"].correction[2] == 0.0  # boundaries 0, 100, 200 …
+    assert plan["applied"].rms_after < np.sqrt(1.5) * 1e-3 + 0.0005
+    assert plan["fit"].rms_after < np.sqrt(1.5) * 1e-3
+
+
+def test_the_table_method_and_extrapolation_reach_the_fit() -> None:
+    """tables="lines": EXX, EYY, EZZ themselves; extrapolation="model": the fit volume is the
+    travel (X 0 … 400), not the measured range (100 … 400)."""
+    inp = line_map(measured_range={"X": (100.0, 400.0), "Y": (0.0, 300.0), "Z": (-200.0, 0.0)})
+    plan = plan_fanuc(inp, tables="lines")
+    assert plan["fit"].method == "lines" and plan["applied"].method == "lines"
+    assert plan["applied"].summary().startswith("lines positioning tables over X 100..400, ")
+    assert plan["describe"][0].startswith("tables: component values along the reference lines")
+    plan = plan_fanuc(inp, extrapolation="model")
+    assert plan["fit"].extrapolation == "model"
+    assert plan["fit"].volume["X"] == (0.0, 400.0) == plan["applied"].volume["X"]
+    assert plan_fanuc(inp)["fit"].volume["X"] == (100.0, 400.0)
+    assert plan_fanuc(inp, volume={"X": (200.0, 300.0)})["fit"].volume["X"] == (200.0, 300.0)
+
+
+def test_a_section_boundary_just_beyond_the_travel_holds_the_edge_value() -> None:
+    """Reference position 99.5 mm on Y 0 … 300 (I 100): boundaries −0.5 … 399.5 mm, −0.5 and
+    399.5 beyond the travel; at 100.5: 0.5 … 300.5, only 300.5 beyond."""
+    inp = line_map()
+    y = plan_fanuc(inp, reference_position={"Y": 99.5})["axes"]["Y"]
+    assert y.boundaries.tolist() == [-0.5, 99.5, 199.5, 299.5, 399.5]
+    assert y.held.tolist() == [True, False, False, False, True]
+    plan = plan_fanuc(inp, reference_position={"Y": 100.5})
+    y = plan["axes"]["Y"]
+    assert y.boundaries.tolist() == [-99.5, 0.5, 100.5, 200.5, 300.5]
+    assert y.held.tolist() == [True, False, False, False, True]
+    assert ("  positions beyond the travel 0 … 300 mm hold the edge value: -99.5, 300.5 mm\n"
+            in parameters_text(inp, plan))
+
+
+def test_a_component_half_a_millimetre_short_is_refused() -> None:
+    """EYY's first sample at 0.5 mm (or its last at 299.5) of the 0 … 300 mm travel: refused
+    (1e-6 mm is the slack)."""
+    inp = line_map()
+    for where, shifted, message in (
+            (0.0, 0.5, "EYY is sampled over 0.5 … 300 mm, short of the Y travel 0 … 300 mm"),
+            (300.0, 299.5, "EYY is sampled over 0 … 299.5 mm, short of the Y travel 0 … 300 "
+                           "mm")):
+        c = inp.components.copy()
+        c.loc[(c["component"] == "EYY") & (c["position"] == where), "position"] = shifted
+        bad = CompensationInput(inp.machine_name, inp.travel, inp.pitch, inp.tool_chain,
+                                inp.work_chain, c, {}, inp.volumetric)
+        with pytest.raises(ExportError) as err:
+            plan_fanuc(bad, tables="lines")
+        assert str(err.value) == message
