@@ -40,7 +40,7 @@ PITCH = {"X": 100.0, "Y": 100.0, "Z": 100.0}
 #: Positioning errors at the nodes, mm (zero at the reference position X 0, Y 0, Z 0).
 NODES = {"X": [0.0, 100.0, 200.0, 300.0, 400.0], "Y": [0.0, 100.0, 200.0, 300.0],
          "Z": [-200.0, -100.0, 0.0]}
-VALUES = {"X": [0.0, 0.002, 0.003, 0.001, -0.002], "Y": [0.0, -0.001, 0.0015, 0.004],
+VALUES = {"X": [0.0, 0.002, 0.003, 0.001, -0.002], "Y": [0.0, -0.001, 0.0016, 0.004],
           "Z": [0.003, 0.001, 0.0]}
 UNIT = 0.001
 
@@ -130,7 +130,8 @@ def test_the_hand_map_by_the_manual(tmp_path: Path) -> None:
     assert files == [tmp_path / "out" / "PITCH.TXT", tmp_path / "out" / "PARAMETERS.TXT"]
     pitch = files[0].read_bytes().decode("ascii")
     # X corrections (−EXX) at −100 (held), 0, 100 … 400 mm: 0, 0, −2, −3, −1, +2 um;
-    # Y: 0, 0, +1, −1.5 (-> −2, half to even), −4; Z at −200, −100, 0: −3, −1, 0
+    # Y: 0, 0, +1, −1.6 (-> −2), −4; Z at −200, −100, 0: −3, −1, 0 (no exact half units:
+    # the fit's last bit would decide them)
     assert pitch == ("%\nN10000P0\nN10001P-2\nN10002P-1\nN10003P2\nN10004P3\n"
                      "N10005P0\nN10006P1\nN10007P-3\nN10008P-2\nN10009P2\nN10010P1\n%\n")
     params = read_parameters(files[1].read_bytes().decode("utf-8"))
@@ -141,6 +142,11 @@ def test_the_hand_map_by_the_manual(tmp_path: Path) -> None:
               "3624": "100 mm (100000 u)", "3626": "-", "3627": "-"},
         "Z": {"3605#0": "0", "3620": "10", "3621": "9", "3622": "10", "3623": "1",
               "3624": "100 mm (100000 u)", "3626": "-", "3627": "-"}}
+    plan = plan_fanuc(line_map(), reverse={"Z": VALUES["Z"]})
+    for a in "XYZ":  # whole units (AxisPitch: int)
+        assert plan["axes"][a].values.dtype == np.int64
+    assert plan["axes"]["Z"].reverse_values.dtype == np.int64
+    assert type(plan["axes"]["Z"].reverse_at_reference) is int
     data = read_pitch(pitch)
     for a, ks in (("X", range(0, 5)), ("Y", range(0, 4)), ("Z", range(-2, 1))):
         for k in ks:
@@ -231,16 +237,16 @@ def test_work_chain_axes_take_the_opposite_sign() -> None:
     """A work-chain axis moves the workpiece: its effective error is −EYY, the correction
     +EYY (DESIGN.md); the tool-chain axes keep theirs."""
     plan = plan_fanuc(line_map(work=("Y",)))
-    assert plan["axes"]["Y"].values.tolist() == [0, -1, 3, 2]  # +EYY: 0, −1, +1.5 -> 2, 4
+    assert plan["axes"]["Y"].values.tolist() == [0, -1, 3, 2]  # +EYY: 0, −1, +1.6 -> 2, 4
     assert plan["axes"]["X"].values.tolist() == [0, -2, -1, 2, 3]
-    assert plan["axes"]["Y"].correction == pytest.approx([0.0, 0.0, -0.001, 0.0015, 0.004])
+    assert plan["axes"]["Y"].correction == pytest.approx([0.0, 0.0, -0.001, 0.0016, 0.004])
 
 
 def test_given_parameters_are_written_as_given() -> None:
     """Reference points, magnification, axis numbers, the interval and the detection unit as
     given; an axis left to the default takes the points after every table so far."""
     inp = line_map()
-    plan = plan_fanuc(inp, reference_point={"X": 500, "Y": 20}, magnification={"Y": 5},
+    plan = plan_fanuc(inp, reference_point={"X": 500, "Y": 20}, magnification={"X": 3, "Y": 5},
                       axis_numbers={"X": 4, "Z": 7}, interval={"X": 50.0},
                       detection_unit=0.0001)
     x, y, z = (plan["axes"][a] for a in "XYZ")
@@ -250,10 +256,9 @@ def test_given_parameters_are_written_as_given() -> None:
     assert (x.number, y.number, z.number) == (4, 2, 7)
     assert plan["detection_unit"] == 0.0001
     # X at 50 mm, 0.1 um units: −EXX at −50 (held), 0, 50 … 400 mm is 0, 0, −10, −20, −25,
-    # −30, −20, −10, 5, 20 units; the increments reach 15: m = 2 rounds −12.5, 2.5 to −12, 2
-    # (half to even) and leaves an 8; m = 3: 0, 0, −3, −7, −8, −10, −7, −3, 2, 7
+    # −30, −20, −10, 5, 20 units; at m = 3: 0, 0, −3, −7, −8, −10, −7, −3, 2, 7
     assert x.values.tolist() == [0, -3, -4, -1, -2, 3, 4, 5, 5]
-    # Y at m = 5 (0.5 um): 0, +1, −1.5, −4 um are 0, 2, −3, −8
+    # Y at m = 5 (0.5 um): 0, +1, −1.6, −4 um are 0, 2, −3 (−3.2), −8
     assert y.values.tolist() == [0, 2, -5, -5]
     # Z: −3, −1, 0 um: increments 20 and 10 units; m = 3: −10, −3.33 -> −3, 0
     assert z.values.tolist() == [7, 3]
@@ -347,14 +352,14 @@ def test_bidirectional_table_of_a_work_chain_axis() -> None:
 
 
 def test_the_residual_stated_is_what_the_written_units_leave() -> None:
-    """Only Y's −1.5 um at 200 mm needed rounding (−2): what PITCH.TXT leaves as the control
-    applies it is 0.5 um there, linear to 0 at 100 and 300 mm, 0 on X and Z; on the grid of
-    nodes and mid-points (Y 0, 50 … 300) the RMS is √(0.375 / 7) um, the max 0.5 um."""
+    """Only Y's −1.6 um at 200 mm needed rounding (−2): what PITCH.TXT leaves as the control
+    applies it is 0.4 um there, linear to 0 at 100 and 300 mm, 0 on X and Z; on the grid of
+    nodes and mid-points (Y 0, 50 … 300) the RMS is √(0.24 / 7) um, the max 0.4 um."""
     inp = line_map()
     plan = plan_fanuc(inp)
     fit = plan["applied"]
-    assert fit.max_after == pytest.approx(0.0005, abs=1e-12)
-    assert fit.rms_after == pytest.approx(np.sqrt(0.375 / 7) * 1e-3, abs=1e-12)
+    assert fit.max_after == pytest.approx(0.0004, abs=1e-12)
+    assert fit.rms_after == pytest.approx(np.sqrt(0.24 / 7) * 1e-3, abs=1e-12)
     assert plan["fit"].max_after == pytest.approx(0.0, abs=1e-12)  # the fit itself: exact
     assert fit.rms_recheck > 1e-5 and fit.max_recheck > 1e-5  # the rounding, rigid-free
     assert fit.rms_recheck < fit.rms_after and fit.max_recheck <= fit.max_after + 1e-12
@@ -363,21 +368,17 @@ def test_the_residual_stated_is_what_the_written_units_leave() -> None:
                                  "between them")
     assert fit.rms_before == plan["fit"].rms_before and fit.tables is plan["fit"].tables
     text = parameters_text(inp, plan)
-    assert ("left by the tables: RMS 0.23 um, max 0.50 um (PITCH.TXT as the control applies "
+    assert ("left by the tables: RMS 0.19 um, max 0.40 um (PITCH.TXT as the control applies "
             "it: its whole units at the compensation points every X 100, Y 100, Z 100 mm, "
             "linear between them); as a re-check map shows it") in text
     assert plan["between"] == (
         "between the compensation points the residual assumes the control interpolates "
         "linearly; one that applies each section's value stepwise leaves up to one point's "
         "value more on the axis: at most X 3.00 um, Y 3.00 um, Z 2.00 um (docs/export-fanuc.md)")
-    # at 50 mm on X the points fall between the map's nodes: −EXX at 150 and 350 mm, −2.5
-    # and +0.5 um, round to −2 and 0 (half to even): 0.5 um on X beside Y's at (150, 200)
-    assert plan_fanuc(inp, interval={"X": 50.0})["applied"].max_after == pytest.approx(
-        0.0005 * np.sqrt(2), abs=1e-12)
-    # m = 4 on Y: 0, 1, −1.5, −4 um are 0, 0, −4, −4 um (units 0, 0.25 -> 0, −0.375 -> 0, −1)
+    # m = 4 on Y: 0, 1, −1.6, −4 um are 0, 0, 0, −4 um (units 0, 0.25 -> 0, −0.4 -> 0, −1)
     plan = plan_fanuc(inp, magnification={"Y": 4})
     assert plan["axes"]["Y"].values.tolist() == [0, 0, 0, -1]
-    assert plan["applied"].max_after == pytest.approx(0.0015, abs=1e-12)  # at 200 mm
+    assert plan["applied"].max_after == pytest.approx(0.0016, abs=1e-12)  # at 200 mm
     assert "at most X 3.00 um, Y 4.00 um, Z 2.00 um" in plan["between"]
 
 
@@ -429,7 +430,7 @@ def test_the_parameters_text(tmp_path: Path) -> None:
         ""]
     assert lines[25:28] == [
         "axis Y: reference position 0 mm = point 5; points 5 … 8: sections of 100 mm from -100 "
-        "to 300 mm; correction -4.00 … +1.00 um; rounding leaves at most 0.50 um at the points",
+        "to 300 mm; correction -4.00 … +1.00 um; rounding leaves at most 0.40 um at the points",
         "  interval 100 mm: allows a rapid traverse up to 750000 mm/min; checked against 30000 "
         "mm/min",
         "  positions beyond the travel 0 … 300 mm hold the edge value: -100 mm"]
@@ -456,15 +457,15 @@ def test_the_parameters_text(tmp_path: Path) -> None:
 
 def test_rounding_left_at_the_points_is_relative_to_the_reference() -> None:
     """With the reference position at X 200 the rounding left at the points is taken relative
-    to the reference's point: corrections +3.4, +1.5, 0, 0, 0 um at 0 … 400 mm are 3, 2 (half
-    to even), 0, 0, 0 units, increments −1, −2, 0, 0 from point 0: 0.4 and 0.5 um left at 0 and
-    100 mm (the sum from the first boundary, not from the reference, would be 3 um off; taken
-    relative to the first boundary 0.9 um)."""
-    inp = line_map(values={"X": [-0.0034, -0.0015, 0.0, 0.0, 0.0]})
+    to the reference's point: corrections +3.4, +1.6, 0, 0, 0 um at 0 … 400 mm are 3, 2, 0,
+    0, 0 units, increments −1, −2, 0, 0 from point 0: 0.4 and 0.4 um left at 0 and 100 mm (the
+    sum from the first boundary, not from the reference, would be 3 um off; taken relative to
+    the first boundary 0.8 um)."""
+    inp = line_map(values={"X": [-0.0034, -0.0016, 0.0, 0.0, 0.0]})
     plan = plan_fanuc(inp, reference_position={"X": 200.0})
     assert plan["axes"]["X"].values.tolist() == [-1, -2, 0, 0]
     assert ("axis X: reference position 200 mm = point 1; points 0 … 3: sections of 100 mm "
-            "from 0 to 400 mm; correction +0.00 … +3.40 um; rounding leaves at most 0.50 um at "
+            "from 0 to 400 mm; correction +0.00 … +3.40 um; rounding leaves at most 0.40 um at "
             "the points\n") in parameters_text(inp, plan)
 
 
@@ -668,6 +669,16 @@ def test_the_stepwise_bound_counts_the_negative_direction_table() -> None:
     assert plan["axes"]["X"].reverse_values.tolist() == [0, -7, -1, 2, 3]
     assert plan["axes"]["X"].values.tolist() == [0, -2, -1, 2, 3]
     assert "at most X 7.00 um, Y 3.00 um, Z 2.00 um (docs/export-fanuc.md)" in plan["between"]
+    # 15.2 um more: corrections −17.2, −18.2, −16.2, −13.2 um from 100 mm, −17.2 / 2 -> −9
+    # units at m = 2: the negative-direction table sets m = 3 for both
+    rev = {"X": np.array(VALUES["X"]) + np.array([0.0, 0.0152, 0.0152, 0.0152, 0.0152])}
+    x = plan_fanuc(inp, reverse=rev)["axes"]["X"]
+    assert x.magnification == 3
+    # forward: 0, 0, −2/3, −1, −1/3, +2/3 units -> 0, 0, −1, −1, 0, 1
+    assert x.values.tolist() == [0, -1, 0, 1, 1]
+    # negative direction: 0, 0, −5.73, −6.07, −5.4, −4.4 -> 0, 0, −6, −6, −5, −4
+    assert x.reverse_values.tolist() == [0, -6, 0, 1, 1]
+    assert x.reverse_at_reference == 0
 
 
 def test_the_fit_is_constrained_to_zero_at_the_reference_position() -> None:
