@@ -739,3 +739,50 @@ def test_a_component_half_a_millimetre_short_is_refused() -> None:
         with pytest.raises(ExportError) as err:
             plan_fanuc(bad, tables="lines")
         assert str(err.value) == message
+
+
+def test_negative_direction_tables_of_axes_whose_points_do_not_start_at_0() -> None:
+    """Y (points 5 … 8) and Z (9 … 10) bidirectional: Y's negative-direction table 11 … 14,
+    Z's after it, 15 … 16; with max_point 16 both fit, with 15 Z's does not."""
+    inp = line_map()
+    rev = {"Y": np.array(VALUES["Y"]) + 0.001, "Z": np.array(VALUES["Z"]) - 0.001}
+    plan = plan_fanuc(inp, reverse=rev, max_point=16)
+    assert (plan["axes"]["Y"].reverse_first, plan["axes"]["Z"].reverse_first) == (11, 15)
+    assert sorted(read_pitch(pitch_text(plan))) == list(range(0, 17))
+    with pytest.raises(ExportError) as err:
+        plan_fanuc(inp, reverse=rev, max_point=15)
+    assert str(err.value).startswith("axis Z negative-direction table: compensation points 15 "
+                                     "… 16 are beyond FANUC Series 0i's 0 … 15 (assumed;")
+    plan = plan_fanuc(inp, reverse={"Y": rev["Y"]}, max_point=14)
+    assert plan["axes"]["Y"].reverse_first == 11
+
+
+def test_an_axis_without_error_has_no_stepwise_bound() -> None:
+    """Z without error: its table holds only 0, the stepwise bound 0.00 um."""
+    inp = line_map(values={"Z": [0.0, 0.0, 0.0]})
+    plan = plan_fanuc(inp)
+    assert plan["axes"]["Z"].values.tolist() == [0, 0]
+    assert plan["between"].endswith("at most X 3.00 um, Y 3.00 um, Z 0.00 um "
+                                    "(docs/export-fanuc.md)")
+
+
+def test_the_warnings_and_the_description_of_the_fit() -> None:
+    """The map's own reference (X 0) outside its measured range X 100 … 400: the warning names
+    --format fanuc; FANUC's zero (X 0) there too: its warning; the description names the fit
+    volume given and the nodes that go to 0 at the reference position."""
+    inp = line_map(measured_range={"X": (100.0, 400.0), "Y": (0.0, 300.0), "Z": (-200.0, 0.0)},
+                   reference={"X": 0.0, "Y": 0.0, "Z": 0.0})
+    plan = plan_fanuc(inp)
+    texts = [w.text for w in plan["warnings"]]
+    assert len(texts) == 2
+    assert texts[0].startswith("warning: the map is zero at its reference position X = 0 mm "
+                               "(measured 100..400 mm), outside the measured range: the map "
+                               "extrapolates there, so the --format fanuc tables are relative "
+                               "to an extrapolated zero on X;")
+    assert texts[1].startswith("warning: FANUC's compensation is zero at its reference "
+                               "position X = 0 mm (measured 100..400 mm)")
+    assert plan["describe"][1].startswith("axis X nodes: measured 100..400; to zero 0 mm (to "
+                                          "zero: ")
+    plan = plan_fanuc(line_map(), volume={"X": (100.0, 300.0)})
+    assert plan["describe"][0] == ("tables: least squares: the values that leave the least "
+                                   "volumetric error over X 100..300, Y 0..300, Z -200..0 mm")
