@@ -53,6 +53,10 @@ def test_a_component_in_increasing_position() -> None:
     q, v = hand_input(rows=rows).component("EXX")
     assert q.tolist() == [0.0, 100.0, 200.0] and v.tolist() == [0.0, 0.1, 0.2]
     assert q.dtype == float and v.dtype == float
+    # integer positions and values (a hand-made table) come back as floats
+    q, v = hand_input(rows=[("Z", -100, "EZZ", 2, 0), ("Z", -200, "EZZ", 1, 0)]).component("EZZ")
+    assert (q.dtype, v.dtype) == (np.float64, np.float64)
+    assert q.tolist() == [-200.0, -100.0] and v.tolist() == [1.0, 2.0]
     with pytest.raises(ExportError) as err:
         hand_input(rows=rows).component("EZZ")
     assert str(err.value) == "the error map has no component EZZ"
