@@ -57,7 +57,9 @@ SQUARENESS_MODES = ("merge", "separate", "none")
 
 DEFAULT_AXIS_NAMES = {"X": "X1", "Y": "Y1", "Z": "Z1"}
 
-_AXIS_NAME = re.compile(r"^[A-Z_][A-Z0-9_]*$")
+#: A machine axis name, matched whole (``fullmatch``: ``$`` of ``match`` accepts a final line
+#: break, which would split the assignment written with it).
+_AXIS_NAME = re.compile(r"[A-Z_][A-Z0-9_]*")
 
 
 @dataclass(frozen=True)
@@ -260,9 +262,12 @@ def check_values(label: str, table: AxisTable, values: np.ndarray, limit: float,
 
 
 def _num(value: float, decimals: int) -> str:
-    """A REAL literal with at most ``decimals`` decimals, no trailing zeros, no ``-0``."""
-    text = f"{value:.{decimals}f}".rstrip("0").rstrip(".")
-    return "0" if text in ("-0", "", "-") else text
+    """A REAL literal with at most ``decimals`` decimals, no trailing zeros, no ``-0``
+    (only a fraction's zeros are cut: with 0 decimals 10 stays 10)."""
+    text = f"{value:.{decimals}f}"
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text == "-0" else text
 
 
 def _grid(positions: np.ndarray) -> tuple[float, float, float, int]:
@@ -282,7 +287,7 @@ def _axis_names(axis_names: Mapping[str, str] | None) -> dict[str, str]:
         axis = str(key).upper()
         if axis not in AXES:
             raise ExportError(f"axis_names: {key!r} is not one of X, Y, Z")
-        if not isinstance(value, str) or not _AXIS_NAME.match(value):
+        if not isinstance(value, str) or not _AXIS_NAME.fullmatch(value):
             raise ExportError(f"axis_names: {value!r} for {axis} is not a SINUMERIK machine "
                               "axis name (letters, digits, underscore; e.g. X1 or AX1)")
         names[axis] = value
