@@ -230,6 +230,24 @@ def test_a_measured_range_over_the_whole_travel_names_no_held_nodes() -> None:
     np.testing.assert_array_equal(at, [-100.0, -50.0, 0.0])
 
 
+def test_a_node_half_a_millimetre_outside_is_held() -> None:
+    """The range's tolerance is 1e-9 mm, not more: nodes 0.5 mm beyond it are held."""
+    inp = make_input(measured_range={"X": (0.5, 199.5)})
+    assert isg.extent_lines(inp)[1] == (
+        "axis X nodes: measured 100; held 0, 200 mm (held: each component's value at X 0.5 or "
+        "199.5 mm, the nearer)")
+
+
+def test_the_stamp_of_a_nameless_machine_with_both_state_notes() -> None:
+    """No machine name: "machine"; the override note, then the compensation and the thermal
+    notes, each after "; "."""
+    inp = make_input(machine_name="", notes={"thermal": "T", "compensation": "C",
+                                             "override": "O"})
+    assert isg._stamp(inp) == "machine, written 2026-12-22 09:05:07 UTC; O; C; T"
+    assert isg._stamp(make_input(notes={"thermal": "T"})) == (
+        "Mill ?7, written 2026-12-22 09:05:07 UTC; T")
+
+
 def test_held_nodes_on_both_sides_of_two_axes() -> None:
     """One line per axis of the range, in the axes' order X, Y, Z whatever the range's; runs
     of held nodes on both sides (``0..100, 400..500``)."""
@@ -298,7 +316,8 @@ def test_a_component_sampled_over_less_than_the_nodes_is_refused() -> None:
     """The nodes (or the held positions) must lie within the component's samples (1e-9 of
     the largest |position| tolerated); a single sample is the value everywhere."""
     with pytest.raises(ExportError) as err:
-        isg_csv_text(make_input({"EXX": [(0.0, 0.0), (100.0, 0.0)]}, measured_range={}))
+        isg_csv_text(make_input({"EXX": [(0.0, 0.0), (50.0, 0.0), (100.0, 0.0)]},
+                                measured_range={}))
     assert str(err.value) == "EXX: sampled over 0 … 100 mm, the table needs 0 … 200 mm"
     with pytest.raises(ExportError) as err:
         isg_csv_text(make_input({"EZZ": [(-90.0, 0.0), (0.0, 0.0)]}))
@@ -431,6 +450,9 @@ def test_kernel_error_is_the_kinematic_model_worked_by_hand() -> None:
         np.testing.assert_allclose(e, want, rtol=1e-12, atol=1e-15)
     # one point as a flat (3,) array, a tool offset as a list
     np.testing.assert_allclose(error(p[0], list(t)), got[:1], rtol=1e-12, atol=1e-15)
+    # positions given as integers are positions in mm all the same (not truncated errors)
+    np.testing.assert_allclose(error(p.astype(int), t.astype(int)), got, rtol=1e-12,
+                               atol=1e-15)
 
 
 def test_kernel_error_of_a_bridge_machine_and_without_position_errors() -> None:
