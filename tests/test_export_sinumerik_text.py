@@ -593,3 +593,33 @@ def test_warnings_of_the_header(tmp_path) -> None:
     write_sinumerik(inp, tmp_path / "c", tables="lines", extrapolation="model")
     text = (tmp_path / "c" / "AX_EEC.INI").read_text(encoding="ascii")
     assert "SINUMERIK tables are pinned" not in text  # no pin: no pin warning
+
+
+def test_effective_tables_pass_the_options_to_the_fit() -> None:
+    """Measured Z -100..-50 only: held beyond it (the Z 0 node takes the value at -50) unless
+    ``extrapolation="model"``; a fit volume X 0..100 holds X 200; a pin at X 100 shifts the
+    X-input tables to zero there; ``none`` leaves the squareness out (worked by hand from
+    the components)."""
+    inp = make_input(measured_range={"X": (0.0, 200.0), "Y": (0.0, 100.0),
+                                     "Z": (-100.0, -50.0)})
+
+    def values(**kw):
+        return [list(t.values) for t in sinumerik.effective_tables(inp, tables="lines", **kw)]
+
+    held = [MSEC["X"], MSEC["Y"], [0.003, 0.0015, 0.0015], *list(CEC.values())[:4],
+            [-0.0001, -0.00005, -0.00005], [0.0008, 0.00015, 0.00015]]
+    np.testing.assert_allclose(values(), held, rtol=0, atol=1e-15)
+    model = [MSEC["X"], MSEC["Y"], MSEC["Z"], *CEC.values()]
+    np.testing.assert_allclose(values(extrapolation="model"), model, rtol=0, atol=1e-15)
+    short = values(extrapolation="model", volume={"X": (0.0, 100.0)})
+    np.testing.assert_allclose([short[0], short[3], short[4]], [
+        [0.0, -0.001, -0.001], [0.0, -0.0002, -0.0002], [0.0, -0.00001, -0.00001]], atol=1e-15)
+    pinned = values(reference_point={"X": 100.0})
+    np.testing.assert_allclose([pinned[0], pinned[3], pinned[4], pinned[2]], [
+        [0.001, 0.0, -0.003], [0.0002, 0.0, 0.0003], [0.00001, 0.0, -0.000002345],
+        [0.003, 0.0015, 0.0015]], rtol=0, atol=1e-15)
+    none = values(squareness="none")
+    np.testing.assert_allclose([none[5], none[7], none[8]], [
+        [0.0, -0.0003, -0.0006], [-0.0002, -0.0001, -0.0001], [0.0005, 0.0, 0.0]], atol=1e-15)
+    lsq = sinumerik.effective_tables(inp)  # the default: least squares, not the lines
+    assert not np.allclose(lsq[0].values, MSEC["X"], rtol=0, atol=1e-7)
