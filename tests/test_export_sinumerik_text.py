@@ -623,3 +623,78 @@ def test_effective_tables_pass_the_options_to_the_fit() -> None:
         [0.0, -0.0003, -0.0006], [-0.0002, -0.0001, -0.0001], [0.0005, 0.0, 0.0]], atol=1e-15)
     lsq = sinumerik.effective_tables(inp)  # the default: least squares, not the lines
     assert not np.allclose(lsq[0].values, MSEC["X"], rtol=0, atol=1e-7)
+
+
+def test_the_default_limits(tmp_path) -> None:
+    """By default 2000 points per MSEC and per CEC table (MD38000, MD18342 as configured:
+    pass them), 1 mm per value and 1 mm summed per output axis (MD32720): 2001 points are
+    refused before any fit; 1 mm is written, 1.0005 mm refused; two CEC tables of 0.6 mm on X
+    refused."""
+    rows = {"X": (0.0, 2000.0), "Y": (0.0, 100.0), "Z": (-100.0, 0.0)}
+    comps = [(n[2], q, n, 0.0, 0.0) for n in ("EXX", "EYX", "EZX") for q in rows["X"]]
+    comps += [(n[2], q, n, 0.0, 0.0) for n in ("EYY", "EXY", "EZY") for q in (0.0, 100.0)]
+    comps += [(n[2], q, n, 0.0, 0.0) for n in ("EZZ", "EXZ", "EYZ") for q in (-100.0, 0.0)]
+    fine = CompensationInput("m", rows, {"X": 1.0, "Y": 50.0, "Z": 50.0}, ("Z",), ("Y", "X"),
+                             pd.DataFrame(comps, columns=["axis", "position", "component",
+                                                          "value", "u"]), {},
+                             lambda p, t: np.zeros_like(p))
+    with pytest.raises(ExportError) as err:
+        write_sinumerik(fine, tmp_path / "a")
+    assert str(err.value).startswith("leadscrew table $AA_ENC_COMP[0,N,X1] (axis X): 2001 "
+                                     "interpolation points (travel 0..2000 mm at pitch 1 mm) "
+                                     "exceed MD38000 $MA_MM_ENC_COMP_MAX_POINTS = 2000; use a "
+                                     "pitch of at least 1.0005 mm")
+    with pytest.raises(ExportError) as err:
+        write_sinumerik(fine, tmp_path / "a", max_points=2001)
+    assert str(err.value).startswith("CEC table $AN_CEC[0,N] (EYX: input X1, output Y1): 2001 "
+                                     "interpolation points")
+    assert "MD18342 $MN_MM_CEC_MAX_POINTS[0] = 2000;" in str(err.value)
+    assert not (tmp_path / "a").exists()
+    zero = lambda p, t: np.zeros_like(p)  # noqa: E731
+    write_sinumerik(make_input({**COMPONENTS, "EXX": [0.0, 0.0, 1.0]}, volumetric=zero),
+                    tmp_path / "b", tables="lines")
+    with pytest.raises(ExportError) as err:
+        write_sinumerik(make_input({**COMPONENTS, "EXX": [0.0, 0.0, 1.0005]}, volumetric=zero),
+                        tmp_path / "c", tables="lines")
+    assert str(err.value) == ("leadscrew table $AA_ENC_COMP[0,N,X1] (axis X): value "
+                              "-1.000500 mm at point N=2 (X = 200 mm) is beyond ±1 mm "
+                              "(volmap's plausibility limit)")
+    big = {**COMPONENTS, "EXY": [0.0, 0.0, 0.6], "EXZ": [-0.6, 0.0, 0.0]}
+    with pytest.raises(ExportError) as err:
+        write_sinumerik(make_input(big, squareness={}, volumetric=zero), tmp_path / "d",
+                        tables="lines")
+    assert str(err.value) == ("the CEC tables acting on X1 (axis X) can add up to 1.200000 mm, "
+                              "beyond MD32720 $MA_CEC_MAX_SUM = 1 mm")
+
+
+def test_the_writer_writes_what_the_options_fit(tmp_path) -> None:
+    """The default method is least squares (the header says so, the values are not the
+    components'); ``volume`` and ``reference_point`` reach the values written; a pin with
+    ``squareness="separate"`` is refused."""
+    inp = make_input()
+    write_sinumerik(inp, tmp_path / "lsq")
+    text = (tmp_path / "lsq" / "AX_EEC.INI").read_text(encoding="ascii").split("\n")
+    assert "; tables: least squares: the values that leave the least volumetric error over X "\
+           "0..200, Y 0..100, Z -100..0 mm" in text
+    assert "$AA_ENC_COMP[0,1,X1]=-0.001" not in text
+
+    def msec_x(**kw):
+        write_sinumerik(inp, tmp_path / "o", tables="lines", **kw)
+        lines = (tmp_path / "o" / "AX_EEC.INI").read_text(encoding="ascii").split("\n")
+        return [v.split("=")[1] for v in lines if v.startswith("$AA_ENC_COMP[0,")
+                and ",X1]" in v]
+
+    assert msec_x(extrapolation="model", volume={"X": (0.0, 100.0)}) == ["0", "-0.001",
+                                                                         "-0.001"]
+    assert msec_x(reference_point={"X": 100.0}) == ["0.001", "0", "-0.003"]
+    with pytest.raises(ExportError, match=r"^reference_point with squareness=separate: "):
+        write_sinumerik(inp, tmp_path / "s", reference_point=0.0, squareness="separate")
+    assert not (tmp_path / "s").exists()
+
+
+def test_too_many_points_names_the_pitch_needed() -> None:
+    """STEP = (MAX − MIN)/(n − 1), the pitch that fits the limit (MAX − MIN)/(limit − 1)."""
+    t = AxisTable("Z", "Z", np.linspace(-100.0, 0.0, 5), np.zeros(5), ("EZZ",))
+    assert sinumerik._too_many("L", t, 5, 3, "MD") == (
+        "L: 5 interpolation points (travel -100..0 mm at pitch 25 mm) exceed MD = 3; use a "
+        "pitch of at least 50 mm or configure more points")
