@@ -127,12 +127,12 @@ def test_the_sign_warning_word_for_word() -> None:
     assert w.short == ("sign assumed (docs/export-sinumerik.md): confirm with the one-node "
                        "test (with the CEC tables' opposite sign they would leave RMS 13.03, "
                        "max 33.16 µm)")
-    w = sign_warning("isg", (0.00014, 0.00095), (0.0191, 0.05961))
+    w = sign_warning("isg", (0.0125, 0.0375), (0.0191, 0.05961))
     assert w.text == (
         "warning: sign assumed (docs/export-grid-isg.md): confirm with the one-node test "
         "before use (README.txt of the export): the sign of the error list (negate unset) is "
         "not stated by the sources found; with the opposite sign these tables would leave RMS "
-        "19.10 µm, max 59.61 µm (instead of RMS 0.14 µm, max 0.95 µm)")
+        "19.10 µm, max 59.61 µm (instead of RMS 12.50 µm, max 37.50 µm)")
     assert w.short == ("sign assumed (docs/export-grid-isg.md): confirm with the one-node test "
                        "(with the opposite sign they would leave RMS 19.10, max 59.61 µm)")
 
@@ -250,6 +250,11 @@ def test_node_check_ties_nothing_to_test_and_nodes_at_the_travel_ends() -> None:
     assert node_check(inp, "heidenhain", described, {}, {}) == []
     far = {"X": np.array([-1.0, 200.0 + 2e-9]), "Z": np.array([-100.0 - 2e-9, 0.5])}
     assert node_check(inp, "heidenhain", described, ties, far) == []
+    # a table beyond the travel, then one inside it: the second is tested; 12.50 um
+    lines = node_check(inp, "heidenhain", lambda p: np.full_like(p, -0.0125), ties,
+                       {"X": far["X"], "Z": nodes["Z"]})
+    assert "move to X 0, Y 0, Z -100 mm (the node of axis Z where" in lines[0]
+    assert "Y stands +12.50 um from" in lines[1] and "If it stands -12.50 um off" in lines[2]
     own = {("X", "X"): np.array([0.0, 0.001])}
     assert node_check(inp, "sinumerik", described, own, nodes) == []
     # moves of zero: the first table that can be moved to
