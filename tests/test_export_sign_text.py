@@ -318,3 +318,28 @@ def test_volumetric_check_without_a_range_and_with_an_axis_outside_it() -> None:
     assert "move to X 100, Y 0, Z -50 mm" in lines[0]
     assert "the X position" in lines[0]
     assert lines[1].startswith("  Expected: with it on, X stands -1.00 um ")
+
+
+def test_volumetric_check_ties_go_to_the_first_node_x_slowest() -> None:
+    """Of equal errors the first node in the grid's order (x slowest, z fastest: the C order
+    of the map's grid) is named; the range's tolerance is 1e-9 mm, not more (a range 0.5 mm
+    inside the end nodes leaves them out); a 12.5 µm move is written 12.50."""
+    def vol(p, t):
+        x, y = p[:, 0], p[:, 1]
+        hit = ((x == 0.0) & (y == 50.0)) | ((x == 100.0) & (y == 0.0))
+        return np.stack([np.where(hit, 0.0125, 0.0), 0 * x, 0 * x], axis=1)
+
+    lines = volumetric_check(make_input(vol), "isg")
+    assert "move to X 0, Y 50, Z -100 mm" in lines[0]
+    assert "X stands -12.50 um" in lines[1] and "If it stands +12.50 um off" in lines[2]
+    lines = volumetric_check(make_input(vol, measured_range={
+        "X": (0.5, 199.5), "Y": (0.0, 100.0), "Z": (-100.0, 0.0)}), "isg")
+    assert "move to X 100, Y 0, Z -100 mm" in lines[0]
+
+    def rising(p, t):  # largest at Y 100, then at Y 50
+        return np.stack([0.001 * (p[:, 1] == 100.0) + 0.0005 * (p[:, 1] == 50.0),
+                         0 * p[:, 0], 0 * p[:, 0]], axis=1)
+
+    lines = volumetric_check(make_input(rising, measured_range={
+        "X": (0.0, 200.0), "Y": (0.0, 99.5), "Z": (-100.0, 0.0)}), "isg")
+    assert "move to X 0, Y 50, Z -100 mm" in lines[0]
