@@ -698,3 +698,81 @@ def test_too_many_points_names_the_pitch_needed() -> None:
     assert sinumerik._too_many("L", t, 5, 3, "MD") == (
         "L: 5 interpolation points (travel -100..0 mm at pitch 25 mm) exceed MD = 3; use a "
         "pitch of at least 50 mm or configure more points")
+
+
+def header_block(path) -> list[str]:
+    """The header lines after the coverage and re-check lines, up to the MSEC note."""
+    lines = path.read_text(encoding="ascii").split("\n")
+    start = next(i for i, v in enumerate(lines) if v.startswith("; as a re-check map"))
+    end = lines.index("; $AA_ENC_COMP holds the error (actual - nominal, mm): a positive "
+                      "value moves the axis in the negative direction (SINUMERIK K3, MSEC)")
+    return lines[start + 1:end]
+
+
+def test_the_header_states_the_options_it_was_written_with(tmp_path) -> None:
+    """The header's method lines, its warnings and its coverage line are those of the
+    options written with (extrapolation, volume, squareness, pin), and the values too: the
+    expected lines from reports/export/tables.py and stated.py with the same options."""
+    from reports.export.stated import reference_value_warnings, reference_warnings
+    from reports.export.tables import describe, export_fit
+
+    rng = {"X": (0.0, 200.0), "Y": (0.0, 100.0), "Z": (-100.0, -50.0)}
+
+    def write(name, ref, **o):
+        inp = make_input(reference=ref, measured_range=rng)
+        write_sinumerik(inp, tmp_path / name, **o)
+        path = tmp_path / name / "AX_EEC.INI"
+        o.setdefault("tables", "lsq")
+        pin = o.get("reference_point")
+        fit = export_fit(inp, "sinumerik", o)
+        want = (["; " + sinumerik.pinned_note(pin, {"X": "X1", "Y": "Y1", "Z": "Z1"})] if pin
+                else ["; tables not pinned to the reference points (reference_point not "
+                      "given)"])
+        want += ["; " + v for v in describe(inp, o["tables"], o.get("extrapolation", "hold"),
+                                             o.get("volume"), pin)]
+        want += [f"; {w}" for w in [*(reference_warnings(inp, "sinumerik", pinned_at=pin)
+                                      if pin else []),
+                                    *reference_value_warnings(inp, fit, "sinumerik", at=pin)]]
+        assert header_block(path) == want, name
+        values = [v.split("=")[1] for v in path.read_text(encoding="ascii").split("\n")
+                  if v.startswith("$AA_ENC_COMP[0,")]
+        return inp, path, values
+
+    zero = {"X": 0.0, "Y": 0.0, "Z": 0.0}
+    # the model beyond Z -50: every table zero at the reference, no warning; held: Z +1.50
+    _, path, values = write("model", zero, tables="lines", extrapolation="model")
+    assert values[6:] == ["0.003", "0.0015", "0"]
+    assert not any("not zero" in v for v in header_block(path))
+    _, path, values = write("hold", zero, tables="lines")
+    assert values[6:] == ["0.003", "0.0015", "0.0015"]
+    assert any(v.startswith("; warning: the leadscrew (MSEC) tables are not zero at the map's "
+                            "reference position (X 0, Y 0, Z 0 mm): X +0.00, Y +0.00, Z +1.50 "
+                            "um") for v in header_block(path))
+    # a fit volume X 0..100: X 200 held at X 100's value; the coverage over that volume
+    volume = {"X": (0.0, 100.0)}
+    inp, path, values = write("volume", {"X": 200.0}, tables="lines", extrapolation="model",
+                              volume=volume)
+    assert values[:3] == ["0", "-0.001", "-0.001"]
+    cov = sinumerik.coverage(inp, sinumerik.effective_tables(
+        inp, tables="lines", extrapolation="model", volume=volume), extrapolation="model",
+        volume=volume)
+    assert (f"; modelled volumetric error (tool offset 1, -2.5, -50 mm) RMS "
+            f"{cov['rms_before'] * 1e3:.2f} um, max {cov['max_before'] * 1e3:.2f} um; left by "
+            f"all tables: RMS {cov['rms_after'] * 1e3:.2f} um, max {cov['max_after'] * 1e3:.2f}"
+            " um") in path.read_text(encoding="ascii").split("\n")
+    b = before_tables(inp, fit_volume(inp), inp.tool_offset)
+    assert f"RMS {b['rms'] * 1e3:.2f} um, max {b['max'] * 1e3:.2f} um; left" not in \
+        path.read_text(encoding="ascii")
+    # squareness left out: the sum on X at Y 100 without -EC0Y·y
+    write("none", {"Y": 100.0}, tables="lines", squareness="none")
+    # least squares pinned at Z 0, beyond the measured range: 'to zero' nodes, the pin's and
+    # the map's reference warnings (the map's reference Z 0 outside too)
+    _, path, _ = write("pin", zero, reference_point={"Z": 0.0})
+    assert any("to zero" in v for v in header_block(path))
+    assert any("--format sinumerik tables" in v for v in header_block(path))
+    _, path, _ = write("pins", {"X": 100.0, "Y": 50.0, "Z": -50.0}, tables="lines",
+                       reference_point={"X": 100.0, "Y": 50.0, "Z": -50.0})
+    assert not any("warning" in v for v in header_block(path))
+    # not pinned: the map's reference outside the range is not the header's to warn of
+    _, path, _ = write("nopin", zero)
+    assert not any("the map is zero at its reference" in v for v in header_block(path))

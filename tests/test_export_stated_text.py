@@ -351,3 +351,13 @@ def test_stated_sinumerik_default_options_and_separate(monkeypatch) -> None:
     base = got["opposite"]
     sep = stated(inp, "sinumerik", {"squareness": "separate"})["opposite"]
     assert sep[1] > base[1]
+
+
+def test_a_table_zero_at_the_reference_is_written_plus_zero() -> None:
+    """A work-chain table's value −1 · 0 at the reference is +0.00, not −0.00 (found by
+    tests/test_export_sinumerik_text.py)."""
+    tabs = {("X", "X"): [-0.0, 0.0, 0.0], ("Y", "Y"): [-0.0, 0.0, 0.0],
+            ("Z", "Z"): [0.0, 0.0, 0.0015], ("Y", "X"): [-0.0, 0.0, 0.0]}
+    (w,) = reference_value_warnings(make_input(), fit(tabs), "sinumerik")
+    assert "(X 0, Y 0, Z 0 mm): X +0.00, Y +0.00, Z +1.50 um (all tables acting on the axis, " \
+           "the cross tables at the reference too: X +0.00, Y +0.00, Z +1.50 um)" in w.text
