@@ -361,3 +361,22 @@ def test_a_table_zero_at_the_reference_is_written_plus_zero() -> None:
     (w,) = reference_value_warnings(make_input(), fit(tabs), "sinumerik")
     assert "(X 0, Y 0, Z 0 mm): X +0.00, Y +0.00, Z +1.50 um (all tables acting on the axis, " \
            "the cross tables at the reference too: X +0.00, Y +0.00, Z +1.50 um)" in w.text
+
+
+def test_reference_value_warning_figures_and_the_lines_method() -> None:
+    """An axis the map's reference does not give is at 0 (X here: 2.00 µm, not X 1's 1.98);
+    12.5 µm figures are written 12.50 (a 0.1 % slip shows); with the lines method no hint
+    follows "not zero at the reference"; FANUC's reference outside on two axes: both named."""
+    inp = make_input(reference={"Y": 0.0, "Z": 0.0})
+    tabs = {("X", "X"): [0.002, 0.0, 0.0], ("Y", "Y"): [0.0125, 0.0, 0.0],
+            ("Z", "Z"): [0.0, 0.0, 0.0], ("Y", "X"): [0.0105, 0.0, 0.0]}
+    (w,) = reference_value_warnings(inp, fit(tabs, "lines"), "sinumerik")
+    assert "(X 0, Y 0, Z 0 mm): X +2.00, Y +12.50, Z +0.00 um (all tables acting on the axis, " \
+           "the cross tables at the reference too: X +12.50, Y +12.50, Z +0.00 um)" in w.text
+    assert "not zero at the reference; --set reference_point=X=...,Y=...,Z=... pins" in w.text
+    got = reference_warnings(make_input(measured_range=RANGE), "fanuc",
+                             fanuc_reference={"X": 0.0, "Y": 50.0, "Z": 0.0})
+    assert got[0].text.startswith("warning: FANUC's compensation is zero at its reference "
+                                  "position X = 0 mm (measured 50..150 mm), Z = 0 mm (measured "
+                                  "-80..-20 mm), outside the measured range")
+    assert got[0].short.endswith("X 0 (measured 50..150), Z 0 (measured -80..-20) mm")
