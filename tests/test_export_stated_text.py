@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports.export.base import CompensationInput
+from reports.export.base import CompensationInput, ExportError
 from reports.export.stated import (
     ExportWarning,
     reference_value_warnings,
@@ -226,10 +226,11 @@ def test_stated_linuxcnc_move_is_the_trim_less_half_the_backlash(monkeypatch) ->
             "backlash": {"X": 0.002, "Y": 0.0, "Z": 0.0}, "fit": "FIT", "notes": ["n1", "n2"],
             "warnings": [ExportWarning("warning: w", "w")]}
     seen = []
-    monkeypatch.setattr(linuxcnc, "plan_linuxcnc", lambda inp, **o: seen.append(o) or plan)
+    monkeypatch.setattr(linuxcnc, "plan_linuxcnc",
+                        lambda inp, **o: seen.append((inp, o)) or plan)
     inp = make_input()
     got = stated(inp, "linuxcnc", {"backlash": 0.002})
-    assert seen == [{"backlash": 0.002}]
+    assert seen == [(inp, {"backlash": 0.002})]
     assert got["fit"] == "FIT" and got["lines"] == ["n1", "n2"]
     assert got["warnings"] == plan["warnings"] and got["backlash"] == plan["backlash"]
     # trims less b/2: 0 - 0.001, 0.003 - 0.001, -0.001 - 0.001: the largest +2.00 at X 100
@@ -266,7 +267,8 @@ def test_stated_fanuc_the_compensation_the_control_adds(monkeypatch) -> None:
     applied = fit(OWN, rms_after=0.0012, max_after=0.0034)
     plan = {"axes": axes, "detection_unit": 0.001, "applied": applied,
             "describe": ["first", "d1", "d2"], "between": "between", "warnings": []}
-    monkeypatch.setattr(fanuc, "plan_fanuc", lambda inp, **o: plan)
+    seen = []
+    monkeypatch.setattr(fanuc, "plan_fanuc", lambda inp, **o: seen.append((inp, o)) or plan)
     units = []
 
     def applied_compensation(pitch, unit, at):
@@ -275,7 +277,8 @@ def test_stated_fanuc_the_compensation_the_control_adds(monkeypatch) -> None:
 
     monkeypatch.setattr(fanuc, "applied_compensation", applied_compensation)
     inp = make_input(lambda p, t: np.broadcast_to([0.003, 0.004, 0.0], p.shape).copy())
-    got = stated(inp, "fanuc")
+    got = stated(inp, "fanuc", {"detection_unit": 0.001})
+    assert seen == [(inp, {"detection_unit": 0.001})]
     assert set(units) == {0.001}
     assert got["fit"] is applied
     assert got["lines"] == [applied.summary(), "d1", "d2", "between"]
@@ -301,10 +304,20 @@ def test_stated_sinumerik_and_heidenhain(monkeypatch, fmt) -> None:
     tabs = {**OWN, ("Y", "Z"): [0.0, 0.0025, 0.0]}
     f = fit(tabs)
     asked = []
-    monkeypatch.setattr(tables, "export_fit", lambda inp, fmt, o: asked.append((fmt, o)) or f)
-    monkeypatch.setattr(tables, "describe",
-                        lambda inp, m, e, v, pin: asked.append((m, e, v, pin)) or ["x", "y"])
     inp = make_input(reference={"X": 0.0, "Y": 0.0, "Z": 0.0}, measured_range=RANGE)
+
+    def export_fit(given, fmt, o):
+        assert given is inp
+        asked.append((fmt, o))
+        return f
+
+    def describe(given, m, e, v, pin):
+        assert given is inp
+        asked.append((m, e, v, pin))
+        return ["x", "y"]
+
+    monkeypatch.setattr(tables, "export_fit", export_fit)
+    monkeypatch.setattr(tables, "describe", describe)
     opts = {"tables": "lines", "extrapolation": "model", "volume": "V"}
     if fmt == "sinumerik":
         opts["reference_point"] = {"z": -10.0}
@@ -315,6 +328,7 @@ def test_stated_sinumerik_and_heidenhain(monkeypatch, fmt) -> None:
     assert got["fit"] is f and got["lines"] == [f.summary(), "y"]
     texts = [w.text for w in got["warnings"]]
     assert texts[0].startswith("warning: the map is zero at its reference position X = 0 mm")
+    assert f"so the --format {fmt} tables are relative" in texts[0]
     if fmt == "sinumerik":
         assert texts[1].startswith("warning: the SINUMERIK tables are pinned to zero at the "
                                    "reference points Z = -10 mm (measured -80..-20 mm)")
@@ -351,6 +365,26 @@ def test_stated_sinumerik_default_options_and_separate(monkeypatch) -> None:
     base = got["opposite"]
     sep = stated(inp, "sinumerik", {"squareness": "separate"})["opposite"]
     assert sep[1] > base[1]
+    with pytest.raises(ExportError, match=r"^reference_point with squareness=separate"):
+        stated(inp, "sinumerik", {"squareness": "separate", "reference_point": 0.0})
+
+
+def test_stated_sinumerik_one_node_test_of_the_cec_tables_alone(monkeypatch) -> None:
+    """The one-node test switches the CEC tables only: Z's own table (+1 µm at Z 0) is not in
+    the move at the Y → Z node (Y 50: −2.50 µm); with squareness=separate the squareness
+    tables are CEC tables too: at Y → X's node Y 100 the move on X is −(0.1 − EC0Y·100 mm)
+    = +9.90 µm, the largest (merged, the fit's table alone: −0.10)."""
+    from reports.export import tables
+
+    f = fit({**OWN, ("Z", "Z"): [0.0, 0.0, 0.001], ("Y", "Z"): [0.0, 0.0025, 0.0],
+             ("Y", "X"): [0.0, 0.0, 0.0001]})
+    monkeypatch.setattr(tables, "export_fit", lambda inp, fmt, o: f)
+    monkeypatch.setattr(tables, "describe", lambda inp, m, e, v, pin: ["x"])
+    inp = make_input(squareness={"EC0Y": 1e-4})
+    check = stated(inp, "sinumerik")["check"]
+    assert "move to X 0, Y 50, Z 0 mm" in check[0] and "Z stands -2.50 um" in check[1]
+    check = stated(inp, "sinumerik", {"squareness": "separate"})["check"]
+    assert "move to X 0, Y 100, Z 0 mm" in check[0] and "X stands +9.90 um" in check[1]
 
 
 def test_a_table_zero_at_the_reference_is_written_plus_zero() -> None:
@@ -374,6 +408,11 @@ def test_reference_value_warning_figures_and_the_lines_method() -> None:
     assert "(X 0, Y 0, Z 0 mm): X +2.00, Y +12.50, Z +0.00 um (all tables acting on the axis, " \
            "the cross tables at the reference too: X +12.50, Y +12.50, Z +0.00 um)" in w.text
     assert "not zero at the reference; --set reference_point=X=...,Y=...,Z=... pins" in w.text
+    two = reference_warnings(make_input(measured_range=RANGE), "sinumerik",
+                             pinned_at={"X": 0.0, "Z": 0.0})
+    assert two[0].text.startswith("warning: the SINUMERIK tables are pinned to zero at the "
+                                  "reference points X = 0 mm (measured 50..150 mm), Z = 0 mm "
+                                  "(measured -80..-20 mm), outside")
     got = reference_warnings(make_input(measured_range=RANGE), "fanuc",
                              fanuc_reference={"X": 0.0, "Y": 50.0, "Z": 0.0})
     assert got[0].text.startswith("warning: FANUC's compensation is zero at its reference "
