@@ -419,3 +419,32 @@ def test_reference_value_warning_figures_and_the_lines_method() -> None:
                                   "position X = 0 mm (measured 50..150 mm), Z = 0 mm (measured "
                                   "-80..-20 mm), outside the measured range")
     assert got[0].short.endswith("X 0 (measured 50..150), Z 0 (measured -80..-20) mm")
+
+
+def test_stated_isg_hold_against_model_over_the_measured_range() -> None:
+    """EXX = 1e-3·x (0.1 mm at X 100), measured X 50..150. ``model``: the list holds e
+    exactly. ``hold``: the nodes X 0 and 200 take e(50) and e(150), so between them and X 100
+    the kernel's line misses e by up to 25 µm, at the range's edges X 50 and 150; the map's
+    error over the range at most 150 µm (the tool offset passed to every evaluation)."""
+    seen = []
+
+    def vol(p, t):
+        seen.append(np.asarray(t))
+        return np.stack([1e-3 * p[:, 0], 0 * p[:, 0], 0 * p[:, 0]], axis=1)
+
+    rng = {"X": (50.0, 150.0), "Y": (0.0, 100.0), "Z": (-100.0, 0.0)}
+    inp = make_input(vol, components={"EXX": [(0.0, 0.0), (100.0, 0.1), (200.0, 0.2)]},
+                     measured_range=rng, tool_offset=(4.0, 5.0, 6.0))
+    model = stated_isg(inp, "model")
+    assert model["after"] == pytest.approx((0.0, 0.0), abs=1e-12)
+    got = stated_isg(inp)
+    assert all(np.array_equal(t, [4.0, 5.0, 6.0]) for t in seen)
+    rms, peak = got["after"]
+    assert peak == pytest.approx(0.025, rel=1e-9) and 0.005 < rms < 0.025
+    assert got["opposite"][1] == pytest.approx(0.3 - 0.025, rel=1e-9)  # |e + ê| at X 150
+    assert got["before"][1] == pytest.approx(0.15, rel=1e-12)
+    assert got["lines"][-1] == (
+        "error list over X 50..150, Y 0..100, Z -100..0 mm (tool offset 4, 5, 6 mm), as the "
+        "kernel evaluates it (GRID: linear between the records; DESIGN.md's kinematic model): "
+        f"volumetric error RMS {got['before'][0] * 1e3:.2f} um, max 150.00 um; left by the "
+        f"tables: RMS {rms * 1e3:.2f} um, max 25.00 um")
