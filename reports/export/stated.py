@@ -135,9 +135,9 @@ def reference_value_warnings(inp: CompensationInput, fit, fmt: str,
                   inp.travel[a][1]) for a in AXES}
     ref.update(at or {})
     where_word = "the reference points" if at else "the map's reference position"
-    # + 0.0: a work-chain table's -1 · 0 is written +0.00, not -0.00
+    # + 0.0: a work-chain table's -1 · 0 is written +0.00, not -0.00 (the sum starts at +0.0)
     own = {a: float(np.interp(ref[a], fit.positions[a], fit.table(a, a))) + 0.0 for a in AXES}
-    total = table_sum(fit.tables, fit.positions, np.array([[ref[a] for a in AXES]]))[0] + 0.0
+    total = table_sum(fit.tables, fit.positions, np.array([[ref[a] for a in AXES]]))[0]
     if max(max(abs(v) for v in own.values()), float(np.max(np.abs(total)))) <= limit:
         return []
     where = ", ".join(f"{a} {ref[a]:g}" for a in AXES)
