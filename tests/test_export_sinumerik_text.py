@@ -776,3 +776,15 @@ def test_the_header_states_the_options_it_was_written_with(tmp_path) -> None:
     # not pinned: the map's reference outside the range is not the header's to warn of
     _, path, _ = write("nopin", zero)
     assert not any("the map is zero at its reference" in v for v in header_block(path))
+
+
+def test_too_many_points_in_a_later_cec_table_names_its_index(tmp_path) -> None:
+    """Y at a 25 mm pitch (5 nodes), the CEC tables limited to 4: the first refused is Y → X,
+    the third CEC table, index first_cec_table + 2."""
+    inp = dataclasses.replace(make_input(), pitch={"X": 100.0, "Y": 25.0, "Z": 50.0})
+    with pytest.raises(ExportError) as err:
+        write_sinumerik(inp, tmp_path, tables="lines", cec_max_points=4, first_cec_table=5)
+    assert str(err.value) == (
+        "CEC table $AN_CEC[7,N] (EXY+EC0Y: input Y1, output X1): 5 interpolation points "
+        "(travel 0..100 mm at pitch 25 mm) exceed MD18342 $MN_MM_CEC_MAX_POINTS[7] = 4; use a "
+        "pitch of at least 33.3333 mm or configure more points")
