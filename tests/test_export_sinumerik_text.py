@@ -413,6 +413,7 @@ def test_grid_min_step_max() -> None:
     lo, step, hi, k = sinumerik._grid(np.linspace(-1000.0 / 3, 1000.0 / 3, 4))
     assert (lo, step, hi, k) == (-333.333333333, 222.222222222, 333.333333333, 3)
     assert sinumerik._grid(np.array([5.0, 7.5])) == (5.0, 2.5, 7.5, 1)
+    assert sinumerik._grid(np.array([-1.0, -0.5, 0.0])) == (-1.0, 0.5, 0.0, 2)  # under 1 mm
     for bad in ([0.0, 0.0], [1.0, 0.0, -1.0]):
         with pytest.raises(ExportError) as err:
             sinumerik._grid(np.array(bad))
@@ -788,3 +789,16 @@ def test_too_many_points_in_a_later_cec_table_names_its_index(tmp_path) -> None:
         "CEC table $AN_CEC[7,N] (EXY+EC0Y: input Y1, output X1): 5 interpolation points "
         "(travel 0..100 mm at pitch 25 mm) exceed MD18342 $MN_MM_CEC_MAX_POINTS[7] = 4; use a "
         "pitch of at least 33.3333 mm or configure more points")
+
+
+def test_a_header_without_notes_and_a_large_residual(tmp_path) -> None:
+    """No override or state note: no line for them; 50 µm left (a constant (30, 40, 0) µm
+    the tables do not hold) is written 50.00."""
+    inp = make_input(notes={}, volumetric=lambda p, t: hand_sum(p) + 10.0 * OFFSET)
+    write_sinumerik(inp, tmp_path, tables="lines")
+    lines = (tmp_path / "NC_CEC.INI").read_text(encoding="ascii").split("\n")
+    assert lines[2:5] == ["; volmap error map of machine Mill? 7 B",
+                          "; units mm; positions are machine axis positions",
+                          "; work-chain axes: component errors enter with a minus sign (they "
+                          "move the workpiece)"]
+    assert lines[7] == coverage_line(inp, "RMS 50.00 um, max 50.00 um")
