@@ -802,3 +802,30 @@ def test_a_header_without_notes_and_a_large_residual(tmp_path) -> None:
                           "; work-chain axes: component errors enter with a minus sign (they "
                           "move the workpiece)"]
     assert lines[7] == coverage_line(inp, "RMS 50.00 um, max 50.00 um")
+
+
+def test_coverage_over_the_fit_volume_at_the_tool_offset() -> None:
+    """The figures over the export's fit volume (``volume``; the measured range with
+    ``hold``, the travel with ``model``) at the map's tool offset; integer positions are
+    positions (not truncated sums)."""
+    seen = []
+
+    def vol(p, t):
+        seen.append(np.asarray(t))
+        return hand_sum(p) + OFFSET + np.outer(np.asarray(p)[:, 0] / 200.0, [0.001, 0, 0])
+
+    rng = {"X": (0.0, 100.0), "Y": (0.0, 100.0), "Z": (-100.0, 0.0)}
+    inp = make_input(volumetric=vol, measured_range=rng)
+    tables = sinumerik.effective_tables(inp, tables="lines", extrapolation="model")
+    for kw, region in (({}, rng), ({"extrapolation": "model"}, TRAVEL),
+                       ({"extrapolation": "model", "volume": {"Y": (0.0, 50.0)}},
+                        {**TRAVEL, "Y": (0.0, 50.0)})):
+        cov = sinumerik.coverage(inp, tables, **kw)
+        b = before_tables(inp, region, inp.tool_offset)
+        assert (cov["rms_before"], cov["max_before"]) == (b["rms"], b["max"]), kw
+        assert cov["max_after"] == pytest.approx(
+            math.hypot(0.003 + 0.001 * region["X"][1] / 200.0, 0.004), rel=1e-12), kw
+    assert all(np.array_equal(t, [1.0, -2.5, -50.0]) for t in seen)
+    p = np.array([[37, 81, -12], [150, 20, -130]])
+    np.testing.assert_allclose(sinumerik.table_sum(tables, p), hand_sum(p.astype(float)),
+                               rtol=0, atol=1e-15)
