@@ -825,6 +825,7 @@ def test_coverage_over_the_fit_volume_at_the_tool_offset() -> None:
         assert (cov["rms_before"], cov["max_before"]) == (b["rms"], b["max"]), kw
         assert cov["max_after"] == pytest.approx(
             math.hypot(0.003 + 0.001 * region["X"][1] / 200.0, 0.004), rel=1e-12), kw
+    sinumerik.coverage(inp, tables, 2)  # the n × n × n grid: at the tool offset too
     assert all(np.array_equal(t, [1.0, -2.5, -50.0]) for t in seen)
     p = np.array([[37, 81, -12], [150, 20, -130]])
     np.testing.assert_allclose(sinumerik.table_sum(tables, p), hand_sum(p.astype(float)),
