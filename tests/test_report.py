@@ -9,6 +9,7 @@ browser checks where no Chromium is installed (CI installs it: .ci/run).
 
 from __future__ import annotations
 
+import hashlib
 import html
 import io
 import json
@@ -140,27 +141,72 @@ window.__probe = {errors: []};
 
 PROBE_TAIL = r"""<script>
 """ + LAYOUT_JS + r"""
+window.volmapProbe = function () {
+  var p = window.__probe;
+  p.width = innerWidth;
+  p.plots = document.querySelectorAll(".js-plotly-plot").length;
+  p.divs = document.querySelectorAll(".plotly-graph-div").length;
+  p.svg = document.querySelectorAll(".js-plotly-plot .main-svg").length;
+  p.external = performance.getEntriesByType("resource").map(function (e) { return e.name; })
+    .filter(function (n) { return !/^(file|data|blob|about):/.test(n); });
+  p.body = document.body.innerText;
+  p.alert_scripts = Array.prototype.filter.call(document.scripts, function (s) {
+    return /alert\([134]\)/.test(s.textContent); }).length;
+  p.injected = document.querySelectorAll("img[src='x'], b[onmouseover]").length;
+  p.layout = volmapLayout();
+  return JSON.stringify(p);
+};
 window.addEventListener("load", function () {
   setTimeout(function () {
-    var p = window.__probe;
-    p.plots = document.querySelectorAll(".js-plotly-plot").length;
-    p.divs = document.querySelectorAll(".plotly-graph-div").length;
-    p.svg = document.querySelectorAll(".js-plotly-plot .main-svg").length;
-    p.external = performance.getEntriesByType("resource").map(function (e) { return e.name; })
-      .filter(function (n) { return !/^(file|data|blob|about):/.test(n); });
-    p.body = document.body.innerText;
-    p.alert_scripts = Array.prototype.filter.call(document.scripts, function (s) {
-      return /alert\([134]\)/.test(s.textContent); }).length;
-    p.injected = document.querySelectorAll("img[src='x'], b[onmouseover]").length;
-    p.layout = volmapLayout();
     var out = document.createElement("pre");
     out.id = "volmap-probe";
     out.style.display = "none";
-    out.textContent = JSON.stringify(p);
+    out.textContent = volmapProbe();
     document.body.appendChild(out);
   }, 1000);
 });
 </script>"""
+"""The probe, put before ``</body>``: ``volmapProbe()`` reads the page as drawn (the JSON of
+what :func:`render` returns); 1 s after the load event its text is put in a hidden element
+``volmap-probe``, which :class:`View` waits for."""
+
+RECORD_FIGURES = """<script>(function () {
+  var p, before = Object.getOwnPropertyDescriptor(window, "Plotly");
+  window.__volmapFigures = [];
+  Object.defineProperty(window, "Plotly", {configurable: true, get: function () { return p; },
+    set: function (v) {
+      p = v; if (before && before.set) before.set(v);
+      if (!v || !v.newPlot || v.__volmapRecorded) return;
+      var draw = v.newPlot;
+      v.__volmapRecorded = true;
+      v.__volmapDraw = draw;  // REDRAWN's, not recorded again
+      v.newPlot = function (gd, data, layout, config) {
+        window.__volmapFigures.push([gd, JSON.stringify(data), JSON.stringify(layout || {}),
+                                     JSON.stringify(config || {})]);
+        return draw.apply(this, arguments); }; }});
+})();</script>"""
+"""Put before the page's plotly.js (after GL_RATIO_1) when the page is to be read at other
+widths: each ``Plotly.newPlot`` of the page, its figure kept (a JSON copy, before plotly
+changes it) and drawn as the page draws it."""
+
+PURGED = """window.__volmapFigures.map(function (f) {
+  var gd = typeof f[0] === "string" ? document.getElementById(f[0]) : f[0];
+  Plotly.purge(gd); return gd.id; }).length"""
+"""Every plot of the page taken down (plotly's ``purge``: its drawing and its window resize
+listener), before the viewport changes; the number of figures recorded."""
+
+REDRAWN = """new Promise(function (done, fail) {
+  if (innerWidth !== %d) { fail(new Error("the viewport is " + innerWidth + " px wide")); return; }
+  Promise.all(window.__volmapFigures.map(function (f) {
+    var gd = typeof f[0] === "string" ? document.getElementById(f[0]) : f[0];
+    return Plotly.__volmapDraw(gd, JSON.parse(f[1]), JSON.parse(f[2]), JSON.parse(f[3]));
+  }))
+  .then(function () { setTimeout(function () { done(volmapProbe()); }, 1000); }, fail); })"""
+"""After the viewport changed: every figure of the page drawn again from its own recorded
+figure (``Plotly.newPlot``, as the page's scripts did at the load), then, 1 s later as after
+the load, the probe read again. (Plotly's own relayout on a resize, ``Plots.resize``, ends
+1-2 px apart from a load at that width in two of the demo report's plots at 1920 px: its
+automatic margins start from the old width's; bench/render_resize.py.)"""
 
 
 GL_RATIO_1 = """<script>(function () { var p;
@@ -174,25 +220,116 @@ Only the WebGL canvas's resolution changes: the laid-out boxes the probe checks 
 pixels, and the scenes still need their WebGL context."""
 
 
+class View:
+    """A probe-instrumented page open in Chromium: loaded once, read at one width after
+    another.
+
+    Parameters
+    ----------
+    browser : Chromium
+        The browser (tests/browser.py).
+    probed : Path
+        The probe-instrumented page (:func:`render`).
+    width : int
+        The viewport's width at the load (CSS px); its height is 3000 px.
+    """
+
+    def __init__(self, browser, probed: Path, width: int) -> None:
+        self.browser = browser
+        self.tab = browser.open(probed.as_uri(), width, 3000)
+        try:
+            # the probe's output is hidden: the screenshot shows the page as without it
+            self.probe_text = self.tab.wait_for_element("volmap-probe")
+        except BaseException:
+            self.tab.close()
+            raise
+        self.width = width
+        self.figures = self.tab.evaluate("(window.__volmapFigures || []).length")
+        drawn = json.loads(self.probe_text)
+        self.drawn = {k: drawn[k] for k in ("plots", "divs", "svg")}
+        """What the load drew (plots, their divs and SVG layers): every redraw draws as much."""
+
+    def at(self, width: int) -> dict:
+        """The probe's findings at viewport ``width``: the viewport set to it
+        (``Emulation.setDeviceMetricsOverride``, as at the load) and every plot laid out
+        drawn again from its recorded figures (PURGED, REDRAWN) if the page was at another
+        width. The page drawn again reads as the page loaded at that width
+        (bench/render_resize.py: every probe field and every plot element's box the same,
+        docs/testing.md)."""
+        if width != self.width:
+            self.width = None  # until it is read at the new width
+            assert self.figures, "no figure recorded to draw again (RECORD_FIGURES)"
+            purged = self.tab.evaluate(PURGED)
+            assert purged == self.figures, (purged, self.figures)
+            self.tab.call("Emulation.setDeviceMetricsOverride",
+                          {"width": width, "height": 3000, "deviceScaleFactor": 1,
+                           "mobile": False})
+            self.probe_text = self.tab.evaluate(REDRAWN % width)
+            self.width = width
+        probe = json.loads(self.probe_text)
+        assert probe["width"] == width, (probe["width"], width)
+        assert {k: probe[k] for k in self.drawn} == self.drawn, "not every plot drawn again"
+        return probe
+
+    def close(self) -> None:
+        self.tab.close()
+
+
+SHARED: dict[str, View] = {}
+"""The pages kept open for the tests that follow (``render(..., share=True)``), by the
+SHA-256 of the probe-instrumented page: one load per page and browser, SHARED_MAX kept."""
+SHARED_MAX = 2
+
+
+def _shared_view(views: dict[str, View], browser, probed_text: str, probed: Path,
+                 width: int) -> View:
+    """The open view of ``probed_text`` in ``browser`` from ``views``, loaded now (and kept
+    there) if there is none."""
+    key = hashlib.sha256(probed_text.encode("utf-8")).hexdigest()
+    view = views.get(key)
+    if view is not None and view.browser is browser and browser.alive:
+        return view
+    for old in [k for k, v in views.items() if v.browser is not browser or not v.browser.alive]:
+        del views[old]  # its browser is gone (the fixture started another)
+    while len(views) >= SHARED_MAX:  # the oldest closed
+        views.pop(next(iter(views))).close()
+    probed.write_text(probed_text, encoding="utf-8")
+    views[key] = view = View(browser, probed, width)
+    return view
+
+
 def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
-           width: int = 1400, pdf: Path | None = None, own_gl_ratio: bool = False) -> dict:
+           width: int = 1400, pdf: Path | None = None, own_gl_ratio: bool = False,
+           share: bool | dict[str, View] = False) -> dict:
     """Load ``page`` (a probe-instrumented copy of it) in Chromium (``chromium``: the fixture of
     tests/conftest.py), in a viewport ``width`` × 3000 px; the probe's findings (``layout``:
     tests/report_layout_probe.js) and ``console``: the console errors and uncaught exceptions
-    the browser reported (tests/browser.py). With ``pdf``, the page printed to that PDF file
-    once drawn (the browser's print to PDF). The 3-D scenes at the page's own pixel ratio with
-    ``own_gl_ratio`` or ``pdf`` (the printed stills are the page's), else at 1 (GL_RATIO_1)."""
+    the browser reported (tests/browser.py) since the page was loaded. With ``pdf``, the page
+    printed to that PDF file once drawn (the browser's print to PDF). The 3-D scenes at the
+    page's own pixel ratio with ``own_gl_ratio`` or ``pdf`` (the printed stills are the
+    page's), else at 1 (GL_RATIO_1). With ``share`` (not with ``pdf``) the page stays open in
+    :data:`SHARED` (or in the dict ``share``, whose views the caller closes), by its text's
+    SHA-256: a later render of the same page reads it on the page already loaded, at its own
+    width (:meth:`View.at`: the figures drawn again at that width)."""
     text = page.read_text(encoding="utf-8")
-    probed = tmp / f"probe-{width}-{page.name}"
     head = PROBE_HEAD if own_gl_ratio or pdf is not None else PROBE_HEAD + GL_RATIO_1
-    probed.write_text(text.replace("<head>", "<head>" + head, 1)
-                      .replace("</body>", PROBE_TAIL + "</body>", 1), encoding="utf-8")
+    views = None if pdf is not None or share is False else SHARED if share is True else share
+    if views is not None:
+        head += RECORD_FIGURES
+    probed_text = (text.replace("<head>", "<head>" + head, 1)
+                   .replace("</body>", PROBE_TAIL + "</body>", 1))
+    probed = tmp / f"probe-{width}-{page.name}"
     # every test calls the browser after all its other assertions: VOLMAP_NO_CHROMIUM skips
     # only the browser checks (tests/test_report_layout.py is browser-only)
-    tab = chromium().open(probed.as_uri(), width, 3000)
+    browser = chromium()
+    if views is not None:
+        view = _shared_view(views, browser, probed_text, probed, width)
+    else:
+        probed.write_text(probed_text, encoding="utf-8")
+        view = View(browser, probed, width)
+    tab = view.tab
     try:
-        # the probe's output is hidden: the screenshot shows the page as without it
-        probe = json.loads(tab.wait_for_element("volmap-probe"))
+        probe = view.at(width)
         shot = tmp / screenshot if screenshot else None
         if shot:
             tab.screenshot(shot)
@@ -203,7 +340,8 @@ def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
         tab.evaluate("0")  # a round trip: the console events sent before it have arrived
         probe["console"] = list(tab.console)
     finally:
-        tab.close()
+        if views is None:
+            view.close()
     if shot:
         assert shot.stat().st_size > 10_000
         ARTIFACTS.mkdir(exist_ok=True)
@@ -295,7 +433,27 @@ def assert_sign_words(page: str) -> None:
             assert rhs.startswith(("actual", "adjusted", "measured")), (word, rhs)
 
 
+PLOTLY_DIV_ID = re.compile(r"\b[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}\b")
+"""The random id plotly gives each figure's ``<div>`` (a UUID)."""
+MADE_ON = re.compile(r"(Made by volmap \S+ on )\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ")
+
+
+def but_ids_and_time(text: str) -> str:
+    """A report's text with plotly's random div ids numbered in their order of first
+    appearance (each id's every use alike) and the time it was made left out: two reports of
+    one session, made at different times, are then the same text."""
+    ids: dict[str, int] = {}
+    text = PLOTLY_DIV_ID.sub(lambda m: f"plot-{ids.setdefault(m.group(0), len(ids))}", text)
+    return MADE_ON.sub(r"\1(time)", text)
+
+
 # -- report ---------------------------------------------------------------------------------
+DEMO1_REPORT = pytest.mark.xdist_group("demo1_report")
+"""The renders of the demo's report.html (seed 1) in one test process, on one load of the page
+(render's ``share``): this test's at 1400 px, tests/test_report_layout.py's at 1024 and 1920."""
+
+
+@DEMO1_REPORT
 def test_report_renders_every_part_in_chromium(chromium, demo1, tmp_path) -> None:
     code, out = volmap("report", str(demo1 / "session.h5"))
     assert code == 0, out
@@ -321,8 +479,14 @@ def test_report_renders_every_part_in_chromium(chromium, demo1, tmp_path) -> Non
     assert code == 0 and (tmp_path / "r.html").stat().st_size > 1_000_000
     code, _ = volmap("report", str(demo1 / "session.h5"))
     assert code == 0
+    # the same page as the demo's own report.html (made by the same session_report), bar
+    # plotly's random div ids and the time: the render is of that page, which
+    # tests/test_report_layout.py renders at its widths on the same load
+    assert but_ids_and_time(page.read_text(encoding="utf-8")) == but_ids_and_time(
+        (demo1 / "report.html").read_text(encoding="utf-8"))
     # the browser last (VOLMAP_NO_CHROMIUM skips only this part)
-    probe = render(chromium, page, tmp_path, "report.png", own_gl_ratio=True)  # as readers see it
+    probe = render(chromium, demo1 / "report.html", tmp_path, "report.png", own_gl_ratio=True,
+                   share=True)  # as readers see it
     assert_clean(probe, FULL_REPORT_PLOTS)
     assert "exaggeration" in probe["body"]
 

@@ -15,31 +15,28 @@ import numpy as np
 import plotly.graph_objects as go
 import pytest
 from helpers_machines import VMC
-from test_report import WIDTHS, assert_layout, render, volmap
+from test_report import DEMO1_REPORT, WIDTHS, assert_layout, render, volmap
 
 from reports import figures
 from reports.html import figure_html, page
 
 
 @pytest.fixture(scope="module")
-def demo1(demo_run) -> Path:
-    """The session's shared ``volmap demo --seed 1`` (tests/conftest.py; read-only)."""
-    return demo_run(1).out
+def demo_report(demo_run) -> Path:
+    """The shared ``volmap demo --seed 1``'s own report.html (tests/conftest.py; read-only):
+    the page tests/test_report.py's test_report_renders_every_part_in_chromium renders (and
+    proves the same as ``volmap report`` of the session's, bar plotly's div ids)."""
+    return demo_run(1).out / "report.html"
 
 
-@pytest.fixture(scope="module")
-def demo_report(demo1, tmp_path_factory) -> Path:
-    """``volmap report`` of the shared demo, made once for the widths (read-only)."""
-    out = tmp_path_factory.mktemp("report") / "report.html"
-    code, text = volmap("report", str(demo1 / "session.h5"), "-o", str(out))
-    assert code == 0, text
-    return out
-
-
+@DEMO1_REPORT
 @pytest.mark.parametrize("width", [w for w in WIDTHS if w != 1400])
 def test_demo_report_layout_at_width(chromium, demo_report, tmp_path, width) -> None:
-    """(1400 px: tests/test_report.py test_report_renders_every_part_in_chromium.)"""
-    probe = render(chromium, demo_report, tmp_path, f"report-{width}.png", width=width)
+    """(1400 px: tests/test_report.py test_report_renders_every_part_in_chromium.) On the
+    page that test loaded (its 3-D scenes at the page's own pixel ratio, as readers see it),
+    every figure drawn again at this width (tests/test_report.py ``View.at``)."""
+    probe = render(chromium, demo_report, tmp_path, f"report-{width}.png", width=width,
+                   own_gl_ratio=True, share=True)
     assert probe["errors"] == [] and probe["console"] == []
     assert_layout(probe)
     plots = {p["title"].split(":")[0].split(" (")[0]: p for p in probe["layout"]["plots"]}
@@ -71,13 +68,19 @@ def test_vmc_setup_labels_apart_and_inside(chromium, tmp_path) -> None:
     html_page = tmp_path / "vmc-setup.html"
     html_page.write_text(page("VMC setup", "<h1>VMC setup</h1>",
                               [("setup", "Setup", figure_html(fig))]), encoding="utf-8")
-    for width in WIDTHS:
-        probe = render(chromium, html_page, tmp_path,
-                       f"vmc-setup-{width}.png" if width == 1024 else None, width=width)
-        assert probe["errors"] == [] and probe["console"] == []
-        assert_layout(probe)
-        (setup,) = probe["layout"]["plots"]
-        assert sorted(setup["labels"]) == sorted(stations), setup["labels"]
+    views: dict = {}  # one load, the figure drawn again at each width (render's share)
+    try:
+        for width in WIDTHS:
+            probe = render(chromium, html_page, tmp_path,
+                           f"vmc-setup-{width}.png" if width == 1024 else None, width=width,
+                           share=views)
+            assert probe["errors"] == [] and probe["console"] == []
+            assert_layout(probe)
+            (setup,) = probe["layout"]["plots"]
+            assert sorted(setup["labels"]) == sorted(stations), setup["labels"]
+    finally:
+        for view in views.values():
+            view.close()
 
 
 def test_station_labels_do_not_collide_on_screen() -> None:
