@@ -15,6 +15,7 @@ import hashlib
 import io
 import json
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -180,11 +181,20 @@ def module_fixture_groups(items: list[pytest.Item]) -> dict[str, str]:
     return groups
 
 
+def _group(item: pytest.Item | None) -> str | None:
+    """The item's xdist group (``pytest.mark.xdist_group``), None without one."""
+    mark = item.get_closest_marker("xdist_group") if item is not None else None
+    return mark.args[0] if mark and mark.args else None
+
+
 def pytest_collection_modifyitems(config, items: list[pytest.Item]) -> None:
     """FIRST's modules first; then the other xdist groups (each one work unit of many tests,
     its module fixture made once: the longest units start early); then the rest, as collected.
     A module with a module-scoped fixture of its own is one group (:func:`module_fixture_groups`).
-    The sort is stable: modules stay whole (tests/test_schedule.py)."""
+    The sort is stable: modules stay whole (tests/test_schedule.py), but for a group whose
+    tests lie in several modules (the demo report's renders, tests/test_report.py
+    DEMO1_REPORT): its tests follow its first one, as pytest-xdist runs a group, also with
+    ``-n 0`` (the page they share is open only while they run)."""
     groups = module_fixture_groups(items)
     for item in items:
         if getattr(item, "path", None) in groups:
@@ -194,9 +204,32 @@ def pytest_collection_modifyitems(config, items: list[pytest.Item]) -> None:
     def key(item: pytest.Item) -> int:
         if item.path.name in rank:
             return rank[item.path.name]
-        return len(FIRST) + (item.get_closest_marker("xdist_group") is None)
+        return len(FIRST) + (_group(item) is None)
 
     items.sort(key=key)
+    modules: dict[str, set] = {}
+    for item in items:
+        if _group(item):
+            modules.setdefault(_group(item), set()).add(item.path)
+    spread = {g for g, paths in modules.items() if len(paths) > 1}
+    if spread:
+        ordered, placed = [], set()
+        for item in items:
+            g = _group(item)
+            if g in spread and g not in placed:
+                placed.add(g)
+                ordered += [i for i in items if _group(i) == g]
+            elif g not in spread:
+                ordered.append(item)
+        items[:] = ordered
+
+
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> None:
+    """The report pages a group's tests share (tests/test_report.py ``SHARED``) closed after
+    the group's last test: an open page's 3-D scenes cost the browser CPU while it waits."""
+    report_tests = sys.modules.get("test_report")
+    if report_tests is not None and report_tests.SHARED and _group(item) != _group(nextitem):
+        report_tests.close_shared()
 
 
 @pytest.fixture

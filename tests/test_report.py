@@ -277,8 +277,17 @@ class View:
 
 SHARED: dict[str, View] = {}
 """The pages kept open for the tests that follow (``render(..., share=True)``), by the
-SHA-256 of the probe-instrumented page: one load per page and browser, SHARED_MAX kept."""
+SHA-256 of the probe-instrumented page: one load per page and browser, SHARED_MAX kept;
+closed after the last test of the xdist group whose test loaded them (tests/conftest.py)."""
 SHARED_MAX = 2
+
+
+def close_shared() -> None:
+    """Close the pages in :data:`SHARED` (tests/conftest.py, after a group's last test)."""
+    while SHARED:
+        view = SHARED.pop(next(iter(SHARED)))
+        if view.browser.alive:
+            view.close()
 
 
 def _shared_view(views: dict[str, View], browser, probed_text: str, probed: Path,
@@ -521,11 +530,10 @@ def section_rows(text: str, section_id: str) -> dict[str, list[str]]:
 def test_report_states_what_the_exported_tables_leave(demo1, tmp_path) -> None:
     """The report's predicted residual of the 1-D tables equals, cell for cell, what
     ``volmap export`` of the same session prints for each format (defaults: the demo's machine
-    file's [compensation] states only LinuxCNC's backlash, 0)."""
-    page = tmp_path / "r.html"
-    code, out = volmap("report", str(demo1 / "session.h5"), "-o", str(page))
-    assert code == 0, out
-    text = page.read_text(encoding="utf-8")
+    file's [compensation] states only LinuxCNC's backlash, 0). The report: the demo's own
+    report.html (the session's ``volmap report`` page bar plotly's div ids and the time:
+    test_report_renders_every_part_in_chromium)."""
+    text = (demo1 / "report.html").read_text(encoding="utf-8")
     rows = compensation_rows(text)
     section = re.search(r'<section id="compensation".*?</section>', text, re.S).group(0)
     in_full = {html.unescape(li) for li in re.findall(r"<li>(.*?)</li>", section, re.S)}

@@ -4,7 +4,10 @@ What tests/report_layout_probe.js reads from plotly's laid-out boxes (tests/test
 ``assert_layout``): no legend over a colour bar or a title, no label over a label, nothing cut
 by a plot's edge or a 3D scene, no two legend entries in one colour, no empty table cell or
 header, no HTML entity in text. Screenshots at each width go to tests/artifacts/ (look at
-them: the checks catch overlap and clipping, not ugliness).
+them: the checks catch overlap and clipping, not ugliness). A page is loaded once and read at
+each width in turn (tests/test_report.py ``render``'s ``share``, ``View.at``: every figure drawn
+again at the new width, which bench/render_resize.py found the same, probe and boxes, as a load
+at that width).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ SUITE = (("test_angles.py", "angles", 14), ("test_budget.py", "budget", 19),
 class Item:
     """What conftest's sort reads of a pytest item: its path and its xdist_group mark."""
 
-    def __init__(self, module: str, group: str | None, k: int) -> None:
+    def __init__(self, module: str, group: str | None, k: int | str) -> None:
         self.path = Path("tests") / module
         self.group = group
         self.nodeid = f"tests/{module}::test_{k}"
@@ -76,3 +76,20 @@ def test_the_linuxcnc_group_is_the_first_unit_handed_out(pytestconfig, monkeypat
     assert first_node == "gw0"
     assert {collection[i].split("::")[0] for i in first} == {"tests/test_linuxcnc.py"}
     assert len(first) == 9  # the whole group, on one worker
+
+
+def test_a_group_spread_over_modules_runs_together(pytestconfig) -> None:
+    """A group whose tests lie in two modules (tests/test_report.py DEMO1_REPORT: the demo
+    report's renders, which share one load of the page) follows its first test, with
+    ``-n 0`` as under pytest-xdist; the other modules stay whole and in their order."""
+    suite = (("test_linuxcnc.py", "linuxcnc", 2), ("test_report.py", None, 1),
+             ("test_report.py", "page", 1), ("test_report.py", None, 2),
+             ("test_report_layout.py", None, 1), ("test_report_layout.py", "page", 2),
+             ("test_zeta.py", None, 1))
+    items = [Item(m, g, f"{i}{k}") for i, (m, g, n) in enumerate(suite) for k in range(n)]
+    conftest.pytest_collection_modifyitems(pytestconfig, items)
+    assert [(i.path.name, i.group) for i in items] == [
+        ("test_linuxcnc.py", "linuxcnc")] * 2 + [
+        ("test_report.py", None), ("test_report.py", "page"), ("test_report_layout.py", "page"),
+        ("test_report_layout.py", "page"), ("test_report.py", None), ("test_report.py", None),
+        ("test_report_layout.py", None), ("test_zeta.py", None)]
