@@ -68,6 +68,10 @@ def calls(monkeypatch):
 
     fake.tables = {}
     monkeypatch.setattr(heidenhain, "effective_tables", fake)
+    # the count of points is refused before the fit, from the tables' positions (0c001cb):
+    # the same hand tables, their positions being what the fit keeps
+    monkeypatch.setattr(heidenhain, "_line_tables",
+                        lambda inp, squareness: (hand_tables(**fake.tables), []))
     seen.fake = fake
     return seen
 
