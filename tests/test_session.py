@@ -518,6 +518,43 @@ def test_session_table_checks(tmp_path: Path) -> None:
         session_to_table(build_session(records[:2], tmp_path / "empty.h5"))
 
 
+def _row_of(records: list[dict], station: str, point: str) -> int:
+    """Index in ``records`` of the reading of ``point`` from ``station``."""
+    return next(i for i, r in enumerate(records)
+                if r["type"] == "reading" and r["station"] == station and r["point"] == point)
+
+
+@pytest.mark.parametrize("name", ["x", "y", "z", "tx", "ty", "tz"])
+def test_one_nominal_per_point_holds_the_reflector_offset_too(tmp_path: Path, name: str) -> None:
+    # A point id names one nominal reflector position: the nominal (x, y, z) AND the offset
+    # (tx, ty, tz) of every row of a point must agree. run_journal: S1 rows 1-6, S2 rows 7-12;
+    # P03 is row 3 from S1 and row 9 from S2. Move S2's P03 by 0.5 mm in one column only.
+    records = list(read_journal(_journal(tmp_path)))
+    i = _row_of(records, "S2", "P03")
+    first = records[_row_of(records, "S1", "P03")][name]
+    records[i] = dict(records[i], **{name: first + 0.5})
+    with pytest.raises(InputError) as info:
+        session_to_table(build_session(records, tmp_path / f"{name}.h5"))
+    assert str(info.value.message) == (f"point 'P03' has {name} = {first + 0.5!r} here but "
+                                       f"{first!r} in row 3")
+    assert (info.value.line, info.value.column) == (9, name)
+
+
+@pytest.mark.parametrize("name", ["x", "y", "z", "tx", "ty", "tz", "distance"])
+def test_a_session_with_a_non_finite_coordinate_or_offset_is_refused(tmp_path: Path,
+                                                                     name: str) -> None:
+    # The journal refuses non-finite numbers, but a session file edited (or written by other
+    # software) can hold NaN: session_to_table makes the CSV's finite-number check on all
+    # seven measurement columns, the reflector offset among them, naming row 9.
+    path = build(tmp_path)
+    with h5py.File(path, "r+") as f:
+        f[f"observations/{name}"][8] = math.nan
+    with pytest.raises(InputError) as info:
+        session_to_table(path)
+    assert str(info.value.message) == f"'{name}' is not a finite number"
+    assert (info.value.path, info.value.line, info.value.column) == (str(path), 9, name)
+
+
 # -- import / export ----------------------------------------------------------------------------
 def rich_csv(tmp_path: Path) -> Path:
     """A table with segments, offsets, angles, air, an extra column and metadata lines."""
