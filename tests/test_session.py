@@ -555,6 +555,18 @@ def test_a_session_with_a_non_finite_coordinate_or_offset_is_refused(tmp_path: P
     assert (info.value.path, info.value.line, info.value.column) == (str(path), 9, name)
 
 
+@pytest.mark.parametrize(("given", "stored"), [(0, 0), (1, 1), (2, 2), (10, 10), (-3, -1),
+                                               (None, -1), ("10", -1)])  # fmt: skip
+def test_samples_of_a_reading_are_kept_from_zero_up(tmp_path: Path, given, stored) -> None:
+    # docs/session-format.md: samples is int64, -1 where not recorded; the manual tracker's
+    # single-shot reading reports samples=1 (drivers/manual_tracker.py), which must be kept.
+    records = list(read_journal(_journal(tmp_path)))
+    i = _row_of(records, "S1", "P02")
+    records[i] = dict(records[i], samples=given)
+    s = read_session(build_session(records, tmp_path / "samples.h5"))
+    assert s.observations["samples"].tolist() == [stored if k == 1 else 10 for k in range(18)]
+
+
 # -- import / export ----------------------------------------------------------------------------
 def rich_csv(tmp_path: Path) -> Path:
     """A table with segments, offsets, angles, air, an extra column and metadata lines."""
