@@ -13,6 +13,7 @@ below it: the binomial σ of the rate over ~5700 checks is 0.6 %).
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from drivers.manual_tracker import ROUGH_MM, ExpectedChange, ManualTracker
 
@@ -74,3 +75,30 @@ def test_the_last_reading_typed_again_after_a_long_move_is_asked_again() -> None
     tracker.expect(station="S1", segment="S1", target=(759.0, 120.0, -100.0), rough=None)
     assert tracker.measure(1).distance == 100.25  # a 9 mm move: not questioned
     assert len(shown) == 1, shown
+
+
+def test_the_predicted_change_tolerates_a_station_anywhere_within_the_trust_radius() -> None:
+    """tol = MARGIN_MM + e·|P − P_prev| / (R − e) (module docstring): a station up to e from the
+    rough position sees ranges up to e shorter than R. Rough position 0, e = ROUGH_MM = 500 mm,
+    P_prev = (1010, 0, 0), a 100 mm move at 81°: tol = 0.5 + 500·100/510 = 98.539 mm. The true
+    station 495 mm from the rough one (at 63.75°) changes the range by 50.057 mm more than the
+    rough one predicts: within tol (the bound e·move/R = 50.005 mm would refuse a true reading).
+    """
+    rough = np.zeros(3)
+    p_prev = np.array([1010.0, 0.0, 0.0])
+    a, t = np.radians(81.0), np.radians(63.75)
+    p = p_prev + 100.0 * np.array([np.cos(a), np.sin(a), 0.0])
+    station = 495.0 * np.array([np.cos(t), np.sin(t), 0.0])
+    assert np.linalg.norm(station - rough) < ROUGH_MM
+    d_prev = float(np.linalg.norm(p_prev - station)) - 100.0  # dead path 100 mm
+    d = float(np.linalg.norm(p - station)) - 100.0
+    predicted = float(np.linalg.norm(p) - np.linalg.norm(p_prev))
+    assert abs((d - d_prev) - predicted) == pytest.approx(50.057, abs=1e-3)  # the truth's miss
+    check = ExpectedChange()
+    check.reset("S1", "S1", tuple(rough))
+    check.add(p_prev, d_prev)
+    assert check.problem(p, d) is None  # the true reading is accepted
+    # a reading 99 mm off the prediction is beyond tol, and the message states tol
+    why = check.problem(p, d_prev + predicted - 99.0)
+    assert why is not None and not why[1]  # questioned, not physically impossible
+    assert f"predicts {predicted:+.1f} ± 98.5 mm" in why[0], why[0]
