@@ -13,6 +13,7 @@ the flag or file, exit status 2, and the folder unchanged.
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -272,3 +273,33 @@ def test_force_leaves_no_file_of_the_earlier_run(tmp_path, capsys) -> None:
     assert volmap(capsys, *args, "--force")[0] == 0
     assert sorted(p.name for p in (tmp_path / "m").iterdir()) == sorted(
         ["components.csv", "model.json", "volumetric.csv", "summary.json"])
+
+
+@pytest.mark.parametrize("value, refused", [("0", True), ("1e-12", False), ("0.5", False),
+                                            ("1", True)])
+def test_an_open_bound_refuses_the_bound_itself(tmp_path, capsys, value, refused) -> None:
+    """--svd-threshold K is in (0, 1): 0 would truncate nothing and is refused like 1, the
+    positive values are taken (review 6, CL1: the open lower bound read as closed)."""
+    args = ["solve", SEED000, "--solver", "svd", "--svd-threshold", value, "--out",
+            tmp_path / "o"]
+    code, _, err = volmap(capsys, *args)
+    if refused:
+        one_line_error(code, err, "--svd-threshold", f"must be > 0 and < 1 (got {value})")
+        assert not (tmp_path / "o").exists()
+    else:
+        assert code == 0, err
+
+
+def test_a_range_callback_refuses_what_is_not_finite() -> None:
+    """in_range's own check (a default or a caller's value that DECIMAL did not parse:
+    DECIMAL refuses 'inf' and 'nan' text itself): not finite is refused in one line naming it
+    (review 6, CL2)."""
+    import click
+
+    from app.cli.options import in_range
+
+    check = in_range(0.0)
+    for bad in (math.inf, -math.inf, math.nan):
+        with pytest.raises(click.BadParameter, match=r"must be a finite number \(got "):
+            check(None, None, bad)
+    assert check(None, None, 0.0) == 0.0 and check(None, None, None) is None
