@@ -47,6 +47,8 @@ def sessions(tmp_path_factory) -> dict:
             # 3 of 648 (0.46 %) and 10 of 648 (1.54 %) shared: either side of the 1 % limit
             "below": solved_and_mapped(folder / "below.h5", sharing(3)),
             "above": solved_and_mapped(folder / "above.h5", sharing(10)),
+            # 7 of 648 (1.08 %): just above the limit (review 6, SH1: 0.011 compared it)
+            "just_above": solved_and_mapped(folder / "just_above.h5", sharing(7)),
             "again": solved_and_mapped(folder / "again.h5", again),
             "other": solved_and_mapped(folder / "other.h5",
                                        records(12, STARTED + 7 * DAY, wave=False)),
@@ -108,3 +110,26 @@ def test_the_limit_is_1_percent_of_the_readings(sessions, capsys) -> None:
     code, out, err = compare(capsys, sessions["a"], sessions["above"])
     assert code == 2 and out == "", (code, out, err)
     assert f"share 10 of their {n} and {n} readings (1.54 % of the smaller" in err, err
+
+
+def test_just_above_the_limit_is_refused(sessions, capsys) -> None:
+    """7 shared readings of 648 (1.08 %): more than 1 %, refused (review 6, SH1)."""
+    code, out, err = compare(capsys, sessions["a"], sessions["just_above"])
+    assert code == 2 and out == "", (code, out, err)
+    assert "share 7 of their 648 and 648 readings (1.08 % of the smaller" in err, err
+
+
+def test_the_shared_fraction_is_of_the_smaller_session() -> None:
+    """A session of 1000 readings and one of 100 sharing 5: 5 % of the smaller, over the
+    limit, although 0.5 % of the larger (review 6, CP2: the larger's count let it through)."""
+    from types import SimpleNamespace
+
+    from reports.compare import SHARED_READINGS_LIMIT, shared_readings
+
+    big = SimpleNamespace(reading_keys={f"k{i}" for i in range(1000)})
+    small = SimpleNamespace(reading_keys={f"k{i}" for i in range(995, 1095)})
+    for a, b in ((big, small), (small, big)):
+        got = shared_readings(a, b)
+        assert got["shared"] == 5 and got["fraction"] == pytest.approx(0.05, abs=1e-15)
+        assert got["fraction"] > SHARED_READINGS_LIMIT
+    assert shared_readings(big, SimpleNamespace(reading_keys=set())) is None
