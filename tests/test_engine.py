@@ -414,3 +414,26 @@ def test_the_streak_counts_deferrals_in_a_row_only() -> None:
     e.run(plan(stations=("S1",), points=5))
     # P0 deferred (0 before), P1 read, P2 deferred (0), P3 deferred (1 in a row), ...
     assert seen[:3] == [0, 0, 1], seen
+
+
+def test_a_redo_never_reaches_back_across_a_new_dead_path() -> None:
+    """After a re-home the dead path is new: a redo asked for at the first stop after it has no
+    last stop to redo (measuring P0 again would put a reading of the old segment in the new
+    one); it is an ordinary fault, asked about (review 6, EG12)."""
+    from drivers.base import DriverError
+
+    class Redo(DriverError):
+        redo_last = True
+
+    m = FakeMachine()
+    t = FakeTracker(m, faults={2: BeamBroken("beam broken"), 3: Redo("redo the last reading")})
+    j = MemoryJournal()
+    asked = []
+    e = RunEngine(m, t, j, decide=lambda f: asked.append(f) or Choice.RETRY,
+                  prompt=lambda text: None, sleep=lambda s: None)
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [type(f.error).__name__ for f in asked] == ["BeamBroken", "Redo"]
+    assert not [r for r in j.of("event") if r["kind"] == "redo"]
+    rows = j.of("reading")
+    assert [(r["key"], r["segment"]) for r in rows] == [("S1/P0", "S1"), ("S1/P1", "S1.2"),
+                                                        ("S1/P2", "S1.2")]
