@@ -405,3 +405,37 @@ def test_shared_design_is_design_and_keys_by_everything(monkeypatch):
         assert not any(np.array_equal(a, b) for b in seen[:i])
     assert shared_design(variants[0], params, p, t) is shared_design(variants[0], params, p, t)
     model._DESIGNS.clear()
+
+
+@pytest.mark.parametrize("basis_", ["legendre", "bspline"])
+def test_each_basis_function_and_direction_is_evaluated_once_per_call(monkeypatch, basis_):
+    """design's docstring: one basis function per axis and order (the straightness B-splines
+    aside, which lose their slope) and one direction unit × r_k per rotation and axis, however
+    many parameters share them (counted by wrapping model.basis and model._unit_cross)."""
+    kin, p = kin_of("machine tool", basis_, spans=2), points(4)
+    tt = np.broadcast_to(OFFSETS[1], p.shape)
+    params = parameters(3, kin=kin)
+    want = design(kin, params, p, tt)
+    calls = {"basis": [], "cross": 0}
+    real_basis, real_cross = model.basis, model._unit_cross
+
+    def counted_basis(kin_, name, order, q):
+        calls["basis"].append((name[2], order, basis_ == "bspline" and is_straightness(name)))
+        return real_basis(kin_, name, order, q)
+
+    def counted_cross(k, r):
+        calls["cross"] += 1
+        return real_cross(k, r)
+
+    monkeypatch.setattr(model, "basis", counted_basis)
+    monkeypatch.setattr(model, "_unit_cross", counted_cross)
+    assert np.array_equal(design(kin, params, p, tt), want)
+    orders = 3 if basis_ == "legendre" else 4  # orders 1..3, or B-splines 1..4 of spans + 3
+    straight = 2 if basis_ == "legendre" else 3  # straightness from order 2
+    shared = 3 * orders + (3 * straight if basis_ == "bspline" else 0)
+    assert len(calls["basis"]) == len(set(calls["basis"])) == shared
+    assert calls["cross"] == 9 + 3  # EA, EB, EC of X, Y, Z; the frame's RX0, RY0, RZ0
+    calls["basis"].clear()
+    assert evaluate(kin, params, np.ones(len(params)), p, tt) == pytest.approx(
+        want @ np.ones(len(params)), abs=1e-12)
+    assert len(calls["basis"]) == shared
