@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputError
-from app.textcheck import a_described, control_character
+from app.textcheck import a_described, control_character, printable
 
 from .identify import ErrorMap
 from .model import AXES, COMPONENTS, FRAME, SQUARENESS, Kinematics, Parameter, is_straightness
@@ -138,8 +138,9 @@ def _first_bad(node, key: str = "") -> tuple[str, str] | None:
         enumerate(node) if isinstance(node, list) else ())
     for k, v in items:
         sub = f"{key}.{k}" if key and isinstance(k, str) else f"{key}[{k}]" if key else str(k)
-        if isinstance(k, str) and _bad_value(k):
-            return sub, f"key {_bad_value(k)}"
+        if isinstance(k, str) and _bad_value(k):  # named with the character escaped: one line
+            shown = printable(k, 40)
+            return (f"{key}.{shown}" if key else shown), f"key {_bad_value(k)}"
         found = _first_bad(v, sub)
         if found:
             return found
