@@ -137,6 +137,8 @@ def test_measured_range_and_inside():
     assert inside(rng, p).tolist() == [True, True, False, False, False, False, False]
     assert inside(rng, p, tol=2.0).tolist() == [True] * 7
     assert inside(rng, p, tol=0.0).tolist() == [True, False, False, False, False, False, False]
+    ends = np.array([[900.0, 600.0, -200.0], [600.0, 300.0, -500.0]])  # both ends, no tol
+    assert inside(rng, ends, tol=0.0).tolist() == [True, True]
 
 
 def hand_map(fixed: dict[str, str], kin: Kinematics = KIN, drop: tuple[str, ...] = ()):
@@ -162,6 +164,10 @@ def test_resolution_counts_distinct_positions_to_the_micrometre():
     assert res["fixed"] == ["EXX[P3]", "EYY[P2]", "EZZ[P1]"]
     bs = Kinematics(KIN.tool_chain, KIN.work_chain, TRAVEL, KIN.reference, "bspline")
     assert resolution(hand_map(fixed, bs), commanded)["fixed"] == []
+    # 0.4 mm apart: two positions (rounded to the µm, not to the mm)
+    near = np.array([[0.0, 0.0, -100.0], [0.4, 0.0, -100.0], [500.0, 0.0, -100.0]])
+    res = resolution(hand_map({}), near)
+    assert res["positions"]["X"] == 3 and res["gap_mm"]["X"] == pytest.approx(499.6)
 
 
 def test_truncated_and_not_determined_terms():
@@ -211,6 +217,12 @@ def test_bound_is_the_largest_datum_free_error_or_three_sigma():
     assert out.measured_range == measured_range(COMMANDED)
     assert assess(m, P, T, correction, E / 2.9, PITCH).bound_mm == pytest.approx(E * 3 / 2.9)
     assert out.refusal is None and out.model_max_mm == 0.0 and out.rigid_max_mm == 0.0
+    assert out.to_json() == {"measured_range_mm": {"X": [600.0, 900.0], "Y": [300.0, 600.0],
+                                                   "Z": [-500.0, -200.0]},
+                             "bound_mm": out.bound_mm, "components": out.components,
+                             "model_max_mm": 0.0, "model_u_max_mm": 0.0, "rigid_max_mm": 0.0,
+                             "resolution": out.resolution, "refusal": None}
+    assert out.to_json()["resolution"]["positions"] == {"X": 3, "Y": 2, "Z": 2}
 
 
 def test_component_u_and_determined():
@@ -236,6 +248,10 @@ def test_component_u_and_determined():
         f"u {u * 1e3:.3g} µm exceeds the largest measured error 3 µm: more offsets, a richer "
         "grid along Z or a lower --degree")
     assert out.components["EB0Z"]["reason"].endswith("a richer grid along Z or a lower --degree")
+    # the two numbers of that reason in µm, at 3 digits: B = 1.2345 µm is "1.23"
+    odd = assess(m, P, T, np.zeros(P.shape), 1.2345e-3 / 3, PITCH).components["EYZ"]["reason"]
+    assert odd == (f"u {u * 1e3:.3g} µm exceeds the largest measured error 1.23 µm: more "
+                   "offsets, a richer grid along Z or a lower --degree")
     assert out.components["EAY"] == {"determined": True, "reason": "",
                                      "u_effect_mm": out.components["EAY"]["u_effect_mm"]}
     assert out.components["EAY"]["u_effect_mm"] > 0
@@ -292,11 +308,14 @@ def test_figures_over_the_nodes_against_the_simulated_field():
 
 def test_refusals_and_their_order():
     values = {"EXX[P1]": 0.01}  # 2 c x / 1500: the region's mean moves by c = 10 µm (x̄ 750)
-    m = map_of(values, var={"EXX[P1]": 4e-6})
+    # σ_c such that the datum-free u, 0.2 σ_c, is 0.40949 µm: "0.409" at 3 digits (a µm
+    # figure off by 0.1 % would read "0.41")
+    sigma_c = 0.40949e-3 / 0.2
+    m = map_of(values, var={"EXX[P1]": sigma_c**2})
     coef, C = block(m, ["EXX[P1]"])
     want = figures(["EXX[P1]"], coef, C)
-    assert want["rigid"] == pytest.approx(0.01 - 6e-3, rel=1e-9)  # |c| − 3 u at x̄ = 750
-    assert want["u"] == pytest.approx(2e-3 * 2 * 150 / 1500, rel=1e-9)
+    assert want["rigid"] == pytest.approx(0.01 - 3 * sigma_c, rel=1e-9)  # |c| − 3 u at x̄ 750
+    assert want["u"] == pytest.approx(sigma_c * 2 * 150 / 1500, rel=1e-9)
     assert want["max"] == pytest.approx(0.01 * 2 * 150 / 1500, rel=1e-9)
     advice = "measure more reflector offsets or a richer grid, or use a lower --degree"
     # B from σ: rigid 4 µm > 5 B
@@ -309,24 +328,32 @@ def test_refusals_and_their_order():
         "comes from extrapolating the components to the reference, not from the data: measure "
         f"over more of the travel, {advice}")
     assert out.to_json()["refusal"] == out.refusal
-    # just inside 5 B: then the u rule (u 0.4 µm > B / 3)
+    # just inside 5 B: then the u rule (u 0.41 µm > B / 3)
     B = want["rigid"] / 5 * 1.01
     assert want["u"] > B / 3
     out = assess(m, P, T, np.zeros(P.shape), B / 3, PITCH)
     assert out.refusal == (
-        f"the map's uncertainty over the measured region ({want['u'] * 1e3:.3g} µm) is more "
-        f"than a third of the largest measured error ({B * 1e3:.3g} µm): {advice}")
-    # the overshoot rule alone: a stretch about the middle of X, f = a (u² + u), and a small u
-    labels = ["EXX[P1]", "EXX[P2]"]
-    m = map_of({"EXX[P1]": 0.01, "EXX[P2]": 0.01 / 1.5}, var={k: 1e-14 for k in labels})
+        "the map's uncertainty over the measured region (0.409 µm) is more than a third of the "
+        f"largest measured error ({B * 1e3:.3g} µm): {advice}")
+    # the overshoot rule alone: a stretch about the middle of X, f = a (u² + u), with
+    # u = k |f| everywhere (the two coefficients fully correlated, relative u k = 5 %): the
+    # rule's "less 3 u" decides between B at 0.99 and at 1.01 of (max |f| − 3 u) / 2
+    labels, c1, c2, k = ["EXX[P1]", "EXX[P2]"], 0.01, 0.01 / 1.5, 0.05
+    m = map_of({"EXX[P1]": c1, "EXX[P2]": c2}, var={"EXX[P1]": (k * c1) ** 2,
+                                                    "EXX[P2]": (k * c2) ** 2},
+               cov={("EXX[P1]", "EXX[P2]"): k**2 * c1 * c2})
     coef, C = block(m, labels)
     want = figures(labels, coef, C)
-    assert want["rigid"] < 0.2 * want["worst"] and want["u"] < 1e-3 * want["worst"]
+    assert want["worst"] == pytest.approx((1 - 3 * k) * want["max"], rel=1e-9)
+    assert want["u"] == pytest.approx(k * want["max"], rel=1e-9)
+    assert want["rigid"] < 0.2 * want["worst"]
     for share, refused in ((0.99, True), (1.01, False)):
         B = want["worst"] / 2 * share
         out = assess(m, P, T, np.zeros(P.shape), B / 3, PITCH)
         assert (out.refusal is not None) == refused, share
-    B = want["worst"] / 2 * 0.99
+    # B where its 3 digits in µm are at their edge (0.1 % more would read otherwise)
+    B = next(b for b in want["worst"] / 2 * np.linspace(0.95, 0.995, 91)
+             if f"{b * 1e3:.3g}" != f"{b * 1.001e3:.3g}")
     out = assess(m, P, T, np.zeros(P.shape), B / 3, PITCH)
     assert out.refusal == (
         f"the modelled error over the measured region ({want['max'] * 1e3:.4g} µm) exceeds "
