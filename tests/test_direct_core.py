@@ -307,37 +307,53 @@ def test_solve_and_covariance_against_numpy():
         direct._solve(Jd, b)
 
 
-def test_trilaterate_from_known_stations():
-    rng = np.random.default_rng(6)
-    truth_pts = rng.uniform(-300, 300, (5, 3))
-    stations = STATIONS[:4].astype(float)
-    dead = np.array([100.0, 200.0, 300.0, 400.0])
-    point, seg = [], []
-    for i in range(5):
-        for k in range(4 if i != 4 else 2):  # point 4 seen from 2 stations only
-            point.append(i)
-            seg.append(k)
-    point, seg = np.array(point), np.array(seg)
-    length = np.linalg.norm(truth_pts[point] - stations[seg], axis=1)
+def trilateration_network(seen_by: list[list[int]], truth_pts: np.ndarray,
+                          stations: np.ndarray, dead: np.ndarray):
     from app.adjustment.network import Network
 
-    net = Network([f"P{i}" for i in range(5)], truth_pts + 0.3, [f"S{k}" for k in range(4)],
-                  [f"S{k}" for k in range(4)], np.arange(4), point, seg, length - dead[seg],
-                  True)
-    state = State(truth_pts + rng.normal(0, 0.5, truth_pts.shape), stations, dead)
-    sigma = np.full(len(point), 2e-3)
+    point = np.array([i for i, ks in enumerate(seen_by) for _ in ks], int)
+    seg = np.array([k for ks in seen_by for k in ks], int)
+    length = np.linalg.norm(truth_pts[point] - stations[seg], axis=1)
+    m = len(stations)
+    return Network([f"P{i}" for i in range(len(seen_by))], truth_pts + 0.3,
+                   [f"S{k}" for k in range(m)], [f"S{k}" for k in range(m)], np.arange(m),
+                   point, seg, length - dead[seg], True)
+
+
+def test_trilaterate_from_known_stations():
+    """Points from 4 and from 3 stations: found, with (Σ a aᵀ / σ²)⁻¹; from 2 stations, from
+    none (the last point), or from 3 stations in one plane with the point (directions of rank
+    2), or 0.1 µm out of that plane (det N / (tr N)³ ~ 1e-14 < 1e-12): NaN. The rule is
+    relative: σ of 1e-6 mm or 1000 mm finds the same points."""
+    rng = np.random.default_rng(6)
+    stations = np.array([[-900.0, -700.0, 0.0], [950.0, -650.0, 0.0], [100.0, 1000.0, 0.0],
+                         [50.0, 100.0, 900.0]])
+    dead = np.array([100.0, 200.0, 300.0, 400.0])
+    truth_pts = np.vstack([rng.uniform(-300, 300, (4, 3)) * [1, 1, 0.5] + [0, 0, 300],
+                           [[10.0, 20.0, 0.0], [10.0, 20.0, 1e-4], [0.0, 0.0, 200.0]]])
+    seen_by = [[0, 1, 2, 3], [0, 1, 2, 3], [0, 1, 3], [1, 2], [0, 1, 2], [0, 1, 2], []]
+    net = trilateration_network(seen_by, truth_pts, stations, dead)
+    off = rng.normal(0, 0.5, truth_pts.shape)
+    off[4:6] = 0.0  # the two flat ones start where they are (in, and 0.1 µm out of, the plane)
+    state = State(truth_pts + off, stations, dead)
+    start = state.points.copy()
+    sigma = np.full(net.n_observations, 2e-3)
     pts, cov = trilaterate(net, state, sigma)
-    assert np.abs(pts[:4] - truth_pts[:4]).max() < 1e-9
-    assert np.isnan(pts[4]).all() and np.isnan(cov[4]).all()
-    for i in range(4):
-        a = truth_pts[i] - stations
+    assert np.abs(pts[:3] - truth_pts[:3]).max() < 1e-9
+    assert np.isnan(pts[3:]).all() and np.isnan(cov[3:]).all()
+    for i in range(3):
+        a = truth_pts[i] - stations[seen_by[i]]
         a /= np.linalg.norm(a, axis=1)[:, None]
         assert cov[i] == pytest.approx(np.linalg.inv(a.T @ a / 2e-3**2), rel=1e-6)
-    assert np.array_equal(state.points[0], state.points[0])  # the state itself not moved
-    assert np.abs(state.points - truth_pts).max() > 0.01
-    # one iteration from 0.5 mm off: not yet there; five are
+    assert np.array_equal(state.points, start)  # the state itself not moved
+    for s in (1e-6, 1e3):
+        again, c = trilaterate(net, state, np.full(net.n_observations, s))
+        assert np.abs(again[:3] - truth_pts[:3]).max() < 1e-9, s
+        assert np.isnan(again[3:]).all(), s
+        assert c[0] == pytest.approx(cov[0] * (s / 2e-3) ** 2, rel=1e-6)
+    # one iteration from 0.5 mm off: not yet there
     one, _ = trilaterate(net, state, sigma, iterations=1)
-    assert np.abs(one[:4] - truth_pts[:4]).max() > 1e-9
+    assert np.abs(one[:3] - truth_pts[:3]).max() > 1e-9
 
 
 def test_absorbed_on_two_planes():
