@@ -210,8 +210,10 @@ def test_bspline_noise_free():
 def test_refusals(exact):
     truth, p, t, net, _, _ = exact
     kin = _kin(truth)
-    with pytest.raises(ValueError, match="degree must be at least 2"):
+    with pytest.raises(ValueError, match=r"^degree must be at least 2 \(straightness starts "
+                                         r"at P2\)$"):
         identify_direct(kin, net, p, t, 1, OPTIONS)
+    assert identify_direct(kin, net, p, t, options=OPTIONS).map.degree == 4  # the default
     with pytest.raises(ValueError, match=r"net\.nominal must be commanded"):
         identify_direct(kin, net, p, t + 0.1, 2, OPTIONS)
     with pytest.raises(ValueError, match=r"net\.nominal must be commanded"):
