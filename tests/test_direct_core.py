@@ -214,12 +214,14 @@ def test_refusals(exact):
                                          r"at P2\)$"):
         identify_direct(kin, net, p, t, 1, OPTIONS)
     assert identify_direct(kin, net, p, t, options=OPTIONS).map.degree == 4  # the default
-    with pytest.raises(ValueError, match=r"net\.nominal must be commanded"):
+    with pytest.raises(ValueError, match=r"^net\.nominal must be commanded \+ offset$"):
         identify_direct(kin, net, p, t + 0.1, 2, OPTIONS)
     with pytest.raises(ValueError, match=r"net\.nominal must be commanded"):
         identify_direct(kin, net, p[::-1], t[::-1], 2, OPTIONS)  # another order of the points
     few = net.subset(np.isin(net.obs_point, [0, 1, 2]))  # 15 distances, 20 station unknowns
-    with pytest.raises(NetworkError, match=r"^15 observations for 20 station unknowns alone"):
+    with pytest.raises(NetworkError, match=r"^15 observations for 20 station unknowns alone "
+                                           r"\(positions, orientations, dead paths\): nothing "
+                                           r"is left for the error model$"):
         identify_direct(kin, few, p, t, 2, OPTIONS)
     # 4 points: 20 distances for 20 station unknowns: still nothing left
     four = net.subset(np.isin(net.obs_point, [0, 1, 2, 3]))
@@ -227,7 +229,8 @@ def test_refusals(exact):
         identify_direct(kin, four, p, t, 2, OPTIONS)
     # one reading per segment only: nothing at all
     single = net.subset(net.obs_point == 0)
-    with pytest.raises(NetworkError, match="no dead-path segment has 2 readings"):
+    with pytest.raises(NetworkError, match=r"^no dead-path segment has 2 readings: nothing to "
+                                           r"identify the map from$"):
         identify_direct(kin, single, p, t, 2, OPTIONS)
 
 
@@ -402,3 +405,107 @@ def test_two_planes_direct_map_fixes_the_even_z_orders():
     assert d.map.fixed["EXZ[P2]"] == "not separable from the measurement frame's TX0: fixed to 0"
     assert d.map.fixed["EYZ[P2]"] == "not separable from the measurement frame's TY0: fixed to 0"
     assert "EXZ[P2]" not in [q.label for q in d.map.params]
+
+
+def test_reject_removes_a_blunder_and_re_solves_the_same_way():
+    """--reject: a 50 σ blunder on one distance is removed and the result is the direct map of
+    the network without that reading, computed with the same kinematics, points, degree and
+    options (exactly: the same arithmetic)."""
+    truth = quadratic_machine()
+    p, t = small_geometry()
+    net, _ = network(truth, p, t, noise=1.0, seed=4)
+    kin = _kin(truth)
+    reject = dataclasses.replace(OPTIONS, reject=True)
+    clean = identify_direct(kin, net, p, t, 2, reject)
+    assert clean.rejected == []
+    j = 17
+    observed = net.observed.copy()
+    observed[j] += 50 * clean.sigma[j]
+    bad = dataclasses.replace(net, observed=observed)
+    d = identify_direct(kin, bad, p, t, 2, reject)
+    assert [(r["station"], r["point"]) for r in d.rejected] == [
+        (net.station_ids[net.obs_station[j]], net.point_ids[net.obs_point[j]])]
+    without = identify_direct(kin, bad.subset(np.arange(net.n_observations) != j), p, t, 2,
+                              OPTIONS)
+    assert d.network.n_observations == net.n_observations - 1
+    assert np.array_equal(d.map.coef, without.map.coef)
+    assert np.array_equal(d.map.cov, without.map.cov)
+    assert d.map.degree == 2 and d.map.kinematics == kin
+
+
+def test_weights_reach_the_sigma():
+    """Range and angle weights divide the instrument σ (app.adjustment.model.sigma_model): the
+    direct map weighs the readings as the network solve does."""
+    from app.adjustment import adjust
+    from app.adjustment.model import ARCSEC
+
+    truth = quadratic_machine()
+    p, t = small_geometry(3, OFFSETS4[:3])
+    ids = [f"P{i:03d}" for i in range(len(p))]
+    actual = np.vstack([truth.actual(p[i:i + 1], t[i]) for i in range(len(p))])
+    rng = np.random.default_rng(4)
+    sim = _build("direct-angles", SIM, ids, np.zeros(len(p), int), p, p + t, actual, STATIONS,
+                 DEAD, rng, orientations=rng.normal(0, 0.3, (len(STATIONS), 3)),
+                 angle_stations=np.ones(len(STATIONS), bool), sigma_angle=ARCSEC)
+    net = sim.network()
+    options = SolveOptions(sigma_offset=1e-4, sigma_ppm=0.15, sigma_angle=1.0,
+                           range_weight=0.8, angle_weight=0.5)
+    d = identify_direct(_kin(truth), net, p, t, 2, options)
+    plain = identify_direct(_kin(truth), net, p, t, 2, dataclasses.replace(
+        options, range_weight=1.0, angle_weight=1.0))
+    dist = net.obs_kind == DISTANCE
+    assert d.sigma[dist] == pytest.approx(plain.sigma[dist] / 0.8, rel=1e-12)
+    assert d.sigma[~dist] == pytest.approx(plain.sigma[~dist] / 0.5, rel=1e-12)
+    res = adjust(net, options)
+    assert d.sigma == pytest.approx(res.sigma, rel=1e-6)
+
+
+def test_the_largest_correction_counts_points_stations_and_turns(monkeypatch):
+    """The iteration's size: the largest move of a reflector (A dθ), of a station position or
+    dead path, and of an orientation × the network's rms size sqrt(mean |nominal − centre|²)
+    (a turn of the stations moves points that far), mm: one iteration with a given step
+    reports it in its refusal."""
+    from app.adjustment.layout import Layout
+    from app.adjustment.model import ARCSEC
+    from app.errormap.model import design
+
+    truth = quadratic_machine()
+    p, t = small_geometry(3, OFFSETS4[:3])
+    ids = [f"P{i:03d}" for i in range(len(p))]
+    actual = np.vstack([truth.actual(p[i:i + 1], t[i]) for i in range(len(p))])
+    rng = np.random.default_rng(4)
+    sim = _build("direct-angles", SIM, ids, np.zeros(len(p), int), p, p + t, actual, STATIONS,
+                 DEAD, rng, orientations=rng.normal(0, 0.3, (len(STATIONS), 3)),
+                 angle_stations=np.ones(len(STATIONS), bool), sigma_angle=ARCSEC)
+    net = sim.network()
+    layout = Layout.of(net)
+    first_turn, first_dead = int(layout.rotation[0]), int(layout.dead_path[0])
+    assert first_dead == first_turn + 3 * len(STATIONS)  # right after the last turns
+    size = float(np.sqrt(np.mean(np.sum((net.nominal - net.nominal.mean(axis=0)) ** 2,
+                                        axis=1))))
+    options = SolveOptions(sigma_offset=1e-4, sigma_ppm=0.15, sigma_angle=1.0,
+                           max_iterations=1, tolerance=1e-12)
+    kin = _kin(truth)
+    params = parameters(2, frame=False, kin=kin)
+    column = params.index(Parameter("EXX", 1))
+    A = design(kin, params, p, t)
+
+    def run(where: str, value: float) -> str:
+        def step(J, b):
+            x = np.zeros(J.shape[1])
+            P = J.shape[1] - layout.q
+            x[{"turn": P + first_turn, "dead": P + first_dead, "model": column,
+               "position": P + 4}[where]] = value
+            return x
+
+        monkeypatch.setattr(direct, "_solve", step)
+        with pytest.raises(NetworkError) as info:
+            identify_direct(kin, net, p, t, 2, options)
+        return str(info.value)
+
+    want = {"turn": size * 1e-4, "dead": 2e-4, "position": 3e-4,
+            "model": float(np.abs(A[:, :, column]).max() * 1e-3)}
+    for where, value in (("turn", 1e-4), ("dead", 2e-4), ("position", 3e-4), ("model", 1e-3)):
+        assert run(where, value) == (
+            "the direct adjustment did not converge in 1 iterations (last correction "
+            f"{want[where]:.3g} mm > 1e-12 mm)"), where
