@@ -144,7 +144,10 @@ def test_a_rejected_fit_scales_the_covariance():
     assert np.diag(d.cov_full) == pytest.approx(np.diag(crb) * ratio, rel=1e-5)
     assert d.point_cov[0] == pytest.approx(np.linalg.inv(
         sum(np.outer(a, a) for a in _units(d, 0))) * ratio, rel=1e-6)
-    assert any("too optimistic" in w for w in d.warnings)
+    assert d.warnings == [
+        f"global test rejected: sigma0 = {np.sqrt(ratio):.3f} > 1; the covariance is scaled by "
+        "sigma0^2 (the instrument sigma is too optimistic, there are blunders, or the machine "
+        "has errors the model does not describe)"]
 
 
 def _units(d, i):
