@@ -384,6 +384,10 @@ def test_absorbed_on_two_planes():
     # EXX[P2] is no rigid motion of the points: the dead paths take it
     assert got[2] == ("not separable from the stations' positions and dead paths on these "
                       "observations: fixed to 0")
+    # the dead paths' parameter first: the others are still named
+    order = [params[2], params[0], params[1]]
+    assert absorbed(kin, order, grid, t, np.ones(3), np.zeros(3)) == {
+        0: got[2], 1: got[0], 2: got[1]}
     assert absorbed(kin, params, grid, t, np.zeros(4), np.zeros(4)) == {}  # no effect: not
     assert absorbed(kin, params, grid, t, norms, norms) == {}
     assert absorbed(kin, params, grid, t, norms, np.full(4, RANK_RTOL)) != {}
