@@ -462,3 +462,32 @@ def test_a_key_with_a_line_break_is_named_in_one_line(tmp_path):
     assert refusal(tmp_path, data) == (
         "fixed.EXZ[P2]\\x0aEYY: key contains a line feed (U+000A); control characters and "
         "line breaks are not allowed in text")
+
+
+@pytest.mark.parametrize("key", ["fit.chi2", "parameters.0.value", "kinematics.travel.Y",
+                                 "fit.residual_max_mm", "covariance.0"])
+def test_an_integer_too_large_for_a_float_is_refused_in_one_line(tmp_path, key):
+    """JSON allows integer literals of any length; Python reads one of 401 digits as an int
+    that float() cannot take (OverflowError: it was a traceback)."""
+    huge = "1" + "0" * 400
+    marker = 123456789.25
+    if key == "kinematics.travel.Y":
+        data, where = changed(key, [0.0, marker]), "kinematics.travel.Y"
+    elif key == "covariance.0":
+        row = [0.0] * N
+        row[0] = marker
+        data, where = changed(key, row), "covariance[0]"
+    else:
+        data, where = changed(key, marker), key.replace(".0.", "[0].")
+    raw = json.dumps(data).replace(repr(marker), huge)
+    assert huge in raw
+    assert refusal(tmp_path, raw=raw) == (
+        f"{where}: must be a finite number (got an integer too large for a float)")
+
+
+def test_a_covariance_scale_too_large_for_a_float_is_taken_as_one(tmp_path):
+    raw = json.dumps(changed("fit.covariance_scale", 123456789.25)).replace(
+        "123456789.25", "1" + "0" * 400)
+    path = tmp_path / "model.json"
+    path.write_text(raw, encoding="utf-8")
+    assert read_model(path)[0].cov_scale == 1.0

@@ -101,7 +101,10 @@ def _get(data: dict, key: str, where: str):
 def _number(value, key: str, lo: float | None = None, hi: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _Bad(key, f"must be a number (got {value!r:.40})")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an integer literal of hundreds of digits: JSON allows it
+        raise _Bad(key, "must be a finite number (got an integer too large for a float)") from None
     if not math.isfinite(value):
         raise _Bad(key, f"must be a finite number (got {value})")
     if lo is not None and value < lo:
@@ -345,8 +348,12 @@ def read_model(path: str | Path) -> tuple[ErrorMap, dict]:
         key, what = exc.args
         raise InputError(f"{key}: {what}", path=where) from None
     scale = fit.get("covariance_scale", 1.0)
-    scale = float(scale) if isinstance(scale, int | float) and not isinstance(scale, bool) \
-        and np.isfinite(scale) and scale > 0 else 1.0
+    try:
+        scale = float(scale) if isinstance(scale, int | float) and not isinstance(scale, bool) \
+            else 1.0
+    except OverflowError:  # an integer too large for a float
+        scale = 1.0
+    scale = scale if math.isfinite(scale) and scale > 0 else 1.0
     try:  # optional (an older volmap did not write them): the lack-of-fit term
         sizes = [_number(fit[k], f"fit.{k}", 0.0, MAX_VALUE) if fit.get(k) is not None
                  else None for k in ("residual_max_mm", "residual_rms_mm")]
