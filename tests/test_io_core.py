@@ -430,7 +430,10 @@ def test_text_that_is_no_model(tmp_path):
     ("# x\n[axes.X]\n", " (a TOML plan or machine file?)"), ('"k" = 2', " (a TOML plan or "
                                                               "machine file?)"),
     ("x,y,z\n", " (a CSV table?)"), ("# c\n\n  x,y,z", " (a CSV table?)"), ("x,y\n", ""),
-    ("hello", ""), ("", ""), ("#\n" * 250 + "a = 1", "")])
+    ("hello", ""), ("", ""), ("#\n" * 200 + "a = 1", ""), ("#\n" * 199 + "a = 1",
+                                                           " (a TOML plan or machine file?)"),
+    ("  [machine]\nname = 1", ""), ('{"a": 1, "b": 2, "c"', ""), ("[1, 2, 3", ""),
+    ("  # a, b, c\nx = 1", " (a TOML plan or machine file?)")])
 def test_kind_of_text(text, kind):
     assert _kind_of_text(text) == kind
 
