@@ -417,17 +417,23 @@ def test_each_basis_function_and_direction_is_evaluated_once_per_call(monkeypatc
     params = parameters(3, kin=kin)
     want = design(kin, params, p, tt)
     calls = {"basis": [], "cross": 0}
-    real_basis, real_cross = model.basis, model._unit_cross
+    real_basis, real_cross, real_legendre = model.basis, model._unit_cross, model._legendre
 
     def counted_basis(kin_, name, order, q):
         calls["basis"].append((name[2], order, basis_ == "bspline" and is_straightness(name)))
         return real_basis(kin_, name, order, q)
+
+    def counted_legendre(u, order):  # the Legendre basis at the positions (not the reference)
+        if np.ndim(u) == 1:
+            calls["basis"].append((float(u[0]), order, False))
+        return real_legendre(u, order)
 
     def counted_cross(k, r):
         calls["cross"] += 1
         return real_cross(k, r)
 
     monkeypatch.setattr(model, "basis", counted_basis)
+    monkeypatch.setattr(model, "_legendre", counted_legendre)
     monkeypatch.setattr(model, "_unit_cross", counted_cross)
     assert np.array_equal(design(kin, params, p, tt), want)
     orders = 3 if basis_ == "legendre" else 4  # orders 1..3, or B-splines 1..4 of spans + 3
