@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputError
-from app.textcheck import a_described, control_character
+from app.textcheck import a_described, control_character, printable
 
 from .identify import ErrorMap
 from .model import AXES, COMPONENTS, FRAME, SQUARENESS, Kinematics, Parameter, is_straightness
@@ -101,7 +101,10 @@ def _get(data: dict, key: str, where: str):
 def _number(value, key: str, lo: float | None = None, hi: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _Bad(key, f"must be a number (got {value!r:.40})")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an integer literal of hundreds of digits: JSON allows it
+        raise _Bad(key, "must be a finite number (got an integer too large for a float)") from None
     if not math.isfinite(value):
         raise _Bad(key, f"must be a finite number (got {value})")
     if lo is not None and value < lo:
@@ -138,8 +141,9 @@ def _first_bad(node, key: str = "") -> tuple[str, str] | None:
         enumerate(node) if isinstance(node, list) else ())
     for k, v in items:
         sub = f"{key}.{k}" if key and isinstance(k, str) else f"{key}[{k}]" if key else str(k)
-        if isinstance(k, str) and _bad_value(k):
-            return sub, f"key {_bad_value(k)}"
+        if isinstance(k, str) and _bad_value(k):  # named with the character escaped: one line
+            shown = printable(k, 40)
+            return (f"{key}.{shown}" if key else shown), f"key {_bad_value(k)}"
         found = _first_bad(v, sub)
         if found:
             return found
@@ -344,8 +348,12 @@ def read_model(path: str | Path) -> tuple[ErrorMap, dict]:
         key, what = exc.args
         raise InputError(f"{key}: {what}", path=where) from None
     scale = fit.get("covariance_scale", 1.0)
-    scale = float(scale) if isinstance(scale, int | float) and not isinstance(scale, bool) \
-        and np.isfinite(scale) and scale > 0 else 1.0
+    try:
+        scale = float(scale) if isinstance(scale, int | float) and not isinstance(scale, bool) \
+            else 1.0
+    except OverflowError:  # an integer too large for a float
+        scale = 1.0
+    scale = scale if math.isfinite(scale) and scale > 0 else 1.0
     try:  # optional (an older volmap did not write them): the lack-of-fit term
         sizes = [_number(fit[k], f"fit.{k}", 0.0, MAX_VALUE) if fit.get(k) is not None
                  else None for k in ("residual_max_mm", "residual_rms_mm")]
