@@ -16,8 +16,6 @@ from .solve import drop_single_reading_segments
 
 MIN_STATIONS_PER_POINT = 3
 """Stations a point needs when no angle observes it (3 coordinates from distances)."""
-SHOWN_READINGS = 6
-"""Readings named in a left-out point's note (the rest are counted)."""
 
 
 def thin_points(net: Network) -> np.ndarray:
@@ -86,9 +84,7 @@ def _note(net: Network, i: int) -> str:
     stations = [net.station_ids[k] for k in np.unique(net.obs_station[mine])]
     rows = np.unique(net.obs_rows[mine])
     specs = sorted({f"{net.station_ids[k]}/{net.point_ids[i]}" for k in net.obs_station[mine]})
-    shown = ", ".join(specs[:SHOWN_READINGS]) + (
-        f" and {len(specs) - SHOWN_READINGS} more" if len(specs) > SHOWN_READINGS else ""
-    )
+    shown = ", ".join(specs)  # one per station: fewer than MIN_STATIONS_PER_POINT
     seen = f"{len(stations)} station" + ("" if len(stations) == 1 else "s")
     return (
         f"left out: point {net.point_ids[i]} is seen from {seen}"
