@@ -504,6 +504,21 @@ def move_pdu(target, feed: float, seq: int) -> bytes:
 WRITE_OK = struct.pack(">BHH", 0x10, 0, 18)
 
 
+@contextlib.contextmanager
+def scripted_machine(script, **options) -> Iterator[ModbusMachine]:
+    """A ModbusMachine connected to a :class:`ScriptedServer` of ``script``; after the block
+    the machine is closed and the script must have been played whole, without a mismatch."""
+    server = ScriptedServer(script)
+    try:
+        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL, **options)
+        m.connect()
+        yield m
+        m.close()
+    finally:
+        server.close()
+    assert server.errors == [] and server.script == []
+
+
 def test_scripted_move_skips_the_sequence_number_another_client_just_used() -> None:
     """Connected at last_seq 7; before our move the machine reports 8 (another master's
     command): 8 would be ignored as a repeat, so the move goes out as 9 (review 6, MB3)."""
@@ -514,15 +529,8 @@ def test_scripted_move_skips_the_sequence_number_another_client_just_used() -> N
         (move_pdu(target, 50.0, 9), WRITE_OK),
         (READ_STATUS, status_pdu(target, 0, 9, 0, 3)),
     ]
-    server = ScriptedServer(script)
-    try:
-        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL, feed=50.0)
-        m.connect()
+    with scripted_machine(script, feed=50.0) as m:
         m.move_to(*target, timeout=5.0)
-        m.close()
-    finally:
-        server.close()
-    assert server.errors == [] and server.script == []
 
 
 def test_scripted_command_of_another_master_during_the_move_is_refused() -> None:
@@ -536,17 +544,10 @@ def test_scripted_command_of_another_master_during_the_move_is_refused() -> None
         (move_pdu(target, 50.0, 8), WRITE_OK),
         (READ_STATUS, status_pdu((5.0, 0, 0), 1, 12, 0, 3)),
     ]
-    server = ScriptedServer(script)
-    try:
-        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL, feed=50.0)
-        m.connect()
+    with scripted_machine(script, feed=50.0) as m:
         with pytest.raises(ProtocolError, match=r"another client sent command seq 12 during the "
                                                 r"move .* \(ours: 8\); one master at a time"):
             m.move_to(*target, timeout=5.0)
-        m.close()
-    finally:
-        server.close()
-    assert server.errors == [] and server.script == []
 
 
 def test_scripted_not_homed_machine_is_refused_before_any_write() -> None:
@@ -556,16 +557,9 @@ def test_scripted_not_homed_machine_is_refused_before_any_write() -> None:
         (READ_STATUS, status_pdu((0, 0, 0), 0, 3, 0, 1)),
         (READ_STATUS, status_pdu((0, 0, 0), 4, 3, 0, 2)),
     ]
-    server = ScriptedServer(script)
-    try:
-        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL, feed=50.0)
-        m.connect()
+    with scripted_machine(script, feed=50.0) as m:
         with pytest.raises(MachineFault, match=r"the machine is not homed \(before the move\)"):
             m.move_to(1.0, 2.0, -3.0, timeout=5.0)
-        m.close()
-    finally:
-        server.close()
-    assert server.errors == [] and server.script == []
 
 
 @pytest.mark.parametrize("kind, table, register, word, scale, expected", [
@@ -584,16 +578,9 @@ def test_scripted_integer_temperature_register(kind, table, register, word, scal
         (READ_STATUS, status_pdu((0, 0, 0), 0, 3, 0, 1)),
         (struct.pack(">BHH", function, register, 1), struct.pack(">BBH", function, 2, word)),
     ]
-    server = ScriptedServer(script)
-    try:
-        m = ModbusMachine("127.0.0.1", server.port, travel=TRAVEL,
-                          temperature=TemperatureSensor(register, table, kind, scale, 0.05))
-        m.connect()
+    with scripted_machine(script, temperature=TemperatureSensor(register, table, kind, scale,
+                                                                0.05)) as m:
         value, u = m.read_temperature()
-        m.close()
-    finally:
-        server.close()
-    assert server.errors == [] and server.script == []
     assert value == pytest.approx(expected, abs=1e-9) and u == 0.05
 
 
