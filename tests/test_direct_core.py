@@ -440,10 +440,9 @@ def test_reject_removes_a_blunder_and_re_solves_the_same_way():
     assert d.map.degree == 2 and d.map.kinematics == kin
 
 
-def test_weights_reach_the_sigma():
-    """Range and angle weights divide the instrument σ (app.adjustment.model.sigma_model): the
-    direct map weighs the readings as the network solve does."""
-    from app.adjustment import adjust
+def angles_network():
+    """The quadratic machine at 3 offsets seen by STATIONS that observe angles too (1"
+    noise, turned orientations): (truth, nominal p, offsets t, network)."""
     from app.adjustment.model import ARCSEC
 
     truth = quadratic_machine()
@@ -454,7 +453,15 @@ def test_weights_reach_the_sigma():
     sim = _build("direct-angles", SIM, ids, np.zeros(len(p), int), p, p + t, actual, STATIONS,
                  DEAD, rng, orientations=rng.normal(0, 0.3, (len(STATIONS), 3)),
                  angle_stations=np.ones(len(STATIONS), bool), sigma_angle=ARCSEC)
-    net = sim.network()
+    return truth, p, t, sim.network()
+
+
+def test_weights_reach_the_sigma():
+    """Range and angle weights divide the instrument σ (app.adjustment.model.sigma_model): the
+    direct map weighs the readings as the network solve does."""
+    from app.adjustment import adjust
+
+    truth, p, t, net = angles_network()
     options = SolveOptions(sigma_offset=1e-4, sigma_ppm=0.15, sigma_angle=1.0,
                            range_weight=0.8, angle_weight=0.5)
     d = identify_direct(_kin(truth), net, p, t, 2, options)
@@ -473,18 +480,9 @@ def test_the_largest_correction_counts_points_stations_and_turns(monkeypatch):
     (a turn of the stations moves points that far), mm: one iteration with a given step
     reports it in its refusal."""
     from app.adjustment.layout import Layout
-    from app.adjustment.model import ARCSEC
     from app.errormap.model import design
 
-    truth = quadratic_machine()
-    p, t = small_geometry(3, OFFSETS4[:3])
-    ids = [f"P{i:03d}" for i in range(len(p))]
-    actual = np.vstack([truth.actual(p[i:i + 1], t[i]) for i in range(len(p))])
-    rng = np.random.default_rng(4)
-    sim = _build("direct-angles", SIM, ids, np.zeros(len(p), int), p, p + t, actual, STATIONS,
-                 DEAD, rng, orientations=rng.normal(0, 0.3, (len(STATIONS), 3)),
-                 angle_stations=np.ones(len(STATIONS), bool), sigma_angle=ARCSEC)
-    net = sim.network()
+    truth, p, t, net = angles_network()
     layout = Layout.of(net)
     first_turn, first_dead = int(layout.rotation[0]), int(layout.dead_path[0])
     assert first_dead == first_turn + 3 * len(STATIONS)  # right after the last turns

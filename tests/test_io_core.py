@@ -17,6 +17,7 @@ import json
 import numpy as np
 import pytest
 from helpers_hand_maps import map_of
+from test_errormap_model_json import set_key
 
 from app.errormap.assess import Assessment
 from app.errormap.io import (
@@ -57,19 +58,7 @@ GOOD = json.loads(json.dumps(to_json(M, "VMC 850", PITCH)))
 
 def changed(path: str, value) -> dict:
     """GOOD with the key ``path`` (dots; list indices as numbers) set, or deleted (KeyError)."""
-    out = copy.deepcopy(GOOD)
-    node = out
-    keys = path.split(".")
-    for k in keys[:-1]:
-        node = node[int(k)] if isinstance(node, list) else node[k]
-    last = keys[-1]
-    if isinstance(node, list):
-        node[int(last)] = value
-    elif value is KeyError:
-        del node[last]
-    else:
-        node[last] = value
-    return out
+    return set_key(GOOD, path, value)
 
 
 def refusal(tmp_path, data=None, raw: str | bytes | None = None) -> str:
