@@ -84,6 +84,12 @@ def missing_reason() -> str | None:
     return None
 
 
+#: The HAL ``integ`` instance of every :class:`HeadlessConfig` machine integrating 1 on the servo
+#: thread: its output (:data:`SERVO_CLOCK_PIN`) is the servo time, s.
+SERVO_CLOCK = "servo-clock"
+SERVO_CLOCK_PIN = f"{SERVO_CLOCK}.out"
+
+
 @dataclass(frozen=True)
 class HeadlessConfig:
     """A 3-axis mm machine, trivkins, joints 0, 1, 2 = X, Y, Z, simulated motors
@@ -125,7 +131,12 @@ class HeadlessConfig:
             "[EMCIO]", "EMCIO = io", f"CYCLE_TIME = {IO_CYCLE_S:g}", "TOOL_TABLE = sim.tbl", "",
             "[HAL]",
             "HALFILE = LIB:basic_sim.tcl -no_use_hal_manualtoolchange -no_sim_spindle "
-            "-no_simulated_home -no_make_ddts", "",
+            "-no_simulated_home -no_make_ddts",
+            # the servo thread's own clock (SERVO_CLOCK_PIN): the servo time, s, advanced by
+            # one period per servo cycle, so a reader counts cycles, not wall-clock time (a
+            # busy host may not run the uspace servo thread for several periods)
+            f"HALCMD = loadrt integ names={SERVO_CLOCK}",
+            f"HALCMD = addf {SERVO_CLOCK} servo-thread", f"HALCMD = setp {SERVO_CLOCK}.in 1", "",
             "[TRAJ]", "COORDINATES = X Y Z", "LINEAR_UNITS = mm", "ANGULAR_UNITS = degree",
             f"DEFAULT_LINEAR_VELOCITY = {v:g}", f"MAX_LINEAR_VELOCITY = {v:g}",
             f"DEFAULT_LINEAR_ACCELERATION = {ja:g}", f"MAX_LINEAR_ACCELERATION = {ja:g}", "",

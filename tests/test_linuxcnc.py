@@ -24,7 +24,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.linuxcnc_headless import HeadlessConfig, LinuxCNC, merge_ini, missing_reason
+from drivers.linuxcnc_headless import (
+    SERVO_CLOCK_PIN,
+    HeadlessConfig,
+    LinuxCNC,
+    merge_ini,
+    missing_reason,
+)
 from drivers.sim.compensation import read_comp_file
 from drivers.sim.machine_model import ErrorModel
 
@@ -150,22 +156,31 @@ def approach(bridge, at: np.ndarray, target: np.ndarray) -> None:
     bridge.move(target, APPROACH_FEED)
 
 
-def settled_pins(bridge, names: list[str], reads: int = 100) -> dict[str, float]:
-    """The HAL pins ``names`` once they stand still: read again, :data:`SETTLE_S` apart (two
-    servo periods), until two reads agree. Arrived (the bridge's in-position), a joint's trim
-    filter (``backlash-filt``) may still take the last trim step of the approach, up to
-    2 µm · slope ≈ 1e-7 mm, one servo cycle later; a read in that cycle shows ``pos-fb`` off
-    ``pos-cmd`` by it."""
+def settled_pins(bridge, names: list[str], cycles: int = 2, reads: int = 1000
+                 ) -> dict[str, float]:
+    """The HAL pins ``names`` once they stand still: read again until two reads at least
+    ``cycles`` servo cycles apart agree, counted on the machine's servo clock
+    (:data:`~drivers.linuxcnc_headless.SERVO_CLOCK_PIN`), not on the wall clock: on a busy host
+    the uspace servo thread may not run for several periods, and two reads :data:`SETTLE_S`
+    apart with no cycle between them agree while a joint still moves. Arrived (the bridge's
+    in-position), a joint's trim filter (``backlash-filt``) may still take the last trim step
+    of the approach, up to 2 µm · slope ≈ 1e-7 mm, one servo cycle later; a read in that cycle
+    shows ``pos-fb`` off ``pos-cmd`` by it."""
     import time
 
-    last = bridge.pins(names)
+    period = HeadlessConfig.servo_period_ns * 1e-9
+    last, last_at = bridge.pins(names), bridge.pins([SERVO_CLOCK_PIN])[SERVO_CLOCK_PIN]
     for _ in range(reads):
         time.sleep(SETTLE_S)
+        at = bridge.pins([SERVO_CLOCK_PIN])[SERVO_CLOCK_PIN]
+        if at - last_at < (cycles - 0.5) * period:
+            continue  # the servo thread has not run enough cycles since the last read
         now = bridge.pins(names)
         if now == last:
             return now
-        last = now
-    raise AssertionError(f"LinuxCNC's pins still change after {reads} reads: {last}")
+        last, last_at = now, bridge.pins([SERVO_CLOCK_PIN])[SERVO_CLOCK_PIN]
+    raise AssertionError(f"LinuxCNC's pins did not settle in {reads} reads (servo clock "
+                         f"{last_at} s): {last}")
 
 
 def measure(ini: Path, travel: dict, messages: list[str] | None = None) -> list[dict]:
