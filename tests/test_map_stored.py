@@ -64,3 +64,18 @@ def test_the_first_map_of_a_session_is_stored_then_guarded(demo_run, tmp_path: P
     before = digest(session)
     code, _, err = volmap("map", session, "--out", tmp_path / "m2", "--degree", 3)
     assert code == 2 and "/results/map: degree 4" in err and digest(session) == before
+
+
+def test_tables_of_a_session_not_yet_mapped_are_refused_naming_it(demo_run,
+                                                                  tmp_path: Path) -> None:
+    """``volmap export --format linuxcnc`` of a solved session without ``volmap map``: one line
+    naming the session and what to run, exit 2, no output folder (review 7 CM8)."""
+    demo = demo_run(1).out
+    table, session = tmp_path / "t.csv", tmp_path / "s.h5"
+    assert volmap("export", demo / "session.h5", "--format", "csv", "-o", table)[0] == 0
+    assert volmap("import", table, "-o", session, "--machine", demo / "machine.toml")[0] == 0
+    before = digest(session)
+    code, out, err = volmap("export", session, "--format", "linuxcnc", "-o", tmp_path / "comp")
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert str(session) in err and "no error map yet: run volmap map" in err
+    assert digest(session) == before and not (tmp_path / "comp").exists()
