@@ -219,6 +219,12 @@ def test_every_export_folder_has_a_readme_with_its_provenance(model_json: Path, 
                    for ln in lines)  # this model.json records no state
         assert ("SIGN ASSUMED" in readme) is (fmt not in ("linuxcnc", "grid"))
         assert "One-node test" in readme
+        if fmt in ("isg", "grid"):  # what the files hold: the ISO error (ISG), −error (grid),
+            # as test_export_grid_isg's test_isg_csv_holds_iso_errors and
+            # test_grid_csv_layout_and_sign read them back (review 7 CM5)
+            holds = "error" if fmt == "isg" else "correction"
+            assert any(ln.startswith(f"volumetric tables: the map's {holds} at the nodes ")
+                       for ln in lines), readme
         files = sorted(p.name for p in (tmp_path / fmt).iterdir() if p.name != "README.txt")
         listed = lines[lines.index("Files") + 2:]
         assert [ln.split(":")[0] for ln in listed] == [
