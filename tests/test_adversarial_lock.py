@@ -10,6 +10,7 @@ tests/test_run.py; every child process is killed and reaped in a ``finally``.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -120,7 +121,8 @@ def test_a_holder_that_never_names_itself_is_another_process(tmp_path) -> None:
     try:
         assert child.stdout.readline().strip() == "held"
         t0 = time.monotonic()
-        with pytest.raises(SessionLocked, match="in use by another process; refused") as info:
+        with pytest.raises(SessionLocked, match=f"^{re.escape(str(session))}: in use by another "
+                                                "process; refused") as info:
             with session_lock(session):
                 pass
         assert time.monotonic() - t0 < 5.0  # it never waits for the holder to finish
@@ -139,6 +141,63 @@ def test_a_killed_holders_longer_name_never_shows_through(tmp_path) -> None:
         assert lock_path(session).read_text() == f"pid {os.getpid()}: solve\n"
     lock_path(session).write_text(f"pid {os.getpid()}: solve\nun run a-very-long-plan\n")
     assert holder(session) == f"pid {os.getpid()}: solve"
+
+
+def test_a_finishing_holder_leaves_a_sidecar_that_is_not_its_own(tmp_path) -> None:
+    """If the path no longer names the file the holder locked (another writer made a new one
+    after a race), the holder must not remove it: a third writer would then lock a fresh inode
+    while the second still writes (review 7 LK4)."""
+    session = tmp_path / "s.h5"
+    with session_lock(session, "solve"):
+        lock_path(session).unlink()
+        lock_path(session).write_text("pid 99999: volmap map s.h5\n")  # the other writer's
+    assert lock_path(session).read_text() == "pid 99999: volmap map s.h5\n"
+
+
+def test_a_live_holder_of_another_user_is_named(tmp_path, monkeypatch) -> None:
+    """os.kill(pid, 0) on another user's live process raises PermissionError: alive, named
+    (review 7 LK1); a pid that is gone is not."""
+    import app.lock as lock
+
+    session = tmp_path / "s.h5"
+    lock_path(session).write_text("pid 4242: volmap run plan.toml\n")
+
+    def kill(pid, sig, error):
+        assert (pid, sig) == (4242, 0)
+        raise error
+
+    monkeypatch.setattr(lock.os, "kill", lambda pid, sig: kill(pid, sig, PermissionError()))
+    assert lock.live_holder(session) == "pid 4242: volmap run plan.toml"
+    monkeypatch.setattr(lock.os, "kill", lambda pid, sig: kill(pid, sig, ProcessLookupError()))
+    assert lock.live_holder(session) == ""
+
+
+def test_a_lock_file_that_cannot_be_made(tmp_path, monkeypatch) -> None:
+    """In a folder nobody may write (os.access false), no lock is needed: the writer itself
+    reports the folder; a lock file that cannot be made for another reason is refused in one
+    line naming it (review 7 LK3; as root every folder is writable, so os.open and os.access
+    stand in for the file system)."""
+    import app.lock as lock
+
+    session = tmp_path / "s.h5"
+    real_open = os.open
+
+    def refuse(path, *args, **kw):
+        if str(path) == str(lock_path(session)):
+            raise PermissionError(13, "Permission denied")
+        return real_open(path, *args, **kw)
+
+    monkeypatch.setattr(lock.os, "open", refuse)
+    monkeypatch.setattr(lock.os, "access", lambda path, mode: False)
+    with session_lock(session):
+        entered = True
+    assert entered
+    monkeypatch.setattr(lock.os, "access", lambda path, mode: True)
+    with pytest.raises(SessionLocked, match=f"^{re.escape(str(session))}: cannot make the lock "
+                                            rf"file {re.escape(str(lock_path(session)))} "
+                                            r"\(Permission denied\)$"):
+        with session_lock(session):
+            pass
 
 
 def test_the_lock_is_reentrant_in_one_process_and_released_after(tmp_path) -> None:
