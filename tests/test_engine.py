@@ -335,6 +335,60 @@ def test_a_reset_that_leaves_the_e_stop_pressed_asks_again_and_the_run_goes_on()
     assert kinds.count("reset") == 2 and kinds.count("interruption") == 2
 
 
+def test_a_reset_that_leaves_the_fault_asks_again_with_its_code() -> None:
+    """The reset reports FAULT (not cleared at the machine): a MachineFault with the first
+    fault's code asks again (review 7 EN12); a re-home after a machine fault sends the reset
+    too, before it homes (EN11)."""
+    from drivers.base import MachineFault, MachineState
+
+    m = ResettableMachine({2: MachineFault("fault 5", code=5)},
+                          [MachineState.FAULT, MachineState.IN_POSITION])
+    j = MemoryJournal()
+    asked = []
+    e = RunEngine(m, FakeTracker(m), j, decide=lambda f: asked.append(f) or Choice.REHOME,
+                  prompt=lambda text: None, sleep=lambda s: None)
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [type(f.error).__name__ for f in asked] == ["MachineFault", "MachineFault"]
+    assert "still in fault after the reset" in str(asked[1].error)
+    assert asked[1].error.code == 5
+    assert m.resets == 2 and [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P1", "S1/P2"]
+
+
+def test_progress_counts_stations_and_rates_only_this_runs_stops() -> None:
+    """stations_done goes up at each station's end (review 7 EN9); the time left of a resumed
+    run is at the rate of the stops this run made (EN1): 50 done before, 10 in 100 s, 40 left:
+    400 s."""
+    from procedures.engine import Progress
+
+    m = FakeMachine()
+    seen = []
+    e = engine(m, FakeTracker(m), MemoryJournal(),
+               on_progress=lambda p: seen.append((p.stops_done, p.stations_done)))
+    assert e.run(plan(stations=("S1", "S2", "S3"), points=2)) is State.FINISHED
+    assert e.progress.stations_done == 3
+    assert seen == [(0, 0), (1, 0), (2, 0), (3, 1), (4, 1), (5, 2), (6, 2)]  # 0: the totals
+    p = Progress(stops_total=100, stops_done=60, stops_at_start=50, started=1000.0)
+    assert p.time_left_at(1100.0) == pytest.approx(400.0)
+    assert math.isnan(Progress(stops_total=100, stops_done=50, stops_at_start=50,
+                               started=1000.0).time_left_at(1100.0))
+
+
+def test_the_manual_trackers_plausibility_target_is_the_reflectors_nominal() -> None:
+    """A tracker with ``expect`` (the manual tracker) is told where the reflector should be:
+    the stop's machine position plus its tool offset, each axis (review 7 EN7)."""
+    m = FakeMachine()
+    t = FakeTracker(m)
+    targets = []
+    t.expect = lambda station, segment, rough, target: targets.append(target)
+    msgs = [Msg("open_station", {"station": "S1"}), Msg("home", {}),
+            Msg("move", {"key": "S1/P0", "x": 100.0, "y": 200.0, "z": -50.0}),
+            Msg("measure", {"key": "S1/P0", "point": "P0", "samples": 1, "x": 100.0,
+                            "y": 200.0, "z": -50.0, "tx": 1.0, "ty": -2.0, "tz": 30.0}),
+            Msg("checkpoint", {"key": "S1/P0"}), Msg("close_station", {"station": "S1"})]
+    assert engine(m, t, MemoryJournal()).run(msgs) is State.FINISHED
+    assert targets == [(101.0, 198.0, -20.0)]
+
+
 def test_a_rehome_that_fails_asks_again() -> None:
     """Re-home chosen after a beam break, and the home itself times out: asked again (the
     same paused state), then aborted by the technician with the home's reason."""
