@@ -90,3 +90,18 @@ def test_the_resume_question_about_old_skips_takes_y_yes_n_no(answers, kind) -> 
     assert [(r["kind"], r["key"]) for r in journal.records] == [(kind, "S1/P1:1"),
                                                                 (kind, "S1/P2:1")]
     assert not screen.answers  # every answer read: "maybe" asked again
+
+
+def test_a_run_whose_every_stop_was_skipped_is_not_finished(tmp_path: Path) -> None:
+    """Every planned stop skipped by the technician: nothing is left to measure, but a session
+    without a reading is not a finished calibration (review 7 RN8)."""
+    from app.cli.run import _completion
+
+    plan = load_plan(write_plan(tmp_path))
+    ids = [s.id for s in plan.stations]
+    keys = [m.key for m in calibration(plan, ids) if m.command == "measure"]
+    skips = [{"type": "event", "kind": "skip", "key": k, "by": "technician"} for k in keys]
+    assert _completion(plan, ids, skips) == ("incomplete", "no reading was taken")
+    done = [*skips[1:], {"type": "reading", "key": keys[0]}]
+    assert _completion(plan, ids, done) == ("finished", "")
+    assert _completion(plan, ids, done[1:])[0] == "incomplete"  # one stop left
