@@ -248,6 +248,18 @@ def test_the_stamp_of_a_nameless_machine_with_both_state_notes() -> None:
         "Mill ?7, written 2026-12-22 09:05:07 UTC; T")
 
 
+@pytest.mark.parametrize("key", ["override", "compensation", "thermal"])
+def test_a_note_beyond_ascii_is_written_with_question_marks(tmp_path, key) -> None:
+    """A note naming a user's file (``--temperature 20``'s machine file, a ``--baseline``
+    path) may hold any character: the three files are ASCII, each such character a '?' as in
+    the machine name (was a UnicodeEncodeError from ``write_text``; session 10)."""
+    note = "from maschine-gr\u00f6\u00dfe.toml's [thermal] \u00b1 1 K"
+    write_isg(make_input(notes={key: note}), tmp_path)
+    for name in ("volcomp.csv", "volcomp.lis"):
+        first = (tmp_path / name).read_bytes().decode("ascii").split("\n")[0]
+        assert first.endswith("; from maschine-gr??e.toml's [thermal] ? 1 K"), first
+
+
 def test_held_nodes_on_both_sides_of_two_axes() -> None:
     """One line per axis of the range, in the axes' order X, Y, Z whatever the range's; runs
     of held nodes on both sides (``0..100, 400..500``)."""

@@ -804,6 +804,19 @@ def test_a_header_without_notes_and_a_large_residual(tmp_path) -> None:
     assert lines[7] == coverage_line(inp, "RMS 50.00 um, max 50.00 um")
 
 
+@pytest.mark.parametrize("key", ["override", "compensation", "thermal"])
+def test_a_note_beyond_ascii_is_written_with_question_marks(tmp_path, key) -> None:
+    """A note naming a user's file (``--temperature 20``'s machine file) may hold any
+    character: the files are ASCII, each such character a '?' as in the machine name (was a
+    UnicodeEncodeError from ``write_text``; session 10)."""
+    note = "from maschine-gr\u00f6\u00dfe.toml's [thermal] \u00b1 1 K"
+    written = write_sinumerik(make_input(notes={key: note}), tmp_path, tables="lines")
+    assert sorted(p.name for p in written) == ["AX_EEC.INI", "NC_CEC.INI"]
+    for path in written:
+        lines = path.read_bytes().decode("ascii").split("\n")
+        assert lines[3] == "; from maschine-gr??e.toml's [thermal] ? 1 K", lines[:5]
+
+
 def test_coverage_over_the_fit_volume_at_the_tool_offset() -> None:
     """The figures over the export's fit volume (``volume``; the measured range with
     ``hold``, the travel with ``model``) at the map's tool offset; integer positions are

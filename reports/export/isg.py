@@ -270,8 +270,10 @@ def _aligned(rows: list[list[str]]) -> list[str]:
 
 def _stamp(inp: CompensationInput) -> str:
     when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
-    note = f"; {override_note(inp)}" if override_note(inp) else ""
-    note += "".join(f"; {n}" for n in state_notes(inp))
+    # the files are ASCII: user text in a note (a machine file's path) as the machine name,
+    # each character beyond printable ASCII a '?' (comment_text; session 10)
+    notes = [override_note(inp)] if override_note(inp) else []
+    note = "".join(f"; {comment_text(n, ascii_only=True)}" for n in [*notes, *state_notes(inp)])
     return f"{comment_text(inp.machine_name, ascii_only=True) or 'machine'}, written {when}{note}"
 
 

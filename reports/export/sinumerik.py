@@ -553,8 +553,10 @@ def _header(inp: CompensationInput, cov: dict[str, float], squareness: str) -> l
           "separate": "in CEC tables of their own", "none": "not included"}[squareness]
     return [
         f"; volmap error map of machine {_safe(inp.machine_name)}",
-        *([f"; {override_note(inp)}"] if override_note(inp) else []),
-        *[f"; {n}" for n in state_notes(inp)],
+        # the files are ASCII: user text in a note (a machine file's path) as the machine
+        # name, each character beyond printable ASCII a '?' (session 10)
+        *([f"; {_safe(override_note(inp))}"] if override_note(inp) else []),
+        *[f"; {_safe(n)}" for n in state_notes(inp)],
         "; units mm; positions are machine axis positions",
         "; work-chain axes: component errors enter with a minus sign (they move the workpiece)",
         f"; squareness EC0Y, EB0Z, EA0Z: {sq}",

@@ -1,0 +1,58 @@
+"""Bad input through the real entry point ends in one ``volmap: error:`` line and exit status 2,
+never a traceback (session 10, the hardening pass): the defects found, each held here.
+
+Most cases run in-process (:func:`app.cli.main`); each fix has at least one check through
+``python -m app.cli`` in a subprocess, where a traceback would print as Python prints it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = [sys.executable, "-m", "app.cli"]
+
+
+def run(*args, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([*PY, *(str(a) for a in args)], capture_output=True, text=True,
+                          cwd=cwd, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
+
+
+def no_traceback(proc: subprocess.CompletedProcess) -> None:
+    assert "Traceback" not in proc.stderr and "Error:" not in proc.stderr.replace(
+        "volmap: error:", ""), proc.stderr
+
+
+# ------------------------------------------------------------ 1. a note beyond ASCII (ISG, 840D)
+
+
+@pytest.mark.parametrize(("fmt", "files"), [("isg", ["volcomp.csv", "volcomp.lis"]),
+                                            ("sinumerik", ["AX_EEC.INI", "NC_CEC.INI"])])
+def test_a_machine_file_named_beyond_ascii_in_the_thermal_note(tmp_path, demo_run, fmt,
+                                                               files) -> None:
+    """``--temperature 20`` of a map measured as-measured names the machine file in the
+    THERMAL BASIS note of every header: a name beyond ASCII was a UnicodeEncodeError
+    traceback (exit 1) from the ASCII writers of ISG and SINUMERIK; now a '?' for each such
+    character, as in the machine name, and the export succeeds."""
+    demo = demo_run(1).out
+    data = json.loads((demo / "map" / "model.json").read_text(encoding="utf-8"))
+    thermal = data["machine_state"]["thermal"]
+    thermal["corrected"] = False
+    thermal.pop("correction_ppm", None)
+    model = tmp_path / "model.json"
+    model.write_text(json.dumps(data), encoding="utf-8")
+    machine = tmp_path / "maschine-gr\u00f6\u00dfe.toml"
+    shutil.copy(demo / "machine.toml", machine)
+    proc = run("export", model, "--format", fmt, "-o", tmp_path / "out", "--machine", machine,
+               "--temperature", "20")
+    no_traceback(proc)
+    assert proc.returncode == 0, proc.stderr
+    for name in files:
+        text = (tmp_path / "out" / name).read_bytes().decode("ascii")
+        assert "maschine-gr??e.toml's [thermal] expansion coefficient" in text, name
