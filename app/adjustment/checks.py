@@ -50,6 +50,7 @@ def check_counts(net: Network) -> None:
                 f"{kind} distances needs at least {need}",
                 observation=_first(net.obs_station, k), column="station",
             )
+    check_distances(net)
     if net.relative:
         per_segment = np.bincount(net.obs_segment, minlength=net.n_segments)
         for g in np.flatnonzero(per_segment < 2):
@@ -75,6 +76,37 @@ def check_counts(net: Network) -> None:
             f"network cannot be solved: {net.n_observations} observations from {m} stations to "
             f"{n} points, but {formula} unknowns ({rule})"
         )
+
+
+def check_distances(net: Network) -> None:
+    """Every station, and with relative distances every dead-path segment, has a distance
+    reading (the network solve and the direct map alike).
+
+    Raises
+    ------
+    NetworkError
+        A station of angles alone (eq. 9-13 start a station from its distances), or a segment
+        of angles alone with relative distances: its dead path enters no observation, a rank
+        defect beyond the datum that no geometry removes. With absolute distances a segment
+        of angles alone is adjusted (no dead path).
+    """
+    distances = np.bincount(net.obs_station[net.obs_kind == DISTANCE], minlength=net.n_stations)
+    for k in np.flatnonzero(distances == 0):
+        raise NetworkError(
+            f"station {net.station_ids[k]} has no distance reading, only angles: a station "
+            "needs distances (its start values, eq. 9-13, are made of them)",
+            observation=_first(net.obs_station, k), column="station")
+    if not net.relative:
+        return
+    per_distance = np.bincount(net.obs_segment[net.obs_kind == DISTANCE],
+                               minlength=net.n_segments)
+    per_reading = np.bincount(net.obs_segment, minlength=net.n_segments)
+    for g in np.flatnonzero((per_distance == 0) & (per_reading > 0)):  # none at all: below
+        raise NetworkError(
+            f"segment {net.segment_ids[g]} (station {net.station_ids[net.segment_station[g]]}) "
+            "has angles but no distance reading: its dead path is determined by nothing; put "
+            "its angles on a segment of the same station that has distances, or leave them "
+            "out", observation=_first(net.obs_segment, g), column="segment")
 
 
 def _first(key: np.ndarray, value: int) -> int | None:

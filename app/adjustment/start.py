@@ -51,7 +51,9 @@ def _start_station(net: Network, k: int, rows: np.ndarray, centre: np.ndarray,
     """Eq. 9-13 for station k (its distance rows): fills ``stations[k]`` and its segments'
     ``dead_path``."""
     station_id = net.station_ids[k]
-    segments = np.flatnonzero(net.segment_station == k)
+    # the segments of its distance readings: a segment of angles alone has no dead path to
+    # start (absolute distances; with relative ones checks.check_counts refuses it)
+    segments = np.unique(net.obs_segment[rows])
     p = net.nominal[net.obs_point[rows]] - centre  # centred for conditioning
     ell = net.observed_geometric[rows]
     column = np.searchsorted(segments, net.obs_segment[rows])

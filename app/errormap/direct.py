@@ -35,6 +35,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from app.adjustment import SolveOptions
+from app.adjustment.checks import check_distances
 from app.adjustment.layout import Layout
 from app.adjustment.model import State, linearize, ranges, sigma_model
 from app.adjustment.network import DISTANCE, Network, NetworkError
@@ -138,6 +139,7 @@ def identify_direct(kin: Kinematics, net: Network, commanded: np.ndarray, offset
     if net.n_observations == 0:
         raise NetworkError("no dead-path segment has 2 readings: nothing to identify the map "
                            "from")
+    check_distances(net)  # a segment of angles alone: its dead path determined by nothing
     if not np.allclose(net.nominal, commanded + offset, atol=1e-9):
         raise ValueError("net.nominal must be commanded + offset")
     with threadpool_limits(limits=1, user_api="blas"):
