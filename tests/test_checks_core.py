@@ -280,13 +280,14 @@ def test_weak_geometry_names_the_plane_or_the_height() -> None:
     assert s[-1] > 1e-3 * s[1]
     assert checks.describe_weak_geometry(net, state_of(flat), 7) == (
         f"degenerate layout: the 4 stations (S1, S2, S3, S4) are all at one height (out-of-plane "
-        f"spread {s[-1] / 2:.3f} mm): 1 rank defect(s) beyond the 6 of the datum; move at least "
-        "one station out of that plane")
+        f"spread {s[-1] / 2:.3f} mm): 1 rank defect(s) beyond the 6 of the datum (4 stations in "
+        "one plane leave 2 direction(s) undetermined); move at least one station out of that "
+        "plane")
     tilted = on_rect(0.5 * RECT[:, 0])  # a tilted plane: heights 0..2000 mm
     assert checks.describe_weak_geometry(net, state_of(tilted), 8) == (
         "degenerate layout: the 4 stations (S1, S2, S3, S4) are in one plane (out-of-plane "
-        "spread 0.000 mm): 2 rank defect(s) beyond the 6 of the datum; move at least one station "
-        "out of that plane")
+        "spread 0.000 mm): 2 rank defect(s) beyond the 6 of the datum (4 stations in one plane "
+        "leave 2 direction(s) undetermined); move at least one station out of that plane")
     solid = on_rect([0.0, 0.0, 0.0, 800.0])
     assert checks.describe_weak_geometry(net, state_of(solid), 7) == (
         "degenerate layout: 1 rank defect(s) beyond the 6 of the datum; the station geometry "
@@ -294,8 +295,8 @@ def test_weak_geometry_names_the_plane_or_the_height() -> None:
     three = np.array([[0.0, 0.0, 0.0], [1000.0, 0.0, 500.0], [0.0, 1000.0, 0.0]])
     assert checks.describe_weak_geometry(stations_network(3), state_of(three), 7) == (
         "degenerate layout: the 3 stations (S1, S2, S3) are in one plane (out-of-plane spread "
-        "0.000 mm): 1 rank defect(s) beyond the 6 of the datum; move at least one station out "
-        "of that plane")
+        "0.000 mm): 1 rank defect(s) beyond the 6 of the datum (3 stations in one plane leave 3 "
+        "direction(s) undetermined); move at least one station out of that plane")
     pair = np.array([[0.0, 0.0, 0.0], [1000.0, 0.0, 0.0]])  # fewer than 3: no plane named
     assert checks.describe_weak_geometry(stations_network(2), state_of(pair), 7) == (
         "degenerate layout: 1 rank defect(s) beyond the 6 of the datum; the station geometry "

@@ -56,3 +56,29 @@ def test_a_machine_file_named_beyond_ascii_in_the_thermal_note(tmp_path, demo_ru
     for name in files:
         text = (tmp_path / "out" / name).read_bytes().decode("ascii")
         assert "maschine-gr??e.toml's [thermal] expansion coefficient" in text, name
+
+
+# ------------------------------------------ 3. stations in one plane (app/adjustment/checks.py)
+
+
+def test_six_stations_on_a_circle_at_one_height_exit_2_naming_the_conic(tmp_path) -> None:
+    """6 stations at one height on a circle around the grid: one flex beyond the datum (the
+    rule of app/adjustment/checks.py), refused in one line that says why, although 6 in one
+    plane elsewhere are solved (tests/test_coplanar_rule.py)."""
+    import numpy as np
+
+    from app.simulation import seed000
+
+    a = np.linspace(0, 2 * np.pi, 7)[:6] + 0.3
+    centre = [900.0, 700.0]
+    stations = np.column_stack([centre[0] + 1300 * np.cos(a), centre[1] + 1300 * np.sin(a),
+                                np.full(6, -1100.0)])
+    table = tmp_path / "circle.csv"
+    seed000(stations=stations).to_csv(table)
+    proc = run("solve", table, "--out", tmp_path / "o")
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith("volmap: error: ") and (
+        "6 stations in one plane on one conic (a circle or an ellipse through all of them) "
+        "leave 1 undetermined") in proc.stderr, proc.stderr
+    assert not (tmp_path / "o").exists()

@@ -355,8 +355,9 @@ def test_four_stations_at_one_height_are_refused_as_weak_geometry(solver: str) -
     assert adjust(seen_by_all(lifted)[0], SolveOptions(solver=solver)).converged
     with pytest.raises(NetworkError, match=(
             r"^degenerate layout: the 4 stations \(S1, S2, S3, S4\) are all at one height "
-            r"\(out-of-plane spread [0-9.]+ mm\): 1 rank defect\(s\) beyond the 6 of the datum; "
-            r"move at least one station out of that plane$")):
+            r"\(out-of-plane spread [0-9.]+ mm\): 1 rank defect\(s\) beyond the 6 of the datum "
+            r"\(4 stations in one plane leave 2 direction\(s\) undetermined\); move at least one "
+            r"station out of that plane$")):
         adjust(seen_by_all(flat)[0], SolveOptions(solver=solver))
 
 
@@ -413,8 +414,9 @@ def test_the_flat_layout_warning_states_the_largest_scaled_point_uncertainty() -
     assert result.warnings[-1] == (
         f"weak layout: the 6 stations (S1, S2, S3, S4, S5, S6) lie nearly in one plane "
         f"(flatness {s[-1] / s[0]:.2g} < 0.1, out-of-plane spread {s[-1] / np.sqrt(6):.3g} mm): "
-        f"the point uncertainty grows as 1 / flatness (max u = {u * 1e3:.1f} µm); move at "
-        "least one station out of that plane")
+        "the point uncertainty grows as they near the plane (6 or more in one plane stay "
+        f"determined, weakly, while not on one circle or ellipse) (max u = {u * 1e3:.1f} µm); "
+        "move at least one station out of that plane")
 
 
 @pytest.mark.parametrize("case", ["a station largest", "an orientation largest"])

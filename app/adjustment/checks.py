@@ -9,6 +9,19 @@ from .network import DATUM_DEFECT, DISTANCE, Network, NetworkError
 
 RANK_TOLERANCE = 1e-10
 """Eigenvalues of the scaled station system below this times the largest count as zero."""
+# Stations in one plane (session 10): why 4 or 5 are refused and 6 solved. No count is special
+# in the code (the rank test, station_rank_defect, decides); the maths behind what it finds:
+# with the stations in the plane Z = 0, |p - S|^2 = w - 2 (x X + y Y) + X^2 + Y^2, where
+# w = x^2 + y^2 + z^2 is free per point (z = sqrt(w - x^2 - y^2)). An in-plane affine change
+# of the stations, its inverse transpose on the points' (x, y) and a new w per point keep
+# every distance when a quadric |B X + s|^2 - |X|^2 + (linear terms) vanishes at every
+# station. Those are conics: 6 coefficients, one condition per station, so m coplanar
+# stations in general position leave 6 - m first-order flexes (4: 2, 5: 1) and 6 or more none
+# -- determined but weak (FLAT_LAYOUT_RATIO warns; the covariance says how weak: on the
+# 16-point test network 6 stations at one height give max u 23 µm against 0.7 µm with the
+# heights spread, a 150-draw Monte Carlo within 5 % of it) -- while stations on one conic (a
+# circle or an ellipse) leave one whatever their number. Dead paths add none. Checked against
+# the Jacobian's null space in tests/test_coplanar_rule.py.
 FLAT_LAYOUT_RATIO = 0.1
 """A solved distance-only network warns when its stations' flatness (smallest / largest singular
 value of the centred station positions) is below this: the point uncertainty then grows about
@@ -160,11 +173,38 @@ def flat_layout_warning(net: Network, state: State, u_max: float) -> list[str]:
     flatness = s[-1] / s[0] if s[0] > 0 else 0.0
     if flatness >= FLAT_LAYOUT_RATIO:
         return []
+    # 4 or 5 stations: a rank defect in the plane itself (the comment on stations in one
+    # plane, above), approached as 1 / flatness; 6 or more are determined in the plane, by
+    # how far they are from one conic
+    grows = ("grows as 1 / flatness" if net.n_stations < 6 else
+             "grows as they near the plane (6 or more in one plane stay determined, weakly, "
+             "while not on one circle or ellipse)")
     return [f"weak layout: the {net.n_stations} stations ({', '.join(net.station_ids)}) lie "
             f"nearly in one plane (flatness {flatness:.2g} < {FLAT_LAYOUT_RATIO:g}, out-of-plane "
-            f"spread {s[-1] / np.sqrt(net.n_stations):.3g} mm): the point uncertainty grows as "
-            f"1 / flatness (max u = {u_max * 1e3:.1f} µm); move at least one station out of "
-            "that plane"]
+            f"spread {s[-1] / np.sqrt(net.n_stations):.3g} mm): the point uncertainty {grows} "
+            f"(max u = {u_max * 1e3:.1f} µm); move at least one station out of that plane"]
+
+
+CONIC_RTOL = 1e-4
+"""The stations' conic matrix (:func:`on_one_conic`) is singular below this times its largest
+singular value (positions scaled to about the unit disc). Measured at the adjusted stations of
+the refused test networks: 5e-7 … 2e-6 for 6, 8 and 10 stations on a circle (the iterate
+leaves them a few µm off it); 1.3e-2 for the 6 stations at one height that are solved."""
+
+
+def on_one_conic(stations: np.ndarray) -> bool:
+    """True when 6 or more stations (nearly in one plane) lie on one conic of that plane: the
+    matrix of [u^2, uv, v^2, u, v, 1] over their in-plane coordinates (u, v), scaled, is
+    rank deficient (the comment on stations in one plane above)."""
+    if len(stations) < 6:
+        return False
+    centred = stations - stations.mean(axis=0)
+    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    uv = centred @ vt[:2].T / max(float(sv[0]), 1e-300) * np.sqrt(len(stations))
+    u, v = uv[:, 0], uv[:, 1]
+    s = np.linalg.svd(np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)]),
+                      compute_uv=False)
+    return bool(s[-1] < CONIC_RTOL * s[0])
 
 
 def failure_cause(net: Network, state: State, failure: str) -> str:
@@ -192,10 +232,16 @@ def describe_weak_geometry(net: Network, state: State, defect: int) -> str:
         spread = s[-1] / np.sqrt(len(stations))
         heights = np.ptp(stations[:, 2])
         where = "all at one height" if heights < 1e-3 * s[0] else "in one plane"
+        m = len(stations)
+        why = (f"{m} stations in one plane leave {6 - m} direction(s) undetermined"
+               if m < 6 else f"{m} stations in one plane on one conic (a circle or an ellipse "
+               "through all of them) leave 1 undetermined" if on_one_conic(stations) else
+               f"{m} stations in one plane")
         return (
-            f"degenerate layout: the {len(stations)} stations ({names}) are {where} "
+            f"degenerate layout: the {m} stations ({names}) are {where} "
             f"(out-of-plane spread {spread:.3f} mm): {extra} rank defect(s) beyond the "
-            f"{DATUM_DEFECT} of the datum; move at least one station out of that plane"
+            f"{DATUM_DEFECT} of the datum ({why}); move at least one station out of that "
+            "plane"
         )
     return (
         f"degenerate layout: {extra} rank defect(s) beyond the {DATUM_DEFECT} of the datum; the "
