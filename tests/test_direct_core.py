@@ -217,7 +217,9 @@ def test_refusals(exact):
                                          r"at P2\)$"):
         identify_direct(kin, net, p, t, 1, OPTIONS)
     assert identify_direct(kin, net, p, t, options=OPTIONS).map.degree == 4  # the default
-    with pytest.raises(ValueError, match=r"^net\.nominal must be commanded \+ offset$"):
+    with pytest.raises(ValueError, match=r"^net\.nominal must be commanded \+ offset: point "
+                                         r"P000 is 0\.1 mm off \(tolerance 1e-06 mm; "
+                                         rf"{len(p)} point\(s\)\)$"):
         identify_direct(kin, net, p, t + 0.1, 2, OPTIONS)
     with pytest.raises(ValueError, match=r"net\.nominal must be commanded"):
         identify_direct(kin, net, p[::-1], t[::-1], 2, OPTIONS)  # another order of the points
@@ -514,3 +516,31 @@ def test_the_largest_correction_counts_points_stations_and_turns(monkeypatch):
         assert run(where, value) == (
             "the direct adjustment did not converge in 1 iterations (last correction "
             f"{want[where]:.3g} mm > 1e-12 mm)"), where
+
+
+@pytest.mark.parametrize(("shift_mm", "refused"), [(0.9e-6, False), (1.1e-6, True),
+                                                   (4e-3, True), (np.nan, True)])
+def test_the_nominal_must_be_commanded_plus_offset_to_a_nanometre(shift_mm, refused) -> None:
+    """``net.nominal`` against ``commanded + offset``: absolute 1e-6 mm on every coordinate
+    (direct.NOMINAL_TOLERANCE_MM). 4 µm on X at 1550 mm passed np.allclose's default rtol
+    (1e-5 · 1550 = 15.5 µm) and went into the measured errors (session 10)."""
+    truth = quadratic_machine()
+    p, t = small_geometry(2, OFFSETS4[:3])
+    net, _ = network(truth, p, t, noise=0.0)
+    i = int(np.argmax(np.abs(p + t)[:, 0]))
+    assert abs((p + t)[i, 0]) == 1550.0
+    nominal = net.nominal.copy()
+    nominal[i, 0] += shift_mm
+    moved = dataclasses.replace(net, nominal=nominal)
+    if refused:
+        with pytest.raises(ValueError) as exc:
+            identify_direct(_kin(truth), moved, p, t, 2)
+        assert str(exc.value) == (
+            f"net.nominal must be commanded + offset: point {net.point_ids[i]} is "
+            f"{abs(shift_mm):.3g} mm off (tolerance 1e-06 mm; 1 point(s))")
+    else:
+        identify_direct(_kin(truth), moved, p, t, 2)
+    n = len(p)
+    with pytest.raises(ValueError, match=rf"^commanded \+ offset has shape \({n - 1}, 3\), net\."
+                                         rf"nominal \({n}, 3\): one row per point of the network$"):
+        identify_direct(_kin(truth), net, p[1:], t[1:], 2)

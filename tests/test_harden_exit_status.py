@@ -82,3 +82,19 @@ def test_six_stations_on_a_circle_at_one_height_exit_2_naming_the_conic(tmp_path
         "6 stations in one plane on one conic (a circle or an ellipse through all of them) "
         "leave 1 undetermined") in proc.stderr, proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------- 4. identify_direct's nominal, to 1e-6 mm absolute
+
+
+def test_map_direct_of_a_real_table_meets_the_nanometre_nominal(tmp_path) -> None:
+    """The tolerance of app/errormap/direct.NOMINAL_TOLERANCE_MM (was np.allclose's 1e-5
+    relative, 10 µm at 1 m) is met by what ``volmap map --direct`` builds from a measurement
+    table (nominal and commanded + offset from the same cells), points 600 … 1200 mm out."""
+    from tests.test_adversarial_io import SEED000, seed000_machine
+
+    proc = run("map", SEED000, "--machine", seed000_machine(tmp_path), "--degree", "2",
+               "--direct", "--out", tmp_path / "d")
+    no_traceback(proc)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "d" / "model.json").exists()

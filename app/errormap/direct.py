@@ -107,6 +107,30 @@ def model_jacobian(net: Network, lin, A: np.ndarray) -> np.ndarray:
     return np.einsum("jk,jkp->jp", lin.a, A[net.obs_point])
 
 
+NOMINAL_TOLERANCE_MM = 1e-6
+"""How far ``net.nominal`` may be from ``commanded + offset`` (absolute, mm, any coordinate):
+1 nm, a thousandth of the best interferometer's resolution and far above the rounding of the
+sum (2e-13 mm at 1 m). The measured errors are taken from ``net.nominal`` (``measured -
+net.nominal``), so a mismatch goes straight into them; np.allclose's default rtol (1e-5) let
+10 µm through at 1 m (session 10)."""
+
+
+def check_nominal(net: Network, commanded: np.ndarray, offset: np.ndarray) -> None:
+    """Refuse a network whose nominal positions are not ``commanded + offset`` (mm) to
+    :data:`NOMINAL_TOLERANCE_MM`, naming the first point off and by how much."""
+    expected = np.asarray(commanded, dtype=float) + np.asarray(offset, dtype=float)
+    if expected.shape != net.nominal.shape:
+        raise ValueError(f"commanded + offset has shape {expected.shape}, net.nominal "
+                         f"{net.nominal.shape}: one row per point of the network")
+    off = np.abs(net.nominal - expected).max(axis=1, initial=0.0)
+    bad = np.flatnonzero(~(off <= NOMINAL_TOLERANCE_MM))  # NaN is off too
+    if len(bad):
+        i = int(bad[0])
+        raise ValueError(f"net.nominal must be commanded + offset: point {net.point_ids[i]} "
+                         f"is {off[i]:.3g} mm off (tolerance {NOMINAL_TOLERANCE_MM:g} mm; "
+                         f"{len(bad)} point(s))")
+
+
 def identify_direct(kin: Kinematics, net: Network, commanded: np.ndarray, offset: np.ndarray,
                     degree: int = 4, options: SolveOptions | None = None) -> DirectResult:
     """Identify the error map of ``kin`` directly from the observations of ``net``.
@@ -140,8 +164,7 @@ def identify_direct(kin: Kinematics, net: Network, commanded: np.ndarray, offset
         raise NetworkError("no dead-path segment has 2 readings: nothing to identify the map "
                            "from")
     check_distances(net)  # a segment of angles alone: its dead path determined by nothing
-    if not np.allclose(net.nominal, commanded + offset, atol=1e-9):
-        raise ValueError("net.nominal must be commanded + offset")
+    check_nominal(net, commanded, offset)
     with threadpool_limits(limits=1, user_api="blas"):
         result = _identify_direct(kin, net, commanded, offset, degree, options)
         if options.reject:
