@@ -24,6 +24,7 @@ from pathlib import Path
 from app.adjustment.solve import Instrument
 from app.errors import InputError
 from app.paths import check_input
+from app.sigma_limits import SIGMA_LIMITS
 
 KEYS = {"sigma_offset", "sigma_ppm", "sigma_angle", "use_angles"}
 
@@ -79,10 +80,11 @@ def _instrument(table: dict, base: Instrument, path: Path, where: str) -> Instru
     for key in ("sigma_offset", "sigma_ppm", "sigma_angle"):
         if key in table:
             v = table[key]
+            lo, hi, unit = SIGMA_LIMITS[key.removeprefix("sigma_")]
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
-                    or v < 0:
-                raise InputError(f"[{where}] {key} = {v!r}: must be a number >= 0",
-                                 path=str(path))
+                    or not (v == 0 or lo <= v < hi):
+                raise InputError(f"[{where}] {key} = {v!r}: must be a number, 0 or >= {lo:g} "
+                                 f"and < {hi:g} {unit}", path=str(path))
             values[key] = float(v)
     if "use_angles" in table and not isinstance(table["use_angles"], bool):
         raise InputError(f"[{where}] use_angles must be true or false", path=str(path))

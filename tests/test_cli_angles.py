@@ -97,7 +97,11 @@ def test_instrument_file_sets_per_station_sigmas(panel: Path, tmp_path: Path, ca
 
 @pytest.mark.parametrize("text, phrase", [
     ("[station.T9]\nsigma_angle = 1.0\n", "no such station"),
-    ("[default]\nsigma_offset = -1\n", "must be a number >= 0"),
+    ("[default]\nsigma_offset = -1\n", "sigma_offset = -1: must be a number, 0 or >= 1e-09 and "
+     "< 1e+06 mm"),
+    ("[default]\nsigma_angle = 1e-320\n", "sigma_angle = 1e-320: must be a number, 0 or >= "
+     "1e-06 and < 1.296e+06 arc seconds"),  # was a ZeroDivisionError... of the weights
+    ("[station.T1]\nsigma_ppm = 1e308\n", "[station.T1] sigma_ppm = 1e+308: must be a number"),
     ("[default]\nsigma_angel = 1\n", "unknown key 'sigma_angel'"),
     ("[default\n", "not valid TOML"),
     ("[station.T1]\nuse_angles = 1\n", "use_angles must be true or false"),

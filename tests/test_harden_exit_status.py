@@ -98,3 +98,82 @@ def test_map_direct_of_a_real_table_meets_the_nanometre_nominal(tmp_path) -> Non
     no_traceback(proc)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "d" / "model.json").exists()
+
+
+# ------------------------------ 5. the adversarial pass: instrument sigmas and weights, --out ''
+
+SEED000 = ROOT / "app" / "examples" / "seed000.csv"
+LOCATE = ["locate", "samples.csv", "--stations", "stations.csv"]
+
+
+def volmap(capsys, *args) -> tuple[int, str]:
+    """``volmap ARGS`` in-process (app.cli.main): (exit status, stderr)."""
+    from app.cli import main
+
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main([str(a) for a in args])
+    return int(info.value.code or 0), capsys.readouterr().err
+
+
+def one_line(code: int, err: str, *needles: str) -> None:
+    assert code == 2, err
+    assert err.startswith("volmap: error: ") and err.count("\n") == 1, err
+    for needle in needles:
+        assert needle in err, (needle, err)
+
+
+@pytest.mark.parametrize(("head", "option", "value", "shown"), [
+    # beyond the limits the weights 1/σ² overflowed: numpy RuntimeWarnings on stderr and
+    # "the station directions do not span 3D space" (solve), a ZeroDivisionError or
+    # OverflowError traceback (locate)
+    (["solve", SEED000], "--sigma-offset", "1e308", "1e+308"),
+    (["solve", SEED000], "--sigma-offset", "1e-320", "9.99989e-321"),
+    (["solve", SEED000], "--sigma-ppm", "1e308", "1e+308"),
+    (["solve", SEED000], "--sigma-angle", "1296000", "1.296e+06"),
+    (["solve", SEED000], "--range-weight", "1e-320", "9.99989e-321"),
+    (["solve", SEED000], "--range-weight", "1e308", "1e+308"),
+    (["solve", SEED000], "--angle-weight", "1e308", "1e+308"),
+    (["map", SEED000], "--sigma-offset", "1e308", "1e+308"),
+    (["map", SEED000], "--sigma-ppm", "1e6", "1e+06"),
+    (LOCATE, "--sigma-angle", "1e308", "1e+308"),
+    (LOCATE, "--sigma-angle", "1e-320", "9.99989e-321"),
+    (LOCATE, "--sigma-offset", "1e308", "1e+308"),
+])
+def test_instrument_sigmas_and_weights_beyond_their_range(tmp_path, capsys, head, option,
+                                                          value, shown) -> None:
+    code, err = volmap(capsys, *head, option, value, "--out", tmp_path / "o")
+    one_line(code, err, f"Invalid value for '{option}': must be ", f"(got {shown})")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("args", [
+    ["--sigma-offset", "999999", "--sigma-ppm", "0", "--range-weight", "1e-6"],
+    ["--sigma-offset", "1e-9", "--sigma-ppm", "0", "--range-weight", "999999"],
+    ["--sigma-offset", "0", "--sigma-ppm", "999999"]])
+def test_the_ends_of_the_ranges_solve_without_numpy_warnings(tmp_path, capsys, args) -> None:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning (printed on stderr) fails the test
+        code, err = volmap(capsys, "solve", SEED000, *args, "--out", tmp_path / "o")
+    assert code == 0 and err == "", err
+
+
+def test_locate_sigma_angle_subprocess_and_an_empty_out(tmp_path, demo_run) -> None:
+    """Through ``python -m app.cli``: ``--sigma-angle 1e-320`` was a ZeroDivisionError
+    traceback (exit 1); ``--out ''`` (the current folder) a ValueError traceback from the
+    default --failed name ("PosixPath('.') has an empty name")."""
+    stations = demo_run(1).out / "solve" / "stations.csv"
+    samples = tmp_path / "samples.csv"
+    samples.write_text("# distance: absolute\ntime,station,distance\n0,S1,1000\n",
+                       encoding="utf-8")
+    for extra, needle in ((["--sigma-angle", "1e-320", "--out", tmp_path / "p.csv"],
+                           "Invalid value for '--sigma-angle': must be >= 1e-06 and < "
+                           "1.296e+06 arc seconds (got 9.99989e-321)"),
+                          (["--out", ""], "--out .: is a folder, not a file")):
+        proc = run("locate", samples, "--stations", stations, *extra, cwd=tmp_path)
+        no_traceback(proc)
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+        assert needle in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["samples.csv"]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from app.cli.options import DECIMAL, in_range
+from app.cli.options import DECIMAL, in_range, sigma_in_range
 from app.errors import InputError, VolmapError
 from app.paths import guard_outputs
 
@@ -38,11 +38,12 @@ class NothingLocated(VolmapError):
               help="Interferometer readings (range = distance + dead path) or absolute ranges; "
               "default: the file's '# distance:' metadata, else relative.")
 @click.option("--sigma-offset", type=DECIMAL, default=1e-4, show_default=True,
-              callback=in_range(0.0), help="Range 1-sigma offset, mm.")
+              callback=sigma_in_range("offset"), help="Range 1-sigma offset, mm.")
 @click.option("--sigma-ppm", type=DECIMAL, default=0.15, show_default=True,
-              callback=in_range(0.0), help="Range 1-sigma proportional part, ppm.")
+              callback=sigma_in_range("ppm"), help="Range 1-sigma proportional part, ppm.")
 @click.option("--sigma-angle", type=DECIMAL, default=1.0, show_default=True,
-              callback=in_range(0.0, open_lo=True), help="Angle (hz, vt) 1-sigma, arc seconds.")
+              callback=sigma_in_range("angle", zero=False),
+              help="Angle (hz, vt) 1-sigma, arc seconds.")
 @click.option("--out", "out_path", type=click.Path(path_type=Path), default=None,
               help="Positions CSV (default: SAMPLES' folder / <name>.positions.csv).")
 @click.option("--failed", "failed_path", type=click.Path(path_type=Path), default=None,
@@ -66,7 +67,9 @@ def locate_command(samples: Path, stations_path: Path, sync_window: float, dista
     if sigma_offset == 0 and sigma_ppm == 0:
         raise LocateCliError("--sigma-offset and --sigma-ppm are both 0: ranges need a sigma")
     out = out_path or samples.parent / f"{samples.stem}.positions.csv"
-    failed = failed_path or default_failed_path(out)
+    # an --out without a name ('' is '.', or '/') is a folder: guard_outputs refuses it
+    # naming --out (default_failed_path has no name to build on)
+    failed = failed_path or (default_failed_path(out) if out.name else out)
     guard_outputs([("--out", out), ("--failed", failed)],
                   [("SAMPLES", samples), ("--stations", stations_path)], force=force)
     stations, source = read_stations(stations_path)

@@ -13,6 +13,7 @@ from app.cli.options import (
     refuse_other_machine,
     refuse_stored,
     refuse_untestable,
+    sigma_in_range,
 )
 from app.errors import InputError, VolmapError
 from app.exclude import exclude_option
@@ -615,15 +616,6 @@ def _slope(m, g, name: str, kin) -> float:
     return float((v[1] - v[0]) / (hi - lo))
 
 
-def _sigma(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
-    """A finite, non-negative instrument sigma (as ``volmap solve`` checks it)."""
-    import math
-
-    if value is not None and (not math.isfinite(value) or value < 0):
-        raise click.BadParameter(f"must be a finite number >= 0 (got {value:g})")
-    return value
-
-
 @click.command("map")
 @click.argument("input", type=click.Path(path_type=Path))
 @click.option("--machine", "machine_path", default=None, type=click.Path(path_type=Path),
@@ -639,9 +631,9 @@ def _sigma(ctx: click.Context, param: click.Parameter, value: float | None) -> f
 @click.option("--tool-offset", "tool_offset", default="0,0,0", show_default=True,
               help="Reflector offset for volumetric.csv, mm: X,Y,Z.")
 @click.option("--distance", type=click.Choice(["relative", "absolute"]), default=None)
-@click.option("--sigma-offset", type=DECIMAL, default=None, callback=_sigma,
+@click.option("--sigma-offset", type=DECIMAL, default=None, callback=sigma_in_range("offset"),
               help="mm (default: plan or 0.0001)")
-@click.option("--sigma-ppm", type=DECIMAL, default=None, callback=_sigma,
+@click.option("--sigma-ppm", type=DECIMAL, default=None, callback=sigma_in_range("ppm"),
               help="ppm (default: plan or 0.15)")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
               help="Output directory (default: INPUT's folder / <name>.map).")

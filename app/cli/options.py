@@ -14,6 +14,7 @@ import click
 
 from app.cells import decimal, not_a_number, whole
 from app.errors import InputError
+from app.sigma_limits import SIGMA_LIMITS
 
 
 def number_text(text: str, *, integral: bool = False) -> float | int | None:
@@ -80,6 +81,23 @@ def in_range(lo: float, hi: float | None = None, *, open_lo: bool = False):
             bound = f"> {lo:g}" if open_lo else f">= {lo:g}"
             bound += f" and < {hi:g}" if hi is not None else ""
             raise click.BadParameter(f"must be {bound} (got {value:g})")
+        return value
+
+    return check
+
+
+def sigma_in_range(kind: str, *, zero: bool = True):
+    """A click callback: 0 (with ``zero``) or SIGMA_LIMITS[kind]'s [lo, hi), finite, else one
+    line naming the range."""
+    lo, hi, unit = SIGMA_LIMITS[kind]
+
+    def check(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+        if value is None or (zero and value == 0):
+            return value
+        if not (math.isfinite(value) and lo <= value < hi):
+            u = f" {unit}" if unit else ""
+            range_text = f"{'0 or ' if zero else ''}>= {lo:g} and < {hi:g}{u}"
+            raise click.BadParameter(f"must be {range_text} (got {value:g})")
         return value
 
     return check

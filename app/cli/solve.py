@@ -11,7 +11,14 @@ from rich.table import Table
 from rich.text import Text
 
 from app import __version__
-from app.cli.options import DECIMAL, in_range, integer, refuse_stored, refuse_untestable
+from app.cli.options import (
+    DECIMAL,
+    in_range,
+    integer,
+    refuse_stored,
+    refuse_untestable,
+    sigma_in_range,
+)
 from app.errors import InputError, VolmapError
 from app.exclude import exclude_option, session_excluding, table_excluding
 from app.paths import check_input, guard_folder, refuse_earlier_results, remove_stale
@@ -40,16 +47,17 @@ class CliError(VolmapError):
               callback=in_range(0.0, 1.0, open_lo=True),
               help="K in eps = K*max(s) (seed 000 eq. 18); for --solver svd  [default: 0.001]")
 @click.option("--sigma-offset", type=DECIMAL, default=1e-4, show_default=True,
-              callback=in_range(0.0), help="Distance 1-sigma offset, mm.")
+              callback=sigma_in_range("offset"), help="Distance 1-sigma offset, mm.")
 @click.option("--sigma-ppm", type=DECIMAL, default=0.15, show_default=True,
-              callback=in_range(0.0), help="Distance 1-sigma proportional part, ppm.")
+              callback=sigma_in_range("ppm"), help="Distance 1-sigma proportional part, ppm.")
 @click.option("--sigma-angle", type=DECIMAL, default=1.0, show_default=True,
-              callback=in_range(0.0, open_lo=True), help="Angle (hz, vt) 1-sigma, arc seconds.")
+              callback=sigma_in_range("angle", zero=False),
+              help="Angle (hz, vt) 1-sigma, arc seconds.")
 @click.option("--angle-weight", type=DECIMAL, default=1.0, show_default=True,
-              callback=in_range(0.0),
+              callback=sigma_in_range("weight"),
               help="Relative weight of angles: divides their sigma; 0 weighs them out.")
 @click.option("--range-weight", type=DECIMAL, default=1.0, show_default=True,
-              callback=in_range(0.0, open_lo=True),
+              callback=sigma_in_range("weight", zero=False),
               help="Relative weight of distances: divides their sigma.")
 @click.option("--instruments", type=click.Path(path_type=Path), default=None,
               help="Per-station instrument file (TOML) for networks of mixed trackers.")
