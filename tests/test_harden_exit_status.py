@@ -177,3 +177,14 @@ def test_locate_sigma_angle_subprocess_and_an_empty_out(tmp_path, demo_run) -> N
         assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
         assert needle in proc.stderr, proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["samples.csv"]
+
+
+def test_sim_compensation_of_another_json_shape_subprocess(tmp_path) -> None:
+    """``volmap sim --compensation grid.json`` holding a JSON list was an AttributeError
+    traceback (exit 1); the rest of the sim refusals are in tests/test_sim_command.py."""
+    grid = tmp_path / "grid.json"
+    grid.write_text("[1, 2]\n", encoding="utf-8")
+    proc = run("sim", "--machine-port", "0", "--tracker-port", "0", "--compensation", grid)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "grid.json: not a volmap grid or LinuxCNC set" in proc.stderr

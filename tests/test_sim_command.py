@@ -304,12 +304,32 @@ BAD_TOML = "[components]\nEXQ = [1.0e-6]\n"
         (["--time-scale", "fast"], "--time-scale"),
         (["--expansion-ppm-per-k", "1150"], "an expansion coefficient in -20 … 100 ppm/K"),
         (["--expansion-ppm-per-k", "nan"], "--expansion-ppm-per-k"),
+        # session 10: served (a run's simulated seconds overflow or never pass)
+        (["--time-scale", "1e308"], "must be 0.001 … 1e+06 (times real time), got 1e+308"),
+        (["--time-scale", "1e-320"], "must be 0.001 … 1e+06 (times real time), got 9.99989e-321"),
+        (["--max-feed", "1e308"], "'--max-feed': must be 0.001 … 100000 mm/s, got 1e+308"),
+        (["--max-feed", "1e-320"], "'--max-feed': must be 0.001 … 100000 mm/s, got 9.99989e-321"),
+        # session 10: an AttributeError traceback, or exception words naming no file
+        (["--compensation", "{tmp}/list.json"], "list.json: not a volmap grid or LinuxCNC set "
+         "('list' object has no attribute 'get')"),
+        (["--compensation", "{tmp}/keys.json"], "keys.json: not a volmap grid or LinuxCNC set "
+         "(no 'axes')"),
+        (["--compensation", "{tmp}/binary.csv"], "binary.csv: not UTF-8 text (byte 0xff at "
+         "offset 0): not a volmap grid or LinuxCNC set"),
+        (["--compensation", "{tmp}/header.csv"], "header.csv, line 1: the header has no column "
+         "y, z, dx, dy, dz (a grid.csv has x, y, z, dx, dy, dz)"),
+        (["--compensation", "{tmp}/missing.csv"], "missing.csv: cannot read: no such file"),
     ],
 )
 def test_sim_bad_flags(registered, capsys, tmp_path: Path, args: list[str],
                        expected: str) -> None:
     (tmp_path / "bad.toml").write_text(BAD_TOML)
     (tmp_path / "broken.toml").write_text("[components\n")
+    (tmp_path / "list.json").write_text("[1, 2]\n")
+    (tmp_path / "keys.json").write_text('{"format": "volmap-grid", "units": "mm", '
+                                        '"sign": "correction"}\n')
+    (tmp_path / "binary.csv").write_bytes(b"\xff\xfe\x00grid\n")
+    (tmp_path / "header.csv").write_text("x\n0\n")
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     code, out, err = run_main(["--machine-port", "0", "--tracker-port", "0", *args], capsys)
     assert code == 2

@@ -56,18 +56,32 @@ def _faults(ctx: click.Context, param: click.Parameter, values: tuple[str, ...])
     return out
 
 
+TIME_SCALES = (1e-3, 1e6)
+"""--time-scale: a thousandth to a million times real time (the demo runs at 1e4). Beyond, the
+simulated seconds of a run overflow or never pass (1e308 and 1e-320 were served; session 10)."""
+MAX_FEEDS = (1e-3, 1e5)
+"""--max-feed, mm/s: a micrometre a second to 100 m/s (a machine tool's rapid is ~1000 mm/s)."""
+
+
 def _time_scale(ctx: click.Context, param: click.Parameter, value: float) -> float:
     from drivers.sim.clock import check_scale
 
     try:
-        return check_scale(value)
+        value = check_scale(value)
     except ValueError as exc:
         raise click.BadParameter(_one_line(exc)) from None
+    lo, hi = TIME_SCALES
+    if not lo <= value <= hi:
+        raise click.BadParameter(f"must be {lo:g} … {hi:g} (times real time), got {value:g}")
+    return value
 
 
 def _max_feed(ctx: click.Context, param: click.Parameter, value: float) -> float:
     if not (math.isfinite(value) and value > 0):
         raise click.BadParameter(f"must be a positive speed in mm/s, got {value}")
+    lo, hi = MAX_FEEDS
+    if not lo <= value <= hi:
+        raise click.BadParameter(f"must be {lo:g} … {hi:g} mm/s, got {value:g}")
     return value
 
 

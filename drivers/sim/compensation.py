@@ -136,6 +136,11 @@ def read_grid_file(path: str | Path) -> GridCompensation:
                 continue
             if header is None:
                 header = [h.strip() for h in row]
+                missing = [c for c in ("x", "y", "z", "dx", "dy", "dz") if c not in header]
+                if missing:
+                    raise ValueError(f"{path}, line {number}: the header has no column "
+                                     f"{', '.join(missing)} (a grid.csv has x, y, z, dx, dy, "
+                                     "dz)")
                 cols = [header.index(c) for c in ("x", "y", "z", "dx", "dy", "dz")]
                 continue
             try:
@@ -186,6 +191,22 @@ def load_compensation(path: str | Path) -> Compensation:
         It cannot be read.
     """
     path = Path(path)
+    try:
+        return _load(path)
+    except UnicodeDecodeError as exc:  # a ValueError whose words name neither file nor byte
+        raise ValueError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                         f"offset {exc.start}): not a volmap grid or LinuxCNC set") from None
+    except ValueError as exc:
+        if str(path) in str(exc):
+            raise
+        raise ValueError(f"{path}: not a volmap grid or LinuxCNC set ({exc})") from None
+    except (KeyError, TypeError, AttributeError, IndexError) as exc:
+        # a JSON document of another shape (a list, a missing key, a string for a number)
+        what = f"no {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise ValueError(f"{path}: not a volmap grid or LinuxCNC set ({what})") from None
+
+
+def _load(path: Path) -> Compensation:
     if path.is_dir():
         if (path / "ini-snippet.ini").is_file():
             return read_linuxcnc(path)
@@ -194,7 +215,7 @@ def load_compensation(path: str | Path) -> Compensation:
                 return read_grid_file(path / name)
         raise ValueError(f"{path}: no ini-snippet.ini, grid.json or grid.csv in this directory")
     if not path.exists():
-        raise FileNotFoundError(f"{path}: no such file")
+        raise FileNotFoundError(2, "no such file", str(path))
     suffix = path.suffix.lower()
     if suffix == ".ini":
         return read_linuxcnc(path)
