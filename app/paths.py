@@ -175,11 +175,13 @@ def publish_folder(out_dir: str | os.PathLike[str], write: Callable[[Path], list
                    refuse: tuple | None = None) -> list[Path]:
     """Write a set of files into ``out_dir`` all or nothing.
 
-    ``write(staging)`` writes them into a hidden staging folder beside ``out_dir`` (same file
-    system) and returns their paths; each is then checked (:func:`guard_folder` against
-    ``inputs``; an existing file only with ``force``) and renamed into ``out_dir``, which is
-    made only now. On any error nothing is left behind: no staging folder, no empty
-    ``out_dir``.
+    ``write(staging)`` writes them into a hidden staging folder on ``out_dir``'s file system
+    (inside it when it exists, beside it otherwise) and returns their paths; each is then
+    checked (:func:`guard_folder` against ``inputs``; an existing file only with ``force``)
+    and renamed into ``out_dir``, which is made only now. On any error nothing is left behind:
+    no staging folder, no empty ``out_dir``. (Beside an existing ``out_dir`` that is a mount
+    point, e.g. a USB stick's root, the rename crossed file systems: "Invalid cross-device
+    link"; session 10.)
 
     Parameters
     ----------
@@ -188,10 +190,12 @@ def publish_folder(out_dir: str | os.PathLike[str], write: Callable[[Path], list
         ``path: prefix: message``.
     """
     out = Path(out_dir)
-    parent = out.parent if str(out.parent) else Path(".")
+    inside = out.is_dir()  # the folder's own file system (a mount point's is not its parent's)
+    parent = out if inside else out.parent if str(out.parent) else Path(".")
     ins = list(inputs)
     try:
-        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
+        staging = Path(tempfile.mkdtemp(prefix=".volmap-staging." if inside else f".{out.name}.",
+                                        suffix=".tmp", dir=parent))
     except OSError as exc:
         raise InputError(f"cannot write the folder ({exc.strerror or exc})", str(out)) from None
     created = False

@@ -8,6 +8,7 @@ Most cases run in-process (:func:`app.cli.main`); each fix has at least one chec
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -188,3 +189,44 @@ def test_sim_compensation_of_another_json_shape_subprocess(tmp_path) -> None:
     no_traceback(proc)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "grid.json: not a volmap grid or LinuxCNC set" in proc.stderr
+
+
+# ------------------------------ 5d. an export folder that is a mount point (a USB stick's root)
+
+
+def _mount_tmpfs(folder: Path) -> bool:
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        return False
+    folder.mkdir(parents=True, exist_ok=True)
+    return subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(folder)],
+                          capture_output=True).returncode == 0
+
+
+@pytest.mark.parametrize("fmt", ["isg", "sinumerik", "heidenhain", "grid", "fanuc", "linuxcnc"])
+def test_export_into_the_root_of_another_file_system(tmp_path, capsys, demo_run, fmt) -> None:
+    """The files were staged beside -o, on the parent's file system, and renamed into it:
+    "cannot write the folder (Invalid cross-device link)", exit 2, when -o is a mount point
+    (the root of a USB stick, how files reach a controller). Now staged inside it."""
+    usb = tmp_path / "usb"
+    if not _mount_tmpfs(usb):
+        pytest.skip("needs root to mount a tmpfs")
+    try:
+        extra = ["--set", "backlash=0"] if fmt == "linuxcnc" else []
+        code, err = volmap(capsys, "export", demo_run(1).out / "map" / "model.json", "--format",
+                           fmt, "-o", usb, *extra)
+        assert code == 0 and "volmap: error" not in err, err
+        names = sorted(p.name for p in usb.iterdir())
+        assert "README.txt" in names and not [n for n in names if n.startswith(".")], names
+        if fmt == "isg":  # once through the installed entry point, into a second stick
+            second = tmp_path / "usb2"
+            assert _mount_tmpfs(second)
+            try:
+                proc = run("export", demo_run(1).out / "map" / "model.json", "--format", "isg",
+                           "-o", second)
+                no_traceback(proc)
+                assert proc.returncode == 0, proc.stderr
+                assert sorted(p.name for p in second.iterdir()) == names
+            finally:
+                subprocess.run(["umount", "-l", str(second)], capture_output=True)
+    finally:
+        subprocess.run(["umount", "-l", str(usb)], capture_output=True)
