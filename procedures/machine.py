@@ -644,8 +644,9 @@ def _read_axes(root: Section) -> tuple[dict[str, tuple[float, float]], dict[str,
         p = t.number("pitch", positive=True)
         if p > hi - lo:
             raise t.error("pitch", f"pitch {p:g} mm is longer than the travel {hi - lo:g} mm")
-        nodes = math.floor((hi - lo) / p + 0.5) + 1
-        if nodes > MAX_AXIS_NODES:
+        ratio = (hi - lo) / p  # inf for a pitch of 1e-320: floor() of it raised OverflowError
+        if not ratio < MAX_AXIS_NODES - 0.5:  # floor(ratio + 0.5) + 1 > MAX_AXIS_NODES
+            nodes = math.floor(ratio + 0.5) + 1 if math.isfinite(ratio) else "more than 1e308"
             raise t.error("pitch", f"pitch {p:g} mm gives {nodes} compensation nodes over the "
                           f"{hi - lo:g} mm travel; at most {MAX_AXIS_NODES} per axis (pitch "
                           f">= {(hi - lo) / (MAX_AXIS_NODES - 1):g} mm)")

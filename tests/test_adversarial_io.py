@@ -340,7 +340,7 @@ def test_a_lone_carriage_return_is_refused_in_one_line(tmp_path, at) -> None:
 
 
 # -- rule 4 (parts) ------------------------------------------------------------------------------
-@pytest.mark.parametrize("pitch", ["1e-9", "0.01"])
+@pytest.mark.parametrize("pitch", ["1e-9", "0.01", "1e-320"])  # 1e-320: an OverflowError
 def test_a_pitch_giving_absurd_node_counts_is_refused(tmp_path, capsys, pitch) -> None:
     machine = tmp_path / "m.toml"
     machine.write_text(MACHINE.read_text().replace("pitch = 50.0", f"pitch = {pitch}", 1))

@@ -230,3 +230,20 @@ def test_export_into_the_root_of_another_file_system(tmp_path, capsys, demo_run,
                 subprocess.run(["umount", "-l", str(second)], capture_output=True)
     finally:
         subprocess.run(["umount", "-l", str(usb)], capture_output=True)
+
+
+# ------------------------------------------------ 5e. a machine file's pitch of 1e-320 mm
+
+
+def test_a_denormal_pitch_subprocess(tmp_path) -> None:
+    """travel / 1e-320 is inf: math.floor of it raised OverflowError (a traceback, exit 1)
+    in the machine file's node count; now the refusal of too many nodes (the in-process cases
+    are test_adversarial_io.py's absurd node counts)."""
+    machine = tmp_path / "m.toml"
+    text = (ROOT / "examples" / "machine-cmm.toml").read_text(encoding="utf-8")
+    machine.write_text(text.replace("pitch = 50.0", "pitch = 1e-320", 1), encoding="utf-8")
+    proc = run("plan", "new", machine, "-o", tmp_path / "p.toml")
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "pitch 9.99989e-321 mm gives more than 1e308 compensation nodes" in proc.stderr
+    assert not (tmp_path / "p.toml").exists()
