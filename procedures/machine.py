@@ -703,7 +703,10 @@ def _read_controller(root: Section) -> ControllerConfig:
     if c is None:
         return ControllerConfig()
     kind = c.string("kind", choices=CONTROLLER_KINDS)
-    feed = c.number("feed", 50.0, positive=True)
+    # 1 µm/s … 100 m/s: a feed of 1e-320 mm/s made the plan's time estimate inf (round()
+    # of it an OverflowError traceback in `plan check`; session 10)
+    feed = c.number("feed", 50.0, positive=True, minimum=1e-3,
+                    maximum=(1e5, "100 m/s"))
     if kind in ("manual", "linuxcnc"):
         c.finish()
         return ControllerConfig(kind=kind, feed=feed)

@@ -247,3 +247,17 @@ def test_a_denormal_pitch_subprocess(tmp_path) -> None:
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "pitch 9.99989e-321 mm gives more than 1e308 compensation nodes" in proc.stderr
     assert not (tmp_path / "p.toml").exists()
+
+
+def test_a_denormal_feed_subprocess(tmp_path) -> None:
+    """[controller] feed = 1e-320 mm/s: ``plan check``'s time estimate was inf and round()
+    of it an OverflowError traceback (exit 1); now refused at the key (1 µm/s … 100 m/s)."""
+    shutil.copy(ROOT / "examples" / "plan-seed000.toml", tmp_path / "plan.toml")
+    text = (ROOT / "examples" / "machine-cmm.toml").read_text(encoding="utf-8")
+    assert "feed = 50.0 " in text
+    (tmp_path / "machine-cmm.toml").write_text(text.replace("feed = 50.0 ", "feed = 1e-320 "),
+                                              encoding="utf-8")
+    proc = run("plan", "check", tmp_path / "plan.toml")
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "controller.feed: must be at least 0.001, not 9.99989e-321" in proc.stderr

@@ -282,6 +282,10 @@ MACHINE_CASES = [
     ('kind = "cmm"', 'kind = "lathe"', "machine.kind", "'machine-tool'"),
     ("port = 5020", 'port = "5020"', "controller.port", "integer"),
     ("feed = 50.0 ", "feed = true ", "controller.feed", "number"),
+    # session 10: an inf time estimate, round() of it an OverflowError traceback (plan check)
+    ("feed = 50.0 ", "feed = 1e-320 ", "controller.feed", "at least 0.001, not 9.99989e-321"),
+    ("feed = 50.0 ", "feed = 1e308 ", "controller.feed", "at most 100000 (100 m/s)"),
+    ("pitch = 50.0", "pitch = 1e-320", "axes.Z.pitch", "more than 1e308 compensation nodes"),
     ("[axes.Y]", "[axes.Q]", "axes.Q", "unknown axis"),
     ('[machine]\nname = "Bridge CMM 15-12-10"', '[machine]\nnmae = "x"', "machine.name",
      "missing"),
