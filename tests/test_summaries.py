@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -10,6 +12,11 @@ from app.adjustment.network import DISTANCE, HZ, VT
 from app.adjustment.summaries import residual_summary, station_distances, uncertainty_stats
 
 ARCSEC = np.pi / 180 / 3600  # rad
+
+
+def exactly(text: str) -> str:
+    """A ``pytest.raises`` pattern that matches the whole message and nothing more."""
+    return "^" + re.escape(text) + "$"
 
 
 def test_residual_summary_hand_computed() -> None:
@@ -58,14 +65,20 @@ def test_residual_summary_missing_kinds_are_none() -> None:
 
 
 def test_residual_summary_refusals() -> None:
-    with pytest.raises(ValueError, match="length"):
-        residual_summary([0, 1], [0.1], [1.0, 1.0])
-    with pytest.raises(ValueError, match="unknown observation kind"):
-        residual_summary([0, 7], [0.1, 0.1], [1.0, 1.0])
-    with pytest.raises(ValueError, match="positive"):
-        residual_summary([0], [0.1], [0.0])
-    with pytest.raises(ValueError, match="non-finite"):
-        residual_summary([0], [np.nan], [1.0])
+    bad = {
+        "kind (2), residual (1) and ranges (2) differ in length": ([0, 1], [0.1], [1.0, 1.0]),
+        "kind (1), residual (1) and ranges (2) differ in length": ([0], [0.1], [1.0, 1.0]),
+        "kind must be integer (network.DISTANCE, HZ, VT)": ([0.0, 1.0], [0.1, 0.1], [1, 1]),
+        "unknown observation kind 7 at index 1": ([0, 7, 9], [0.1] * 3, [1.0] * 3),
+        "unknown observation kind -1 at index 0": ([-1], [0.1], [1.0]),
+        "residual contains non-finite values": ([0, 1], [0.1, np.inf], [1.0, 1.0]),
+    }
+    for text, args in bad.items():
+        with pytest.raises(ValueError, match=exactly(text)):
+            residual_summary(*args)
+    for rng in (0.0, -2.0, np.inf, np.nan):
+        with pytest.raises(ValueError, match=exactly("ranges must be finite and positive (mm)")):
+            residual_summary([0, 1], [0.1, 0.1], [1.0, rng])
 
 
 def random_network(m: int = 4, seed: int = 11) -> tuple[np.ndarray, np.ndarray]:

@@ -92,7 +92,7 @@ def residual_summary(kind: ArrayLike, residual: ArrayLike, ranges: ArrayLike) ->
         raise ValueError("kind must be integer (network.DISTANCE, HZ, VT)")
     bad = ~np.isin(k, (DISTANCE, HZ, VT))
     if np.any(bad):
-        raise ValueError(f"unknown observation kind {k[bad][0]!r} at index "
+        raise ValueError(f"unknown observation kind {int(k[bad][0])} at index "
                          f"{int(np.flatnonzero(bad)[0])}")
     if not np.all(np.isfinite(r)):
         raise ValueError("residual contains non-finite values")
