@@ -44,16 +44,21 @@ def monte_carlo(result: AdjustmentResult, options: SolveOptions, runs: int,
     """Re-adjust ``runs`` copies of ``result.network`` with simulated noise.
 
     The noise of each observation is sigma_j * sqrt(covariance_scale), so that it matches the
-    covariance that was reported; the copies are adjusted without blunder rejection.
+    covariance that was reported; the copies are adjusted without blunder rejection. The model
+    computes geometric lengths, which distance readings not compensated for the air are after
+    division by the refractive index (``Network.refraction``): such a copy's readings are the
+    computed values plus noise, times the index.
     """
     net = result.network
     clean, _, _ = computed(net, result.state)
+    index = 1.0 if net.refraction is None else net.refraction
     sd = result.sigma * np.sqrt(result.covariance_scale)
     rng = np.random.default_rng(seed)
-    options = replace(options, reject=False, instruments=options.instruments)
+    options = replace(options, reject=False)
     sq = np.zeros((net.n_points, 3))
     for _ in range(runs):
-        copy = replace(net, observed=clean + sd * rng.standard_normal(len(sd)))
+        geometric = clean + sd * rng.standard_normal(len(sd))
+        copy = replace(net, observed=geometric * index)
         dev = adjust(copy, options).state.points - result.state.points
         sq += dev**2
     var = sq / runs
