@@ -44,10 +44,20 @@ def test_residual_summary_hand_computed() -> None:
     assert a["avg_arcsec"] == pytest.approx(3.0)
     assert a["rms_deg"] == pytest.approx(np.sqrt(29 / 3) / 3600)
     assert a["max_deg"] == pytest.approx(4 / 3600)
+    # transverse = residual × range: 2″ and 4″ at 5000 mm, 3″ at 1000 mm → 10000, 20000,
+    # 3000 arcsec·mm
+    assert a["rms_transverse_mm"] == pytest.approx(ARCSEC * np.sqrt((1e8 + 4e8 + 9e6) / 3))
+    assert a["max_transverse_mm"] == pytest.approx(ARCSEC * 20000)
+    assert a["avg_transverse_mm"] == pytest.approx(ARCSEC * 33000 / 3)
     h = s["hz"]
     assert h["rms_arcsec"] == pytest.approx(np.sqrt(10))
     assert h["avg_arcsec"] == pytest.approx(3.0)
     assert h["max_transverse_mm"] == pytest.approx(4 * ARCSEC * 5000)
+    assert h["rms_transverse_mm"] == pytest.approx(np.sqrt(10) * ARCSEC * 5000)
+    assert h["avg_transverse_mm"] == pytest.approx(3 * ARCSEC * 5000)
+    assert set(a) == set(h) == {"n", "rms_deg", "max_deg", "avg_deg", "rms_arcsec",
+                                "max_arcsec", "avg_arcsec", "rms_transverse_mm",
+                                "max_transverse_mm", "avg_transverse_mm"}
     v = s["vt"]
     assert v["n"] == 1 and v["rms_arcsec"] == pytest.approx(3.0)
     assert v["avg_deg"] == pytest.approx(3 / 3600)
@@ -79,6 +89,24 @@ def test_residual_summary_refusals() -> None:
     for rng in (0.0, -2.0, np.inf, np.nan):
         with pytest.raises(ValueError, match=exactly("ranges must be finite and positive (mm)")):
             residual_summary([0, 1], [0.1, 0.1], [1.0, rng])
+
+
+def test_residual_summary_takes_any_positive_range_and_any_shape() -> None:
+    # positive is the only limit on a range: 0.5 mm (and 1 mm) are ranges like any other
+    s = residual_summary([DISTANCE, HZ], [1e-4, ARCSEC], [0.5, 1.0])
+    assert s["distance"]["max_ppm"] == pytest.approx(200.0)
+    assert s["hz"]["max_transverse_mm"] == pytest.approx(ARCSEC)
+    # N values in any shape are N observations (a column from a table, a row)
+    kind = np.array([DISTANCE, HZ, DISTANCE, VT])
+    res = np.array([0.002, 3 * ARCSEC, -0.001, ARCSEC])
+    ranges = np.array([1000.0, 2000.0, 4000.0, 3000.0])
+    flat = residual_summary(kind, res, ranges)
+    assert flat["distance"]["rms_ppm"] == pytest.approx(np.sqrt((4 + 0.0625) / 2))
+    for shaped in (residual_summary(kind[:, None], res, ranges),
+                   residual_summary(kind, res[:, None], ranges[None, :]),
+                   residual_summary(kind.reshape(2, 2), res.reshape(2, 2),
+                                    ranges.reshape(2, 2))):
+        assert shaped == flat
 
 
 def random_network(m: int = 4, seed: int = 11) -> tuple[np.ndarray, np.ndarray]:
@@ -151,14 +179,46 @@ def test_station_distance_sigma_matches_monte_carlo() -> None:
 
 def test_station_distances_refusals() -> None:
     pos, cov = random_network(3)
-    with pytest.raises(ValueError, match="covariance"):
-        station_distances(pos, cov[:6, :6], "ABC")
-    with pytest.raises(ValueError, match="ids"):
-        station_distances(pos, cov, ["A", "B"])
-    with pytest.raises(ValueError, match="coincide"):
-        station_distances(np.array([pos[0], pos[0], pos[2]]), cov, "ABC")
-    with pytest.raises(ValueError, match="truth"):
-        station_distances(pos, cov, "ABC", truth=pos[:2])
+    ids = "ABC"
+    bad = {
+        "covariance must have shape (3, 3, 3, 3) or (9, 9), got (6, 6)": (pos, cov[:6, :6], ids),
+        "covariance must have shape (3, 3, 3, 3) or (9, 9), got (3, 9, 3)": (
+            pos, cov.reshape(3, 9, 3)[:, :, :3], ids),
+        "3 ids for 2 stations": (pos[:2], cov[:6, :6], ids),
+        "2 ids for 3 stations": (pos, cov, ["A", "B"]),
+        "positions must have shape (m, 3), got (3, 2)": (pos[:, :2], cov, ids),
+        "positions must have shape (m, 3), got (9,)": (pos.ravel(), cov, ids),
+        "positions must have shape (m, 3), got (1, 3, 3)": (pos[None], cov, ids),
+        "positions contain non-finite values": (np.where(pos == pos[1, 2], np.nan, pos), cov,
+                                                ids),
+        "covariance contains non-finite values": (pos, np.where(cov == cov[4, 5], np.inf, cov),
+                                                  ids),
+        "stations 'A' and 'B' coincide: the distance has no gradient": (
+            np.array([pos[0], pos[0], pos[2]]), cov, ids),
+    }
+    for text, args in bad.items():
+        with pytest.raises(ValueError, match=exactly(text)):
+            station_distances(*args)
+    with pytest.raises(ValueError, match=exactly("truth must have shape (3, 3), got (2, 3)")):
+        station_distances(pos, cov, ids, truth=pos[:2])
+    with pytest.raises(ValueError, match=exactly("truth contains non-finite values")):
+        station_distances(pos, cov, ids, truth=np.where(pos == pos[2, 0], -np.inf, pos))
+
+
+def test_station_distances_normalized_below_one_mm_and_at_zero_sigma() -> None:
+    # two stations 10 mm apart along x, each with cov 1e-4 I mm², uncorrelated:
+    # σ² = uᵀC_aa u + uᵀC_bb u = 2e-4 mm² (σ = 0.0141 mm < 1 mm); truth 10.003 mm
+    pos = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    truth = np.array([[5.0, 5.0, 5.0], [5.0, 5.0, 15.003]])  # another frame: only d counts
+    r = station_distances(pos, 1e-4 * np.eye(6), ["A", "B"], truth=truth)[0]
+    assert r["sigma_mm"] == pytest.approx(np.sqrt(2e-4))
+    assert r["difference_mm"] == pytest.approx(-0.003)
+    assert r["normalized"] == pytest.approx(-0.003 / np.sqrt(2e-4))
+    # fully correlated (the same shift of both): σ = 0, no normalized value, no division
+    same = np.kron(np.ones((2, 2)), 1e-4 * np.eye(3))
+    r0 = station_distances(pos, same, ["A", "B"], truth=truth)[0]
+    assert r0["sigma_mm"] == 0.0
+    assert r0["difference_mm"] == pytest.approx(-0.003) and r0["normalized"] is None
 
 
 def test_uncertainty_stats_hand_computed() -> None:
@@ -181,10 +241,29 @@ def test_uncertainty_stats_hand_computed() -> None:
     assert uncertainty_stats([0.005])["stdev_mm"] == 0.0
 
 
+def test_uncertainty_stats_edges() -> None:
+    # zero is a magnitude like any other (a point fixed by the datum); two values have a stdev
+    s = uncertainty_stats([0.0, 0.002], bins=2)
+    assert s["min_mm"] == 0.0 and s["stdev_mm"] == pytest.approx(0.002 / np.sqrt(2))
+    assert s["histogram"]["counts"].dtype.kind == "i"
+    np.testing.assert_array_equal(s["histogram"]["counts"], [1, 1])
+    # any shape is a list of magnitudes (a (2, 3) table: the same as its 6 values)
+    table = np.array([[0.006, 0.001, 0.004], [0.002, 0.005, 0.003]])
+    t, flat = uncertainty_stats(table, bins=3), uncertainty_stats(table.ravel(), bins=3)
+    assert t["max_mm"] == 0.006 and t["min_mm"] == 0.001 and t["n"] == 6
+    np.testing.assert_array_equal(t["cumulative"]["values_mm"], [0.001, 0.002, 0.003, 0.004,
+                                                                 0.005, 0.006])
+    np.testing.assert_array_equal(t["histogram"]["counts"], flat["histogram"]["counts"])
+
+
 def test_uncertainty_stats_refusals() -> None:
-    with pytest.raises(ValueError):
-        uncertainty_stats([])
-    with pytest.raises(ValueError):
-        uncertainty_stats([0.1, -0.1])
-    with pytest.raises(ValueError):
-        uncertainty_stats([0.1, np.inf])
+    bad = {
+        "uncertainty_stats: no values": [],
+        "uncertainty magnitudes must be non-negative (mm)": [0.1, -0.1],
+        "uncertainty values must be finite": [0.1, np.inf],
+    }
+    for text, u in bad.items():
+        with pytest.raises(ValueError, match=exactly(text)):
+            uncertainty_stats(u)
+    with pytest.raises(ValueError, match=exactly("uncertainty values must be finite")):
+        uncertainty_stats([np.nan])

@@ -56,7 +56,8 @@ def residual_summary(kind: ArrayLike, residual: ArrayLike, ranges: ArrayLike) ->
     Parameters
     ----------
     kind : array_like of int, shape (N,)
-        Observation kind: ``network.DISTANCE``, ``network.HZ`` or ``network.VT``.
+        Observation kind: ``network.DISTANCE``, ``network.HZ`` or ``network.VT``. Each of the
+        three arrays may come in any shape of N values (a column, a table): it is flattened.
     residual : array_like, shape (N,)
         Residuals (observed − adjusted, or the solver's sign; only magnitudes are summarised):
         distances in mm, angles in rad.
@@ -221,7 +222,7 @@ def uncertainty_stats(u: ArrayLike, bins: int | str | ArrayLike = "auto") -> dic
     ----------
     u : array_like, shape (n,)
         Non-negative magnitudes, mm (e.g. the per-point 1-sigma uncertainties; the same summary
-        serves for nominal-to-computed distances, Figures 6 and 7).
+        serves for nominal-to-computed distances, Figures 6 and 7); any shape is flattened.
     bins : int, str or array_like
         Histogram bins as for ``numpy.histogram`` (default ``"auto"``).
 
