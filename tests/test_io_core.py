@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import errno
 import json
+import os
 
 import numpy as np
 import pytest
@@ -483,3 +485,51 @@ def test_a_covariance_scale_too_large_for_a_float_is_taken_as_one(tmp_path):
     path = tmp_path / "model.json"
     path.write_text(raw, encoding="utf-8")
     assert read_model(path)[0].cov_scale == 1.0
+
+
+# ------------------------------------------------------------------ read_model's edges
+
+
+def test_where_the_first_bad_byte_is_counted_from(tmp_path):
+    """The line of a byte that is not UTF-8 is 1 + the line feeds before it, counted from the
+    file's first byte (a file that starts with a line feed has the byte on line 2)."""
+    assert refusal(tmp_path, raw=b"\n\xfe") == (
+        "line 2: not UTF-8 text (byte 0xfe): not a model.json")
+    assert refusal(tmp_path, raw=b"\n\n{\n\xc3(") == (
+        "line 4: not UTF-8 text (byte 0xc3): not a model.json")
+
+
+def test_a_folder_is_named_with_the_system_reason(tmp_path):
+    """The reason is the system's own words for the error (errno's text), not the exception's
+    whole repr."""
+    with pytest.raises(InputError) as info:
+        read_model(tmp_path)
+    assert str(info.value) == f"{tmp_path}: cannot read the file ({os.strerror(errno.EISDIR)})"
+
+
+def test_an_integer_literal_python_cannot_read_is_refused_in_one_line(tmp_path):
+    """Python reads at most 4300 digits of an integer literal (ValueError from json.loads)."""
+    text = refusal(tmp_path, raw=json.dumps(GOOD).replace('"dof": 20', '"dof": ' + "1" * 5000))
+    assert text.startswith("not a readable model.json: Exceeds the limit (4300 digits)")
+
+
+def test_a_value_nested_too_deeply_to_check_is_refused_in_one_line(tmp_path, monkeypatch):
+    """A parser that takes deeper nesting than the checks' recursion (Python 3.12's json has
+    its own C stack limit): the parsed value, built here without recursion, 5000 lists deep."""
+    deep: list = []
+    for _ in range(5000):
+        deep = [deep]
+    monkeypatch.setattr(json, "loads", lambda text: deep)
+    assert refusal(tmp_path, raw="[]") == "not a readable model.json: nested too deeply"
+
+
+def test_the_machine_name_may_be_left_out(tmp_path):
+    m, data = reads(tmp_path, changed("machine", KeyError))
+    assert "machine" not in data and m.params == M.params
+
+
+def test_a_covariance_scale_below_one_is_kept(tmp_path):
+    """Any finite positive scale is the file's (a Birge ratio below one is possible); only
+    0, negative, non-numbers and the absurd are taken as 1."""
+    for value in (0.5, 1e-300):
+        assert reads(tmp_path, changed("fit.covariance_scale", value))[0].cov_scale == value
