@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import errno
+import io
 import json
 import os
 
@@ -533,3 +534,45 @@ def test_a_covariance_scale_below_one_is_kept(tmp_path):
     0, negative, non-numbers and the absurd are taken as 1."""
     for value in (0.5, 1e-300):
         assert reads(tmp_path, changed("fit.covariance_scale", value))[0].cov_scale == value
+
+
+def test_model_json_is_read_as_utf8_whatever_the_locale(tmp_path, monkeypatch):
+    """model.json is UTF-8 (docs/errormap.md) on a machine whose locale is not (Windows'
+    cp1252, a POSIX C locale): a file written by hand or by another tool with "ä" and "µ" as
+    UTF-8 bytes reads. The locale's encoding is ASCII here: pathlib asks io.text_encoding for
+    it when no encoding is given (checked first, so that the test cannot pass by not
+    simulating). volmap itself writes the name escaped (json's \\u00e4): pure ASCII."""
+    real = io.text_encoding
+    monkeypatch.setattr(io, "text_encoding",
+                        lambda encoding, stacklevel=2: real(encoding) if encoding else "ascii")
+    with pytest.raises(UnicodeEncodeError):
+        (tmp_path / "probe.txt").write_text("\u00e4")
+    name = "Fr\u00e4se 3 (\u00b15 \u00b5m)"
+    path = tmp_path / "model.json"
+    path.write_bytes(json.dumps(changed("machine", name), ensure_ascii=False).encode("utf-8"))
+    assert b'"machine": "Fr\xc3\xa4se 3 (\xc2\xb15 \xc2\xb5m)"' in path.read_bytes()
+    assert read_model(path)[1]["machine"] == name
+    write_model(M, name, path)
+    assert path.read_bytes().isascii() and b'"machine": "Fr\\u00e4se 3' in path.read_bytes()
+    assert read_model(path)[1]["machine"] == name
+
+
+def test_validate_refuses_a_value_that_is_not_finite():
+    """read_model refuses NaN and Infinity before validate (_first_bad); validate refuses them
+    on its own too, naming the key."""
+    for key, where in (("fit.chi2", "fit.chi2"), ("parameters.0.value", "parameters[0].value"),
+                       ("kinematics.travel.Y", "kinematics.travel.Y")):
+        for bad in (float("nan"), float("inf")):
+            data = changed(key, [0.0, bad] if key == "kinematics.travel.Y" else bad)
+            with pytest.raises(_Bad) as info:
+                validate(data)
+            assert info.value.args == (where, f"must be a finite number (got {bad})")
+
+
+def test_a_key_with_a_control_character_is_shown_cut_at_40_characters():
+    why = ("key contains a NUL (U+0000); control characters and line breaks are not allowed "
+           "in text")
+    # 36 characters and the 4 of the escape: shown whole; one more: cut to 39 and "…"
+    assert _first_bad({"a": {"k" * 36 + "\x00": 1}}) == ("a." + "k" * 36 + "\\x00", why)
+    assert _first_bad({"a": {"k" * 37 + "\x00": 1}}) == ("a." + "k" * 37 + "\\x…", why)
+    assert _first_bad({"k" * 60 + "\x00": 1}) == ("k" * 39 + "…", why)
