@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 from numpy.polynomial import Legendre, Polynomial
 from scipy.integrate import quad
+from scipy.special import eval_legendre
 
 from app.errormap import model
 from app.errormap.model import (
@@ -432,10 +433,20 @@ def test_each_basis_function_and_direction_is_evaluated_once_per_call(monkeypatc
         calls["cross"] += 1
         return real_cross(k, r)
 
+    real_normalized = Kinematics.normalized
+    normalized = []
+
+    def counted_normalized(self, axis, q):
+        normalized.append(axis)
+        return real_normalized(self, axis, q)
+
     monkeypatch.setattr(model, "basis", counted_basis)
     monkeypatch.setattr(model, "_legendre", counted_legendre)
     monkeypatch.setattr(model, "_unit_cross", counted_cross)
+    monkeypatch.setattr(Kinematics, "normalized", counted_normalized)
     assert np.array_equal(design(kin, params, p, tt), want)
+    if basis_ == "legendre":  # each axis's u once (the values at the reference are kept)
+        assert sorted(normalized) == ["X", "Y", "Z"]
     orders = 3 if basis_ == "legendre" else 4  # orders 1..3, or B-splines 1..4 of spans + 3
     straight = 2 if basis_ == "legendre" else 3  # straightness from order 2
     shared = 3 * orders + (3 * straight if basis_ == "bspline" else 0)
@@ -445,3 +456,61 @@ def test_each_basis_function_and_direction_is_evaluated_once_per_call(monkeypatc
     assert evaluate(kin, params, np.ones(len(params)), p, tt) == pytest.approx(
         want @ np.ones(len(params)), abs=1e-12)
     assert len(calls["basis"]) == shared
+
+
+# ------------------------------------------------------------------ P_n and P_n(u_ref)
+
+HAND_P = {0: lambda u: np.ones_like(u), 1: lambda u: u, 2: lambda u: (3 * u**2 - 1) / 2,
+          3: lambda u: (5 * u**3 - 3 * u) / 2, 4: lambda u: (35 * u**4 - 30 * u**2 + 3) / 8}
+
+
+def test_legendre_is_p0_to_p4_by_hand_and_scipys_beyond():
+    """_legendre(u, n) = P_n(u): P0..P4 written out, P5..P12 by scipy's eval_legendre (its own
+    recurrence), inside [−1, 1], at its ends and outside it (the model extrapolates); a 0-d u
+    (the reference) gives a 0-d value."""
+    u = np.array([-1.4, -1.0, -0.6, -0.25, 0.0, 0.3, 0.75, 1.0, 1.2])
+    for order, P in HAND_P.items():
+        assert model._legendre(u, order) == pytest.approx(P(u), abs=1e-13), order
+    for order in range(5, 13):
+        assert model._legendre(u, order) == pytest.approx(eval_legendre(order, u), rel=1e-12,
+                                                          abs=1e-12), order
+    for order in (11, 12):  # P_n(±1) = (±1)^n
+        assert model._legendre(u[[1, 7]], order) == pytest.approx([(-1) ** order, 1.0],
+                                                                  abs=1e-13)
+    value = model._legendre(np.float64(0.6), 2)
+    assert np.ndim(value) == 0 and value == pytest.approx(0.04, abs=1e-15)  # (3·0.36 − 1)/2
+
+
+def test_the_reference_value_is_kept_by_travel_reference_and_order(monkeypatch):
+    """P_n(u_ref) is kept by (lo, hi, reference, order): kinematics that differ from the first
+    in any one of them get their own value (each P_n(u_ref) by hand, u_ref = (2 ref − lo − hi)
+    / (hi − lo)), and the design column of each is zero at its own reference; asked again,
+    nothing is computed."""
+    monkeypatch.setattr(model, "_AT_REFERENCE", {})
+    travel = {"X": (0.0, 800.0), "Y": (-100.0, 500.0), "Z": (-500.0, 0.0)}
+    ref = (200.0, 50.0, -100.0)
+
+    def kin(x=(0.0, 800.0), x_ref=200.0):
+        return Kinematics(("X", "Y", "Z"), (), {**travel, "X": x}, (x_ref, *ref[1:]))
+
+    cases = [  # (kinematics, order, u_ref by hand)
+        (kin(), 2, -0.5),  # (400 − 800) / 800
+        (kin(x=(-400.0, 800.0)), 2, 0.0),  # another lo: (400 − 400) / 1200
+        (kin(x=(0.0, 400.0)), 2, 0.0),  # another hi: (400 − 400) / 400
+        (kin(x_ref=800.0), 2, 1.0),  # another reference: (1600 − 800) / 800
+        (kin(), 3, -0.5),  # another order
+        (kin(), 1, -0.5)]
+    for k, order, u_ref in cases:
+        assert model._legendre_at_reference(k, "X", order) == pytest.approx(
+            HAND_P[order](u_ref), abs=1e-15), (k.travel["X"], k.reference, order)
+        column = design(k, [Parameter("EXX", order)], np.array([[k.reference[0], 0.0, 0.0]]),
+                        np.zeros((1, 3)))
+        assert np.array_equal(column, np.zeros((1, 3, 1))), (k.travel["X"], k.reference, order)
+    assert len(model._AT_REFERENCE) == len(cases)
+    calls = []
+    real = model._legendre
+    monkeypatch.setattr(model, "_legendre", lambda u, order: calls.append(order) or real(u, order))
+    for k, order, u_ref in cases:
+        assert model._legendre_at_reference(k, "X", order) == pytest.approx(
+            HAND_P[order](u_ref), abs=1e-15)
+    assert calls == []
