@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import errno
+import io
 import json
+import os
 
 import numpy as np
 import pytest
@@ -483,3 +486,93 @@ def test_a_covariance_scale_too_large_for_a_float_is_taken_as_one(tmp_path):
     path = tmp_path / "model.json"
     path.write_text(raw, encoding="utf-8")
     assert read_model(path)[0].cov_scale == 1.0
+
+
+# ------------------------------------------------------------------ read_model's edges
+
+
+def test_where_the_first_bad_byte_is_counted_from(tmp_path):
+    """The line of a byte that is not UTF-8 is 1 + the line feeds before it, counted from the
+    file's first byte (a file that starts with a line feed has the byte on line 2)."""
+    assert refusal(tmp_path, raw=b"\n\xfe") == (
+        "line 2: not UTF-8 text (byte 0xfe): not a model.json")
+    assert refusal(tmp_path, raw=b"\n\n{\n\xc3(") == (
+        "line 4: not UTF-8 text (byte 0xc3): not a model.json")
+
+
+def test_a_folder_is_named_with_the_system_reason(tmp_path):
+    """The reason is the system's own words for the error (errno's text), not the exception's
+    whole repr."""
+    with pytest.raises(InputError) as info:
+        read_model(tmp_path)
+    assert str(info.value) == f"{tmp_path}: cannot read the file ({os.strerror(errno.EISDIR)})"
+
+
+def test_an_integer_literal_python_cannot_read_is_refused_in_one_line(tmp_path):
+    """Python reads at most 4300 digits of an integer literal (ValueError from json.loads)."""
+    text = refusal(tmp_path, raw=json.dumps(GOOD).replace('"dof": 20', '"dof": ' + "1" * 5000))
+    assert text.startswith("not a readable model.json: Exceeds the limit (4300 digits)")
+
+
+def test_a_value_nested_too_deeply_to_check_is_refused_in_one_line(tmp_path, monkeypatch):
+    """A parser that takes deeper nesting than the checks' recursion (Python 3.12's json has
+    its own C stack limit): the parsed value, built here without recursion, 5000 lists deep."""
+    deep: list = []
+    for _ in range(5000):
+        deep = [deep]
+    monkeypatch.setattr(json, "loads", lambda text: deep)
+    assert refusal(tmp_path, raw="[]") == "not a readable model.json: nested too deeply"
+
+
+def test_the_machine_name_may_be_left_out(tmp_path):
+    m, data = reads(tmp_path, changed("machine", KeyError))
+    assert "machine" not in data and m.params == M.params
+
+
+def test_a_covariance_scale_below_one_is_kept(tmp_path):
+    """Any finite positive scale is the file's (a Birge ratio below one is possible); only
+    0, negative, non-numbers and the absurd are taken as 1."""
+    for value in (0.5, 1e-300):
+        assert reads(tmp_path, changed("fit.covariance_scale", value))[0].cov_scale == value
+
+
+def test_model_json_is_read_as_utf8_whatever_the_locale(tmp_path, monkeypatch):
+    """model.json is UTF-8 (docs/errormap.md) on a machine whose locale is not (Windows'
+    cp1252, a POSIX C locale): a file written by hand or by another tool with "ä" and "µ" as
+    UTF-8 bytes reads. The locale's encoding is ASCII here: pathlib asks io.text_encoding for
+    it when no encoding is given (checked first, so that the test cannot pass by not
+    simulating). volmap itself writes the name escaped (json's \\u00e4): pure ASCII."""
+    real = io.text_encoding
+    monkeypatch.setattr(io, "text_encoding",
+                        lambda encoding, stacklevel=2: real(encoding) if encoding else "ascii")
+    with pytest.raises(UnicodeEncodeError):
+        (tmp_path / "probe.txt").write_text("\u00e4")
+    name = "Fr\u00e4se 3 (\u00b15 \u00b5m)"
+    path = tmp_path / "model.json"
+    path.write_bytes(json.dumps(changed("machine", name), ensure_ascii=False).encode("utf-8"))
+    assert b'"machine": "Fr\xc3\xa4se 3 (\xc2\xb15 \xc2\xb5m)"' in path.read_bytes()
+    assert read_model(path)[1]["machine"] == name
+    write_model(M, name, path)
+    assert path.read_bytes().isascii() and b'"machine": "Fr\\u00e4se 3' in path.read_bytes()
+    assert read_model(path)[1]["machine"] == name
+
+
+def test_validate_refuses_a_value_that_is_not_finite():
+    """read_model refuses NaN and Infinity before validate (_first_bad); validate refuses them
+    on its own too, naming the key."""
+    for key, where in (("fit.chi2", "fit.chi2"), ("parameters.0.value", "parameters[0].value"),
+                       ("kinematics.travel.Y", "kinematics.travel.Y")):
+        for bad in (float("nan"), float("inf")):
+            data = changed(key, [0.0, bad] if key == "kinematics.travel.Y" else bad)
+            with pytest.raises(_Bad) as info:
+                validate(data)
+            assert info.value.args == (where, f"must be a finite number (got {bad})")
+
+
+def test_a_key_with_a_control_character_is_shown_cut_at_40_characters():
+    why = ("key contains a NUL (U+0000); control characters and line breaks are not allowed "
+           "in text")
+    # 36 characters and the 4 of the escape: shown whole; one more: cut to 39 and "…"
+    assert _first_bad({"a": {"k" * 36 + "\x00": 1}}) == ("a." + "k" * 36 + "\\x00", why)
+    assert _first_bad({"a": {"k" * 37 + "\x00": 1}}) == ("a." + "k" * 37 + "\\x…", why)
+    assert _first_bad({"k" * 60 + "\x00": 1}) == ("k" * 39 + "…", why)
