@@ -1,0 +1,388 @@
+"""The tables' header lines, their re-check figure and the options each format fits with
+(reports/export/tables.py: ``describe``, ``recheck``, ``export_fit``), against values worked
+by hand (fast).
+
+- ``describe``: the node status of docs/export-tables.md ("Beyond the fit volume the tables
+  hold the edge value"), worked out here node by node on a travel X 0..400, Y 0..200,
+  Z −200..0 mm at a 100 mm pitch: a node inside the fit volume is "measured" (or
+  "extrapolated" where the volume reaches beyond the measured range), one outside whose
+  interval reaches into it "edge", the others "held", FANUC's held nodes on the reference's
+  side "to zero"; the fit volume's edges on a node, 0.5 mm off one, and between nodes.
+- ``recheck``: the datum-free figure of a shear (tests/test_datum_core.py's module docstring:
+  the least-squares rigid motion of e_i = −s d_j over a box leaves max and RMS in closed
+  form, and their u are σ/|θ| of them for a map of one parameter θ ± σ) — of a map (with u)
+  and of a plain function (without), seen through the tool offset, with the tables'
+  share and a baseline taken off.
+- ``export_fit``: each format's options (docs/export-tables.md, docs/export-fanuc.md,
+  docs/export-sinumerik.md) on a machine whose error is linear positioning plus squareness,
+  which the tables describe exactly where they can, so the tables and what they leave are
+  known: the squareness merged, left to a matrix or a table of its own (nothing left), or
+  left out (all of it left); FANUC's tables zero at the reference position (0 by default,
+  clipped into the travel), SINUMERIK's at the reference points given (axes not given not
+  pinned).
+
+Each test well under a CPU-second (mutation testing: docs/testing.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from helpers_hand_maps import PITCH as MAP_PITCH
+from helpers_hand_maps import TRAVEL as MAP_TRAVEL
+from helpers_hand_maps import map_of
+from test_datum_core import REGION, shear
+
+from app.compensation import MapError
+from reports.export.base import CompensationInput, ExportError
+from reports.export.tables import describe, export_fit, recheck
+
+TRAVEL = {"X": (0.0, 400.0), "Y": (0.0, 200.0), "Z": (-200.0, 0.0)}
+PITCH = {"X": 100.0, "Y": 100.0, "Z": 100.0}
+#: Positioning errors a (mm per mm) and squareness (rad) of the hand machine.
+SLOPE = {"X": 2e-5, "Y": -1e-5, "Z": 3e-5}
+SQ = {"EC0Y": 5e-6, "EB0Z": -4e-6, "EA0Z": 3e-6}
+NODES = {"X": np.array([0.0, 100.0, 200.0, 300.0, 400.0]), "Y": np.array([0.0, 100.0, 200.0]),
+         "Z": np.array([-200.0, -100.0, 0.0])}
+#: The evaluation grid's samples (nodes and mid-points; the volume's edges are nodes).
+SAMPLES = {"X": np.arange(0.0, 401.0, 50.0), "Y": np.arange(0.0, 201.0, 50.0),
+           "Z": np.arange(-200.0, 1.0, 50.0)}
+
+
+def machine_error(zeros=None, squareness=None):
+    """e = a_k (p_k − z_k) on each axis (zero at ``zeros``) plus the squareness field
+    Δx = −EC0Y·y + EB0Z·z, Δy = −EA0Z·z (DESIGN.md), mm; the tool offset plays no part."""
+    z = {"X": 0.0, "Y": 0.0, "Z": 0.0, **(zeros or {})}
+    sq = SQ if squareness is None else squareness
+
+    def error(p, t):
+        p = np.asarray(p, float)
+        e = np.stack([SLOPE[a] * (p[:, k] - z[a]) for k, a in enumerate("XYZ")], axis=1)
+        e[:, 0] += -sq["EC0Y"] * p[:, 1] + sq["EB0Z"] * p[:, 2]
+        e[:, 1] += -sq["EA0Z"] * p[:, 2]
+        return e
+
+    return error
+
+
+def make_input(volumetric=None, measured_range=None, squareness=None, travel=None,
+               pitch=None) -> CompensationInput:
+    rows = [(name[2], q, name, SLOPE[name[1]] * q if name[1] == name[2] else 0.0, 0.0)
+            for name in ("EXX", "EYY", "EZZ", "EYX", "EZX", "EXY", "EZY", "EXZ", "EYZ")
+            for q in NODES[name[2]]]
+    frame = pd.DataFrame(rows, columns=["axis", "position", "component", "value", "u"])
+    return CompensationInput("m", dict(travel or TRAVEL), dict(pitch or PITCH), ("X", "Y", "Z"),
+                             (), frame, dict(SQ if squareness is None else squareness),
+                             volumetric or machine_error(squareness=squareness),
+                             measured_range=measured_range)
+
+
+# --- describe ----------------------------------------------------------------------------
+
+#: Measured X 150..250 (between nodes), Y 0..199.5 (0.5 mm short of the node 200, on the
+#: node 0), Z −99.5..0 (0.5 mm inside the node −100, on the node 0).
+RANGE = {"X": (150.0, 250.0), "Y": (0.0, 199.5), "Z": (-99.5, 0.0)}
+EDGE = "edge: fitted from the measured part of its interval"
+HELD = "held: the table's value at that range's edge"
+
+
+def extrapolated(rng: str) -> str:
+    return (f"extrapolated: inside the fit volume but beyond the measured range {rng}, the "
+            "tables fit the model's extrapolation there; --extrapolation hold holds only "
+            "beyond the fit volume")
+
+
+def to_zero(axis: str, at: str) -> str:
+    return ("to zero: from the table's value at that range's edge linearly to 0 at the "
+            f"reference position {axis} {at} mm, where the control's compensation is zero, "
+            "then held")
+
+
+def test_describe_the_measured_range_held_beyond() -> None:
+    """X: 200 inside, 100 and 300 outside with an interval reaching in (edge), 0 and 400
+    held; Y: 200 lies 0.5 mm beyond 199.5 (edge, its interval reaches in); Z: −100 lies
+    0.5 mm beyond −99.5 (edge), −200 held (its interval ends at −100, outside)."""
+    assert describe(make_input(measured_range=RANGE)) == [
+        "tables: least squares: the values that leave the least volumetric error over "
+        "X 150..250, Y 0..199.5, Z -99.5..0 mm",
+        f"axis X nodes: measured 200; edge 100, 300; held 0, 400 mm ({EDGE}; {HELD})",
+        f"axis Y nodes: measured 0..100; edge 200 mm ({EDGE})",
+        f"axis Z nodes: measured 0; edge -100; held -200 mm ({EDGE}; {HELD})"]
+
+
+def test_describe_the_lines_method_and_no_measured_range() -> None:
+    """``lines`` names the component values; a map without a measured range is fitted over
+    its travel, every node measured."""
+    assert describe(make_input(), "lines") == [
+        "tables: component values along the reference lines; fit volume X 0..400, Y 0..200, "
+        "Z -200..0 mm",
+        "axis X nodes: measured 0..400 mm", "axis Y nodes: measured 0..200 mm",
+        "axis Z nodes: measured -200..0 mm"]
+
+
+def test_describe_the_models_extrapolation_over_the_travel() -> None:
+    """``model``: the fit volume is the travel; nodes beyond the measured range (by more than
+    1e-9 mm: Y 200 is 0.5 mm beyond, Y 0 and Z 0 lie on its edges) are extrapolated."""
+    assert describe(make_input(measured_range=RANGE), extrapolation="model") == [
+        "tables: least squares: the values that leave the least volumetric error over "
+        "X 0..400, Y 0..200, Z -200..0 mm (the model's extrapolation)",
+        f"axis X nodes: measured 200; extrapolated 0..100, 300..400 mm "
+        f"({extrapolated('150..250 mm')})",
+        f"axis Y nodes: measured 0..100; extrapolated 200 mm ({extrapolated('0..199.5 mm')})",
+        f"axis Z nodes: measured 0; extrapolated -200..-100 mm "
+        f"({extrapolated('-99.5..0 mm')})"]
+
+
+def test_describe_a_volume_beyond_the_measured_range_on_one_axis() -> None:
+    """A fit volume X 100..300 beyond the measured X 150..250: 100 and 300 extrapolated
+    (inside the volume), 0 and 400 held (their intervals touch the volume only at its edge);
+    the axes not given keep the measured range."""
+    got = describe(make_input(measured_range=RANGE), volume={"X": (100.0, 300.0)})
+    assert got[0] == ("tables: least squares: the values that leave the least volumetric "
+                      "error over X 100..300, Y 0..199.5, Z -99.5..0 mm")
+    assert got[1] == (f"axis X nodes: measured 200; extrapolated 100, 300; held 0, 400 mm "
+                      f"({extrapolated('150..250 mm')}; {HELD})")
+
+
+def test_describe_the_held_nodes_that_go_to_zero() -> None:
+    """FANUC's zero_at (lsq): X 0 lies on the held node 0 (to zero), Z −200 on the held node
+    −200 (to zero), Y 100 inside the volume (the constrained fit: nothing goes to zero); X 400
+    stays held (the other side). ``lines`` subtracts the value there: no node goes to zero."""
+    inp = make_input(measured_range=RANGE)
+    zero = {"X": 0.0, "Y": 100.0, "Z": -200.0}
+    assert describe(inp, "lsq", "hold", None, zero)[1:] == [
+        f"axis X nodes: measured 200; edge 100, 300; held 400; to zero 0 mm "
+        f"({EDGE}; {HELD}; {to_zero('X', '0')})",
+        f"axis Y nodes: measured 0..100; edge 200 mm ({EDGE})",
+        f"axis Z nodes: measured 0; edge -100; to zero -200 mm ({EDGE}; {to_zero('Z', '-200')})"]
+    lines = describe(inp, "lines", "hold", None, zero)
+    assert lines[1:] == describe(inp, "lines")[1:]
+    assert "to zero" not in " ".join(lines)
+
+
+# --- recheck -----------------------------------------------------------------------------
+
+def test_recheck_of_a_map_with_its_u_by_hand() -> None:
+    """A map of EAZ[P1] = r ± σ seen through t = (0, 0, −250): e_y = −s z, s = 2 r t_z / 1000
+    (tests/test_datum_core.py), less tables that describe β of that shear plus a rigid motion:
+    (1 − β) × the shear's datum-free max and RMS over REGION, u σ/r of the shear's."""
+    r, sr, beta, t = 8e-6, 1e-6, 0.25, (0.0, 0.0, -250.0)
+    s = 2.0 * r * t[2] / 1000.0
+    m = map_of({"EAZ[P1]": r}, {"EAZ[P1]": sr**2})
+    inp = make_input(MapError(m), travel=MAP_TRAVEL, pitch=MAP_PITCH)
+
+    def described(p):
+        p = np.asarray(p, float)
+        out = np.zeros_like(p)
+        out[:, 1] = -beta * s * p[:, 2]
+        return out + np.array([3e-3, -2e-3, 1e-3]) + np.cross([4e-6, -6e-6, 5e-6],
+                                                               p - [300.0, 2000.0, -70.0])
+
+    got = recheck(inp, REGION, t, described)
+    mx, rms, _ = shear(s, "Y", "Z")
+    assert got["max_recheck"] == pytest.approx((1 - beta) * mx, rel=1e-9)
+    assert got["rms_recheck"] == pytest.approx((1 - beta) * rms, rel=1e-9)
+    assert got["u_max_recheck"] == pytest.approx(mx * sr / r, rel=1e-9)
+    assert got["u_rms_recheck"] == pytest.approx(rms * sr / r, rel=1e-9)
+    assert sorted(got) == ["max_recheck", "rms_recheck", "u_max_recheck", "u_rms_recheck"]
+    # at t = 0 the roll shows nothing: only what the tables describe is left (rigid: none)
+    zero = recheck(inp, REGION, [0.0, 0.0, 0.0], lambda p: np.zeros_like(np.asarray(p, float)))
+    assert [zero[k] for k in ("max_recheck", "rms_recheck")] == [0.0, 0.0]
+
+
+def test_recheck_of_a_plain_function_with_a_baseline() -> None:
+    """The same shear as a function of (p, t) with no map behind it (u None), with a baseline
+    the error includes and the fit does not (``--baseline``): both taken off, (1 − β) × the
+    shear's figures; without taking off the baseline (a shear of x by y) they differ."""
+    beta, t = 0.25, np.array([0.0, 0.0, -250.0])
+    s = 2.0 * 8e-6 * t[2] / 1000.0
+    b = 7e-6
+
+    def base(p):
+        p = np.asarray(p, float)
+        return np.stack([-b * p[:, 1], np.zeros(len(p)), np.zeros(len(p))], axis=1)
+
+    def volumetric(p, tt):
+        p = np.asarray(p, float)
+        e = np.zeros_like(p)
+        e[:, 1] = -2.0 * 8e-6 * tt[2] / 1000.0 * p[:, 2]
+        return e + base(p) + np.array([1e-3, 2e-3, -4e-3])
+
+    def described(p):
+        out = np.zeros_like(np.asarray(p, float))
+        out[:, 1] = -beta * s * np.asarray(p, float)[:, 2]
+        return out
+
+    inp = make_input(volumetric, travel=MAP_TRAVEL, pitch=MAP_PITCH)
+    got = recheck(inp, REGION, tuple(t), described, base)
+    mx, rms, _ = shear(s, "Y", "Z")
+    assert got == {"rms_recheck": pytest.approx((1 - beta) * rms, rel=1e-9),
+                   "max_recheck": pytest.approx((1 - beta) * mx, rel=1e-9),
+                   "u_rms_recheck": None, "u_max_recheck": None}
+    without = recheck(inp, REGION, tuple(t), described)
+    assert without["rms_recheck"] > got["rms_recheck"] * 1.5
+
+
+# --- export_fit --------------------------------------------------------------------------
+
+def _field_stats(sq: dict, centred: bool) -> tuple[float, float]:
+    """(RMS, max) of |Δ| over the evaluation grid (SAMPLES, every combination) of the
+    squareness field Δx = −EC0Y·y + EB0Z·z, Δy = −EA0Z·z, its mean over the grid taken off
+    when ``centred`` (what positioning tables leave of it), mm."""
+    y, z = np.meshgrid(SAMPLES["Y"], SAMPLES["Z"], indexing="ij")
+    if centred:
+        y, z = y - SAMPLES["Y"].mean(), z - SAMPLES["Z"].mean()
+    dx, dy = -sq["EC0Y"] * y + sq["EB0Z"] * z, -sq["EA0Z"] * z
+    n = np.hypot(dx, dy)
+    return float(np.sqrt(np.mean(n**2))), float(n.max())
+
+
+def test_the_centred_squareness_field_by_hand() -> None:
+    """The helper against a closed form: over Y 0..200 and Z −200..0 sampled every 50 mm
+    (variance 5000 mm² each, independent) the centred field's mean square is
+    5000 (EC0Y² + EB0Z² + EA0Z²), its max at a corner 100 √((|EC0Y| + |EB0Z|)² + EA0Z²)."""
+    rms, mx = _field_stats(SQ, True)
+    assert rms == pytest.approx(math.sqrt(5000.0 * sum(v**2 for v in SQ.values())), rel=1e-12)
+    assert mx == pytest.approx(100.0 * math.hypot(9e-6, 3e-6), rel=1e-12)
+
+
+def own(q, a, zero=0.0):
+    return SLOPE[a] * (np.asarray(q, float) - zero)
+
+
+def test_a_format_without_1d_tables_is_refused() -> None:
+    for fmt in ("grid", "isg", "LINUXCNC"):
+        with pytest.raises(ExportError) as err:
+            export_fit(make_input(), fmt)
+        assert str(err.value) == f"--format {fmt} writes no 1-D tables"
+
+
+@pytest.mark.parametrize("kins", [None, "trivkins", "volmapkins", "matrixkins"])
+def test_linuxcnc_positioning_tables_and_the_squareness(kins) -> None:
+    """LinuxCNC writes positioning tables: a_k (q − 0) plus, with trivkins (the default), the
+    squareness field's mean over the fit volume in X's and Y's (it cannot hold the rest, which
+    is left: the centred field); a matrix kinematics carries the squareness: tables a_k q,
+    nothing left."""
+    options = {} if kins is None else {"kinematics": kins}
+    fit = export_fit(make_input(), "linuxcnc", options)
+    assert fit.structure == "positioning" and sorted(fit.tables) == [
+        ("X", "X"), ("Y", "Y"), ("Z", "Z")]
+    matrix = kins in ("volmapkins", "matrixkins")
+    mean_x = 0.0 if matrix else -SQ["EC0Y"] * 100.0 + SQ["EB0Z"] * -100.0
+    mean_y = 0.0 if matrix else -SQ["EA0Z"] * -100.0
+    assert fit.table("X", "X") == pytest.approx(own(NODES["X"], "X") + mean_x, abs=1e-12)
+    assert fit.table("Y", "Y") == pytest.approx(own(NODES["Y"], "Y") + mean_y, abs=1e-12)
+    assert fit.table("Z", "Z") == pytest.approx(own(NODES["Z"], "Z"), abs=1e-12)
+    rms, mx = (0.0, 0.0) if matrix else _field_stats(SQ, True)
+    assert (fit.rms_after, fit.max_after) == (pytest.approx(rms, abs=1e-12),
+                                             pytest.approx(mx, abs=1e-12))
+
+
+@pytest.mark.parametrize("fmt, square", [("sinumerik", None), ("sinumerik", "merge"),
+                                         ("sinumerik", "separate"), ("sinumerik", "none"),
+                                         ("heidenhain", None), ("heidenhain", "none")])
+def test_cross_tables_and_the_squareness(fmt, square) -> None:
+    """SINUMERIK and HEIDENHAIN write cross tables. Merged (the default) the squareness is in
+    Y→X, Z→X, Z→Y: −EC0Y (y − 100), EB0Z (z + 100), −EA0Z (z + 100) (zero mean over the
+    nodes), its mean in X's and Y's own tables, nothing left; separate (tables of its own):
+    the cross tables 0, nothing left; none: the cross tables 0 and all of the field left,
+    its mean included."""
+    fit = export_fit(make_input(), fmt, {} if square is None else {"squareness": square})
+    assert fit.structure == "cross" and len(fit.tables) == 9
+    merged = square in (None, "merge")
+    k = 1.0 if merged else 0.0
+    assert fit.table("Y", "X") == pytest.approx(-k * SQ["EC0Y"] * (NODES["Y"] - 100.0),
+                                                abs=1e-12)
+    assert fit.table("Z", "X") == pytest.approx(k * SQ["EB0Z"] * (NODES["Z"] + 100.0),
+                                                abs=1e-12)
+    assert fit.table("Z", "Y") == pytest.approx(-k * SQ["EA0Z"] * (NODES["Z"] + 100.0),
+                                                abs=1e-12)
+    for pair in (("X", "Y"), ("X", "Z"), ("Y", "Z")):
+        assert fit.table(*pair) == pytest.approx(np.zeros(len(NODES[pair[0]])), abs=1e-12)
+    mean_x = k * (-SQ["EC0Y"] * 100.0 + SQ["EB0Z"] * -100.0)
+    assert fit.table("X", "X") == pytest.approx(own(NODES["X"], "X") + mean_x, abs=1e-12)
+    assert fit.table("Y", "Y") == pytest.approx(own(NODES["Y"], "Y") + k * SQ["EA0Z"] * 100.0,
+                                                abs=1e-12)
+    rms, mx = _field_stats(SQ, False) if square == "none" else (0.0, 0.0)
+    assert (fit.rms_after, fit.max_after) == (pytest.approx(rms, abs=1e-12),
+                                             pytest.approx(mx, abs=1e-12))
+    assert (fit.method, fit.extrapolation) == ("lsq", "hold")
+
+
+@pytest.mark.parametrize("reference, zero", [
+    (None, {"X": 0.0, "Y": 0.0, "Z": 0.0}),  # the default: 0
+    (100.0, {"X": 100.0, "Y": 100.0, "Z": 0.0}),  # one number for all axes, clipped (Z)
+    (-5000.0, {"X": 0.0, "Y": 0.0, "Z": -200.0}),  # clipped to the lower ends
+    ({"X": 300.0, "Y": 50.0}, {"X": 300.0, "Y": 50.0, "Z": 0.0}),  # Z not given: 0
+])
+def test_fanuc_tables_are_zero_at_the_reference_position(reference, zero) -> None:
+    """FANUC (docs/export-fanuc.md): the compensation is zero at the reference position, 0
+    when not given, clipped into the travel. On e = a_k (p_k − zero_k), no squareness, the
+    positioning tables that are zero there are a_k (q − zero_k) exactly, nothing left; a
+    table pinned elsewhere could not be (it would leave a constant)."""
+    fit = export_fit(make_input(machine_error(zero, {k: 0.0 for k in SQ}),
+                                squareness={k: 0.0 for k in SQ}), "fanuc",
+                     {"squareness": "none"} | ({} if reference is None
+                                              else {"reference_position": reference}))
+    assert fit.structure == "positioning"
+    for a in "XYZ":
+        assert fit.table(a, a) == pytest.approx(own(NODES[a], a, zero[a]), abs=1e-12), a
+    assert fit.rms_after == pytest.approx(0.0, abs=1e-12)
+
+
+def test_fanuc_carries_the_squareness_whatever_squareness_says() -> None:
+    """``squareness`` is SINUMERIK's and HEIDENHAIN's option: FANUC's positioning tables fit
+    the error with its squareness, so what they leave is the same with ``none``."""
+    inp = make_input()
+    a, b = export_fit(inp, "fanuc"), export_fit(inp, "fanuc", {"squareness": "none"})
+    assert a.rms_after > 1e-4 and b.rms_after == a.rms_after
+    for key, v in a.tables.items():
+        assert b.tables[key] == pytest.approx(v, abs=1e-15)
+
+
+def test_sinumerik_reference_points_pin_only_the_axes_given() -> None:
+    """SINUMERIK ``reference_point={"X": 300}``: every table of input X is zero at X 300;
+    Y and Z are not pinned, so Y's constant −a_Y · 50 stays in Y's own table (pinned at Y 0 it
+    would have to go into the Z→Y table). e = a_k (p_k − (300, 50, 0)_k)."""
+    zero = {"X": 300.0, "Y": 50.0, "Z": 0.0}
+    flat = {k: 0.0 for k in SQ}
+    inp = make_input(machine_error(zero, flat), squareness=flat)
+    fit = export_fit(inp, "sinumerik", {"reference_point": {"X": 300.0}})
+    for a in "XYZ":
+        assert fit.table(a, a) == pytest.approx(own(NODES[a], a, zero[a]), abs=1e-12), a
+    for i, o in (("X", "Y"), ("X", "Z"), ("Y", "X"), ("Y", "Z"), ("Z", "X"), ("Z", "Y")):
+        assert fit.table(i, o) == pytest.approx(np.zeros(len(NODES[i])), abs=1e-12), (i, o)
+    assert fit.rms_after == pytest.approx(0.0, abs=1e-12)
+    # without a reference point nothing is pinned: the same tables; FANUC's option is not
+    # SINUMERIK's (ignored)
+    for options in ({}, {"reference_position": 0.0}):
+        free = export_fit(inp, "sinumerik", options)
+        for key, v in fit.tables.items():
+            assert free.tables[key] == pytest.approx(v, abs=1e-12), key
+    # one number pins every axis there, clipped into the travel (X 300, Y 200, Z 0): on the
+    # squareness machine every table of each input is zero there; unpinned, Y→X is not
+    sq = make_input()
+    every = export_fit(sq, "sinumerik", {"reference_point": 300.0})
+    for a, at in (("X", 300.0), ("Y", 200.0), ("Z", 0.0)):
+        for o in "XYZ":
+            assert np.interp(at, NODES[a], every.table(a, o)) == pytest.approx(0.0, abs=1e-12)
+    assert np.interp(200.0, NODES["Y"], export_fit(sq, "sinumerik").table("Y", "X")) == (
+        pytest.approx(-SQ["EC0Y"] * 100.0, abs=1e-12))
+
+
+def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
+    """``tables``, ``extrapolation``, ``volume`` are the fit's; the lines tables of this
+    machine are its component values (a_k q, tool chain: sign +1) and the squareness."""
+    inp = make_input(measured_range=RANGE)
+    default = export_fit(inp, "heidenhain")
+    assert (default.method, default.extrapolation) == ("lsq", "hold")
+    assert default.volume == RANGE
+    fit = export_fit(inp, "heidenhain", {"tables": "lines", "extrapolation": "model",
+                                         "volume": {"X": (100.0, 300.0)}})
+    assert (fit.method, fit.extrapolation) == ("lines", "model")
+    assert fit.volume == {"X": (100.0, 300.0), "Y": TRAVEL["Y"], "Z": TRAVEL["Z"]}
+    assert fit.table("Z", "Z") == pytest.approx(own(NODES["Z"], "Z"), abs=1e-12)
+    assert fit.table("Y", "X") == pytest.approx(-SQ["EC0Y"] * NODES["Y"], abs=1e-12)
