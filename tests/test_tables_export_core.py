@@ -265,8 +265,9 @@ def test_linuxcnc_positioning_tables_and_the_squareness(kins) -> None:
     """LinuxCNC writes positioning tables: a_k (q − 0) plus, with trivkins (the default), the
     squareness field's mean over the fit volume in X's and Y's (it cannot hold the rest, which
     is left: the centred field); a matrix kinematics carries the squareness: tables a_k q,
-    nothing left."""
-    options = {} if kins is None else {"kinematics": kins}
+    nothing left. ``squareness`` is not a LinuxCNC option (ignored: ``none`` left the
+    squareness a matrix carries in the residual before)."""
+    options = {"squareness": "none"} | ({} if kins is None else {"kinematics": kins})
     fit = export_fit(make_input(), "linuxcnc", options)
     assert fit.structure == "positioning" and sorted(fit.tables) == [
         ("X", "X"), ("Y", "Y"), ("Z", "Z")]

@@ -785,9 +785,11 @@ def export_fit(inp: CompensationInput, fmt: str, options: Mapping | None = None)
     if fmt not in TABLE_FORMATS:
         raise ExportError(f"--format {fmt} writes no 1-D tables")
     o = dict(options or {})
-    square = o.get("squareness", "merge")  # SINUMERIK merge|separate|none, HEIDENHAIN merge|none
+    # SINUMERIK merge|separate|none, HEIDENHAIN merge|none; the other formats have no such
+    # option (LinuxCNC: a matrix kinematics carries it, FANUC: the tables fit it)
+    square = o.get("squareness", "merge") if fmt in ("sinumerik", "heidenhain") else "merge"
     without = (o.get("kinematics") in _MATRIX_KINS if fmt == "linuxcnc"
-               else fmt in ("sinumerik", "heidenhain") and square != "merge")
+               else square != "merge")
     zero = None
     pin = o.get("reference_position") if fmt == "fanuc" else (
         o.get("reference_point") if fmt == "sinumerik" else None)
