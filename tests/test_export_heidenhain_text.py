@@ -328,3 +328,54 @@ def test_the_default_limits(calls, tmp_path) -> None:
     with pytest.raises(ExportError, match=r"^the tables of CONFIG.CMA hold 9 compensation "):
         write_heidenhain(INP, tmp_path / "c", max_total_points=8)
     assert not any((tmp_path / d).exists() for d in "abc")
+
+
+def real_input(squareness=None):
+    """A map of travel X 0..1500 at pitch 5 (301 points), Y 0..1200 and Z −1000..0 at 100
+    (13, 11), every component given at the travel's two ends (interpolated onto the points)."""
+    import pandas as pd
+
+    from reports.export.base import CompensationInput
+
+    travel = {"X": (0.0, 1500.0), "Y": (0.0, 1200.0), "Z": (-1000.0, 0.0)}
+    rows = [(n[2], q, n, 0.0, 0.0) for n in ("EXX", "EYY", "EZZ", "EYX", "EZX", "EXY", "EZY",
+                                             "EXZ", "EYZ") for q in travel[n[2]]]
+    frame = pd.DataFrame(rows, columns=["axis", "position", "component", "value", "u"])
+    return CompensationInput("m", travel, {"X": 5.0, "Y": 100.0, "Z": 100.0}, ("X", "Y", "Z"),
+                             (), frame, dict(squareness or {}), lambda p, t: np.zeros_like(p))
+
+
+@pytest.mark.parametrize("squareness", ["merge", "none"])
+def test_the_point_count_of_a_map_is_refused_before_the_fit(monkeypatch, tmp_path,
+                                                            squareness) -> None:
+    """The count comes from the map's own positions (travel at the pitch: 301, 13, 11), not
+    from fitted tables: refused with the pitch that fits before any table is fitted, for
+    either squareness; 325 in total against a limit of 324 likewise. A non-finite squareness
+    angle is refused before the fit when it is merged, and unused (the count passes) when it
+    is left out."""
+    fitted = []
+    monkeypatch.setattr(heidenhain, "effective_tables",
+                        lambda inp, **kw: fitted.append(kw) or hand_tables())
+    inp = real_input()
+    with pytest.raises(ExportError) as err:
+        write_heidenhain(inp, tmp_path / "a", max_points=300, squareness=squareness)
+    assert str(err.value) == (
+        "VOLMAP_X.COM (X = F(X), Y = F(X), Z = F(X)): 301 compensation points (travel 0..1500 mm "
+        "at pitch 5 mm) exceed the 300 allowed per table; use a pitch of at least 5.01672 mm")
+    with pytest.raises(ExportError) as err:
+        write_heidenhain(inp, tmp_path / "b", max_points=301, max_total_points=324,
+                         squareness=squareness)
+    assert str(err.value) == ("the tables of CONFIG.CMA hold 325 compensation points, beyond "
+                              "the 324 allowed in total")
+    assert fitted == [] and not any((tmp_path / d).exists() for d in "ab")
+    bad = real_input({"EC0Y": float("nan")})
+    if squareness == "merge":
+        with pytest.raises(ExportError) as err:
+            write_heidenhain(bad, tmp_path / "c", max_points=301, squareness=squareness)
+        assert str(err.value) == "squareness EC0Y is not a finite number"
+        assert fitted == []
+    else:
+        write_heidenhain(bad, tmp_path / "c", max_points=301, max_total_points=325,
+                         squareness=squareness)
+        assert fitted == [{"squareness": "none", "tables": "lsq", "extrapolation": "hold",
+                           "volume": None}]
