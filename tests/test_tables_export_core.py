@@ -226,6 +226,57 @@ def test_recheck_of_a_plain_function_with_a_baseline() -> None:
     assert without["rms_recheck"] > got["rms_recheck"] * 1.5
 
 
+def test_recheck_takes_the_rms_on_the_maps_own_nodes() -> None:
+    """e_x = c (x − 750)² over REGION (X 100..1400, centred on 750): its rigid motion is the
+    translation c L²/12 (every node set here is symmetric about the centre, so no rotation),
+    leaving c (d² − L²/12); |e'|² is of degree 4, which composite 2-point Gauss-Legendre does
+    not integrate exactly, so the RMS is that quadrature's on the nodes of the map's pitch
+    (100 mm: X 100, 200, …, 1400; helpers_hand_maps.composite_gauss), not on another node
+    set (150 mm steps differ in the 5th digit); the max c (650² − L²/12) at X's ends."""
+    from helpers_hand_maps import composite_gauss
+
+    c, lx = 1e-8, 1300.0
+
+    def volumetric(p, t):
+        p = np.asarray(p, float)
+        return np.stack([c * (p[:, 0] - 750.0) ** 2, 0 * p[:, 0], 0 * p[:, 0]], axis=1)
+
+    def rms_on(nodes):
+        x, w = composite_gauss(nodes)
+        return float(np.sqrt(np.sum(w * (c * ((x - 750.0) ** 2 - lx**2 / 12)) ** 2)
+                             / np.sum(w)))
+
+    inp = make_input(volumetric, travel=MAP_TRAVEL, pitch=MAP_PITCH)
+    got = recheck(inp, REGION, (0.0, 0.0, 0.0), lambda p: np.zeros_like(np.asarray(p, float)))
+    assert got["rms_recheck"] == pytest.approx(rms_on(np.arange(100.0, 1401.0, 100.0)),
+                                               rel=1e-9)
+    other = rms_on(np.r_[100.0, np.arange(150.0, 1351.0, 150.0), 1400.0])
+    assert abs(got["rms_recheck"] / other - 1) > 1e-6  # premise: the nodes show
+    assert got["max_recheck"] == pytest.approx(c * (650.0**2 - lx**2 / 12), rel=1e-9)
+
+
+def test_recheck_of_a_function_whose_model_has_no_covariance() -> None:
+    """A volumetric error with a ``model`` that is not a map (here the simulator's truth,
+    drivers/sim/machine_model.ErrorModel, which carries no covariance): the figure of the
+    function, u None — as for the plain function of the same shear."""
+    from drivers.sim.machine_model import ErrorModel
+
+    s = 4e-6
+
+    class Truth:
+        model = ErrorModel(("X", "Y", "Z"), (), {}, {"EC0Y": s})
+
+        def __call__(self, p, t):
+            return self.model.error(p, t)
+
+    inp = make_input(Truth(), travel=MAP_TRAVEL, pitch=MAP_PITCH)
+    got = recheck(inp, REGION, (0.0, 0.0, 0.0), lambda p: np.zeros_like(np.asarray(p, float)))
+    mx, rms, _ = shear(s, "X", "Y")
+    assert got == {"rms_recheck": pytest.approx(rms, rel=1e-9),
+                   "max_recheck": pytest.approx(mx, rel=1e-9),
+                   "u_rms_recheck": None, "u_max_recheck": None}
+
+
 # --- export_fit --------------------------------------------------------------------------
 
 def _field_stats(sq: dict, centred: bool) -> tuple[float, float]:
@@ -334,6 +385,21 @@ def test_fanuc_tables_are_zero_at_the_reference_position(reference, zero) -> Non
     assert fit.rms_after == pytest.approx(0.0, abs=1e-12)
 
 
+def test_fanuc_pins_at_zero_by_default_where_the_error_is_not_zero() -> None:
+    """With no reference position given FANUC's tables are still zero at 0 (the default),
+    on a machine whose error is zero at (300, 50, −100) instead: they cannot then describe it
+    exactly (something is left), and the unpinned LinuxCNC tables of the same machine are not
+    zero there."""
+    flat = {k: 0.0 for k in SQ}
+    inp = make_input(machine_error({"X": 300.0, "Y": 50.0, "Z": -100.0}, flat), squareness=flat)
+    fit = export_fit(inp, "fanuc")
+    free = export_fit(inp, "linuxcnc")
+    for a in "XYZ":
+        assert np.interp(0.0, NODES[a], fit.table(a, a)) == pytest.approx(0.0, abs=1e-12), a
+        assert abs(np.interp(0.0, NODES[a], free.table(a, a))) > 1e-4, a
+    assert fit.rms_after > 1e-4 and free.rms_after == pytest.approx(0.0, abs=1e-12)
+
+
 def test_fanuc_carries_the_squareness_whatever_squareness_says() -> None:
     """``squareness`` is SINUMERIK's and HEIDENHAIN's option: FANUC's positioning tables fit
     the error with its squareness, so what they leave is the same with ``none``."""
@@ -372,6 +438,18 @@ def test_sinumerik_reference_points_pin_only_the_axes_given() -> None:
             assert np.interp(at, NODES[a], every.table(a, o)) == pytest.approx(0.0, abs=1e-12)
     assert np.interp(200.0, NODES["Y"], export_fit(sq, "sinumerik").table("Y", "X")) == (
         pytest.approx(-SQ["EC0Y"] * 100.0, abs=1e-12))
+    # a pin on Y alone (X, before it, not pinned): Y's tables zero at Y 200, X's not at X 300
+    y_only = export_fit(sq, "sinumerik", {"reference_point": {"Y": 200.0}})
+    for o in "XYZ":
+        assert np.interp(200.0, NODES["Y"], y_only.table("Y", o)) == pytest.approx(0.0,
+                                                                                   abs=1e-12)
+    assert abs(np.interp(300.0, NODES["X"], y_only.table("X", "X"))) > 1e-4
+    # reference_point is SINUMERIK's: the other formats' tables are not pinned by it
+    for fmt in ("heidenhain", "linuxcnc"):
+        ignored = export_fit(sq, fmt, {"reference_point": 300.0})
+        plain = export_fit(sq, fmt)
+        for key, v in plain.tables.items():
+            assert ignored.tables[key] == pytest.approx(v, abs=1e-15), (fmt, key)
 
 
 def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
