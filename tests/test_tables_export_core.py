@@ -465,3 +465,112 @@ def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
     assert fit.volume == {"X": (100.0, 300.0), "Y": TRAVEL["Y"], "Z": TRAVEL["Z"]}
     assert fit.table("Z", "Z") == pytest.approx(own(NODES["Z"], "Z"), abs=1e-12)
     assert fit.table("Y", "X") == pytest.approx(-SQ["EC0Y"] * NODES["Y"], abs=1e-12)
+
+
+# --- the reference beyond the fit volume (3), the fit volume, the summary line -------------
+
+@pytest.mark.parametrize("measured, at, table, zeroed", [
+    # measured X 250..350: 0, 100 held, 200 and 400 edge; the reference 50 between the held
+    # nodes: the line from f(250) = 250 a to 0 at 50, a·250 (q − 50)/200: 62.5 a at 100, and
+    # −62.5 a at 0, the node beyond the reference holding the line's value there
+    ((250.0, 350.0), 50.0, [-62.5, 62.5, 200.0, 300.0, 400.0], "0..100"),
+    # measured X 50..150: 300, 400 held; the reference 350: from f(150) = 150 a to 0 at 350,
+    # −0.75 a (q − 350): 37.5 a at 300, 400 beyond it holding −37.5 a
+    ((50.0, 150.0), 350.0, [0.0, 100.0, 200.0, 37.5, -37.5], "300..400"),
+    # the reference on the held node 0 (measured 150..250): the line a q there, 0 at 0
+    ((150.0, 250.0), 0.0, [0.0, 100.0, 200.0, 300.0, 250.0], "0"),
+])
+def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
+                                                             zeroed) -> None:
+    """docs/export-tables.md, eq. (3): the fitted nodes (measured, edge) keep the
+    unconstrained fit — a_X q exactly, e = a_X x being linear —, the held nodes on the
+    reference's side go linearly from the fit's value at the volume's edge to 0 at the
+    reference; the other side holds the edge value. Node values worked by hand (× a_X);
+    the status and ``describe`` say "to zero" for them."""
+    flat = {k: 0.0 for k in SQ}
+    rng = {"X": measured, "Y": TRAVEL["Y"], "Z": TRAVEL["Z"]}
+    inp = make_input(machine_error(None, flat), squareness=flat, measured_range=rng)
+    fit = export_fit(inp, "fanuc", {"reference_position": {"X": at}})
+    assert fit.table("X", "X") == pytest.approx(SLOPE["X"] * np.array(table), abs=1e-12)
+    assert np.interp(at, NODES["X"], fit.table("X", "X")) == pytest.approx(0.0, abs=1e-12)
+    assert fit.table("Y", "Y") == pytest.approx(own(NODES["Y"], "Y"), abs=1e-12)
+    want = describe(inp, "lsq", "hold", None, {"X": at, "Y": 0.0, "Z": 0.0})[1]
+    assert f"to zero {zeroed} mm" in want or f"to zero {zeroed};" in want
+    assert fit.extent("X") == want.split(" (")[0]
+    assert list(fit.status["X"]).count("to zero") == len(zeroed.split(".."))
+
+
+def test_the_fit_volume_and_its_refusals() -> None:
+    """fit_volume: the given volume clipped into the travel (axes not given: the measured
+    range, itself clipped), the travel with ``model`` or without a measured range; each bad
+    range refused naming the axis and the numbers."""
+    from reports.export.tables import fit_volume
+
+    inp = make_input(measured_range={"X": (-50.0, 250.0), "Y": (20.0, 180.0)})
+    assert fit_volume(inp) == {"X": (0.0, 250.0), "Y": (20.0, 180.0), "Z": (-200.0, 0.0)}
+    assert fit_volume(inp, extrapolation="model") == TRAVEL
+    assert fit_volume(inp, {"X": (-10.0, 500.0), "Z": (-50.0, -50.0)}, "model") == {
+        "X": (0.0, 400.0), "Y": (0.0, 200.0), "Z": (-50.0, -50.0)}
+    assert fit_volume(inp, {"Y": (200.0, 300.0)}) == {"X": (0.0, 250.0), "Y": (200.0, 200.0),
+                                                      "Z": (-200.0, 0.0)}
+    assert fit_volume(make_input()) == TRAVEL
+    for volume, message in (
+            ({"X": (5.0, 1.0)}, "volume.X: [5, 1] is not a range"),
+            ({"Y": (0.0, float("nan"))}, "volume.Y: [0, nan] is not a range"),
+            ({"Z": (-float("inf"), 0.0)}, "volume.Z: [-inf, 0] is not a range"),
+            ({"X": (400.5, 600.0)}, "volume.X: 400.5..600 mm lies outside the travel 0..400 mm"),
+            ({"Z": (-300.0, -200.5)},
+             "volume.Z: -300..-200.5 mm lies outside the travel -200..0 mm")):
+        with pytest.raises(ExportError) as err:
+            fit_volume(inp, volume)
+        assert str(err.value) == message
+    with pytest.raises(ExportError) as err:
+        fit_volume(inp, None, "linear")
+    assert str(err.value) == "extrapolation must be 'hold' or 'model', not 'linear'"
+
+
+def table_fit(**kw):
+    from reports.export.tables import TableFit
+
+    status = {"X": np.array(["held", "edge", "measured", "to zero", "measured"]),
+              "Y": np.array(["measured"] * 3), "Z": np.array(["edge", "measured", "held"])}
+    args = dict(tables={}, positions=NODES, status=status,
+                volume={"X": (150.0, 250.0), "Y": (0.0, 199.5), "Z": (-99.5, 0.0)},
+                tool_offset=(0.0, 12.5, -100.0), method="lsq", structure="cross",
+                extrapolation="hold", rms_before=0.00908, max_before=0.030244,
+                rms_after=0.006774, max_after=0.020475)
+    return TableFit(**(args | kw))
+
+
+HEAD = ("lsq cross tables over X 150..250, Y 0..199.5, Z -99.5..0 mm (tool offset 0, 12.5, "
+        "-100 mm): volumetric error RMS 9.08 um, max 30.24 um; left by the tables: RMS 6.77 um, "
+        "max 20.48 um")
+
+
+def test_the_summary_line_by_hand() -> None:
+    """TableFit.summary: figures in µm to 2 decimals, the volume and tool offset by ``:g``;
+    the re-check figure only when both are known, its ± U = 2u only when both u are; how the
+    residual was taken (``notes["left"]``) after it; extent: the node kinds in order measured,
+    edge, held, to zero, runs of adjacent nodes joined."""
+    assert table_fit().summary() == HEAD
+    recheck_part = ("; as a re-check map shows it (best-fit rigid motion removed): RMS 5.74 "
+                    "+- 0.11 um, max 17.95 +- 0.67 um (U = 2u)")
+    full = table_fit(rms_recheck=0.005743, max_recheck=0.017951, u_rms_recheck=0.0000541,
+                     u_max_recheck=0.0003368)
+    assert full.summary() == HEAD + recheck_part
+    assert full.recheck_text() == recheck_part
+    for u in ({"u_rms_recheck": 0.0000541}, {"u_max_recheck": 0.0003368}, {}):
+        one = table_fit(rms_recheck=0.005743, max_recheck=0.017951, **u)
+        assert one.recheck_text() == ("; as a re-check map shows it (best-fit rigid motion "
+                                      "removed): RMS 5.74 um, max 17.95 um")
+    for half in ({"rms_recheck": 0.005743}, {"max_recheck": 0.017951}):
+        assert table_fit(**half, u_rms_recheck=1e-4, u_max_recheck=1e-4).recheck_text() == ""
+    said = table_fit(notes={"left": "as PITCH.TXT leaves it"}, rms_recheck=0.001,
+                     max_recheck=0.002).summary()
+    assert said == (HEAD + " (as PITCH.TXT leaves it); as a re-check map shows it (best-fit "
+                    "rigid motion removed): RMS 1.00 um, max 2.00 um")
+    assert table_fit(notes={"left": ""}).summary() == HEAD
+    fit = table_fit()
+    assert fit.extent("X") == "axis X nodes: measured 200, 400; edge 100; held 0; to zero 300 mm"
+    assert fit.extent("Y") == "axis Y nodes: measured 0..200 mm"
+    assert fit.extent("Z") == "axis Z nodes: measured -100; edge -200; held 0 mm"
