@@ -574,3 +574,126 @@ def test_the_summary_line_by_hand() -> None:
     assert fit.extent("X") == "axis X nodes: measured 200, 400; edge 100; held 0; to zero 300 mm"
     assert fit.extent("Y") == "axis Y nodes: measured 0..200 mm"
     assert fit.extent("Z") == "axis Z nodes: measured -100; edge -200; held 0 mm"
+
+
+# --- the pieces: interpolation weights, samples, grids, sums, the hold matrix -------------
+
+def test_hat_weights_by_hand() -> None:
+    """_hat: the controller's linear interpolation between nodes 0, 100, 200, the end value
+    beyond them; one node: weight 1 everywhere."""
+    from reports.export.tables import _hat
+
+    got = _hat(np.array([0.0, 100.0, 200.0]),
+               np.array([-10.0, 0.0, 50.0, 100.0, 175.0, 200.0, 250.0])).toarray()
+    assert got == pytest.approx(np.array([[1, 0, 0], [1, 0, 0], [0.5, 0.5, 0], [0, 1, 0],
+                                          [0, 0.25, 0.75], [0, 0, 1], [0, 0, 1]]), abs=1e-15)
+    one = _hat(np.array([7.0]), np.array([-1.0, 7.0, 30.0])).toarray()
+    assert one.shape == (3, 1) and np.all(one == 1.0)
+
+
+def test_solve_by_hand() -> None:
+    """_solve on nodes 0, 100, 200 sampled at 0, 50, 100 with targets 1, 2, 3: the exact
+    values 1, 3 and 0 for the node no sample sees; under v(100) = 0 the least squares of
+    (v0 − 1)² + (v0/2 − 2)² + 9: v0 = 1.6."""
+    from reports.export.tables import _hat, _solve
+
+    hat = _hat(np.array([0.0, 100.0, 200.0]), np.array([0.0, 50.0, 100.0]))
+    y = np.array([1.0, 2.0, 3.0])
+    assert _solve(hat, y) == pytest.approx([1.0, 3.0, 0.0], abs=1e-12)
+    assert _solve(hat, y, np.array([0.0, 1.0, 0.0])) == pytest.approx([1.6, 0.0, 0.0],
+                                                                       abs=1e-12)
+    # the constraint a weighted sum: v0/2 + v1/2 = 0 (the value at 50) with targets 1, 2, 3
+    # at 0, 50, 100: v1 = −v0, minimising (v0 − 1)² + 4 + (−v0 − 3)²: v0 = −1
+    assert _solve(hat, y, np.array([0.5, 0.5, 0.0])) == pytest.approx([-1.0, 1.0, 0.0],
+                                                                       abs=1e-12)
+
+
+def test_samples_thinning_and_the_grid_by_hand() -> None:
+    """_samples: the nodes, mid-points and the volume's edges within it (1e-9 mm slack);
+    _thin: evenly spread indices, ends kept; evaluation_grid: their product, X slowest."""
+    from reports.export.tables import _samples, _thin, evaluation_grid
+
+    q = NODES["X"]
+    assert list(_samples(q, 120.0, 330.0)) == [120.0, 150.0, 200.0, 250.0, 300.0, 330.0]
+    assert list(_samples(q, 100.0 + 5e-10, 300.0 - 5e-10)) == pytest.approx(
+        [100.0, 100.0 + 5e-10, 150.0, 200.0, 250.0, 300.0 - 5e-10, 300.0])
+    assert list(_samples(q, 100.0 + 2e-9, 300.0)) == pytest.approx(
+        [100.0 + 2e-9, 150.0, 200.0, 250.0, 300.0])
+    assert list(_samples(np.array([5.0]), 0.0, 10.0)) == [0.0, 5.0, 10.0]
+    s = np.arange(10.0)
+    assert list(_thin(s, 10)) == list(s) and list(_thin(s, 11)) == list(s)
+    assert list(_thin(s, 4)) == [0.0, 3.0, 6.0, 9.0]
+    assert list(_thin(s, 3)) == [0.0, 4.0, 9.0]  # round(4.5) to even
+    grid = evaluation_grid(make_input(), {"X": (150.0, 250.0), "Y": (0.0, 100.0),
+                                          "Z": (-50.0, -50.0)})
+    assert grid.tolist() == [[x, y, -50.0] for x in (150.0, 200.0, 250.0)
+                             for y in (0.0, 50.0, 100.0)]
+    many = make_input(pitch={"X": 10.0, "Y": 100.0, "Z": 100.0})  # X: 81 samples, thinned
+    xs = np.unique(evaluation_grid(many, TRAVEL)[:, 0])
+    assert len(xs) == 25 and xs[0] == 0.0 and xs[-1] == 400.0
+    assert list(xs) == list(np.arange(0.0, 401.0, 5.0)[np.round(np.linspace(0, 80, 25))
+                                                        .astype(int)])
+
+
+def test_table_sum_and_residual_by_hand() -> None:
+    """table_sum: each table interpolated at its input axis, added to its output, the end
+    value beyond the nodes; residual: RMS and max of |e − described| on the evaluation grid."""
+    from reports.export.tables import residual, table_sum
+
+    tables = {("X", "X"): np.array([0.0, 1.0, 2.0, 3.0, 4.0]), ("Y", "X"): np.array(
+        [1.0, 0.0, -1.0]), ("Z", "Y"): np.array([0.5, 0.0, 0.0])}
+    p = np.array([[50.0, 150.0, -150.0], [450.0, -10.0, 0.0]])
+    assert table_sum(tables, NODES, p) == pytest.approx(
+        np.array([[0.5 - 0.5, 0.25, 0.0], [4.0 + 1.0, 0.0, 0.0]]), abs=1e-15)
+    assert table_sum(tables, NODES, [50.0, 150.0, -150.0]).shape == (1, 3)
+
+    def volumetric(pp, t):  # e_x = 1e-5 (x − 200) + t_z / 1e4
+        pp = np.asarray(pp, float)
+        return np.stack([1e-5 * (pp[:, 0] - 200.0) + t[2] * 1e-4, 0 * pp[:, 0],
+                         0 * pp[:, 0]], axis=1)
+
+    inp = make_input(volumetric)
+    vol = {"X": (100.0, 300.0), "Y": (0.0, 0.0), "Z": (0.0, 0.0)}
+    rms, mx = residual(inp, vol, (0.0, 0.0, 0.0), np.zeros_like)
+    # x samples 100, 150, 200, 250, 300: |e| 1, .5, 0, .5, 1 mm × 1e-3
+    assert rms == pytest.approx(1e-3 * math.sqrt(2.5 / 5), rel=1e-12)
+    assert mx == pytest.approx(1e-3, rel=1e-12)
+    rms, mx = residual(inp, vol, (0.0, 0.0, 10.0), lambda pp: volumetric(pp, [0, 0, 0]))
+    assert (rms, mx) == (pytest.approx(1e-3), pytest.approx(1e-3))  # t_z / 1e4 left
+
+
+def test_hold_matrix_by_hand() -> None:
+    """_hold_matrix: the identity on the fitted nodes; a held node's row the interpolation
+    weights, among the fitted nodes, at the volume's edge on its side; all fitted or none:
+    the identity."""
+    from reports.export.tables import _hold_matrix
+
+    q = NODES["X"]
+    status = np.array(["held", "edge", "measured", "edge", "held"])
+    a = _hold_matrix(q, status, (150.0, 250.0))
+    want = np.eye(5)
+    want[0] = [0, 0.5, 0.5, 0, 0]
+    want[4] = [0, 0, 0.5, 0.5, 0]
+    assert a == pytest.approx(want, abs=1e-15)
+    status = np.array(["held", "held", "edge", "measured", "edge"])
+    want = np.eye(5)
+    want[0] = want[1] = [0, 0, 0.5, 0.5, 0]  # both at the edge 250, between 200 and 300
+    assert _hold_matrix(q, status, (250.0, 400.0)) == pytest.approx(want, abs=1e-15)
+    for s in (["measured"] * 5, ["held"] * 5):
+        assert np.array_equal(_hold_matrix(q, np.array(s), (0.0, 400.0)), np.eye(5))
+
+
+def test_the_error_before_the_tables_by_hand() -> None:
+    """The volumetric error before the tables over the fit volume: e_x = k (x − 200), |e| of
+    RMS k L/√12 and max k L/2 over X 0..400 (the map's composite Gauss integrates the square
+    of a linear field exactly), whatever Y and Z."""
+    k = 1e-5
+
+    def volumetric(p, t):
+        p = np.asarray(p, float)
+        return np.stack([k * (p[:, 0] - 200.0), 0 * p[:, 0], 0 * p[:, 0]], axis=1)
+
+    fit = export_fit(make_input(volumetric), "linuxcnc")
+    assert fit.rms_before == pytest.approx(k * 400.0 / math.sqrt(12.0), rel=1e-9)
+    assert fit.max_before == pytest.approx(k * 200.0, rel=1e-9)
+    assert fit.rms_after == pytest.approx(0.0, abs=1e-12)  # a positioning error: all taken
