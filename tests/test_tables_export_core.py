@@ -479,6 +479,15 @@ def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
     ((50.0, 150.0), 350.0, [0.0, 100.0, 200.0, 37.5, -37.5], "300..400"),
     # the reference on the held node 0 (measured 150..250): the line a q there, 0 at 0
     ((150.0, 250.0), 0.0, [0.0, 100.0, 200.0, 300.0, 250.0], "0"),
+    # two nodes beyond the reference hold the line's value at the first of them: measured
+    # 350..400, reference 150: 1.75 a (q − 150): 87.5 a at 200, −87.5 a at 100 and at 0
+    ((350.0, 400.0), 150.0, [-87.5, -87.5, 87.5, 300.0, 400.0], "0..200"),
+    # measured 0..50, reference 250: −0.25 a (q − 250): 12.5 a at 200, −12.5 a at 300, 400
+    ((0.0, 50.0), 250.0, [0.0, 100.0, 12.5, -12.5, -12.5], "200..400"),
+    # the reference 0.5 mm beyond the node 100 (measured 350..400): 100 and 0 lie beyond it,
+    # both at the line's value at 100, 350 a (100 − 100.5) / 249.5
+    ((350.0, 400.0), 100.5, [-0.5 * 350 / 249.5, -0.5 * 350 / 249.5, 99.5 * 350 / 249.5,
+                             300.0, 400.0], "0..200"),
 ])
 def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
                                                              zeroed) -> None:
@@ -497,7 +506,9 @@ def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
     want = describe(inp, "lsq", "hold", None, {"X": at, "Y": 0.0, "Z": 0.0})[1]
     assert f"to zero {zeroed} mm" in want or f"to zero {zeroed};" in want
     assert fit.extent("X") == want.split(" (")[0]
-    assert list(fit.status["X"]).count("to zero") == len(zeroed.split(".."))
+    ends = [float(v) for v in zeroed.split("..")]
+    assert list(NODES["X"][fit.status["X"] == "to zero"]) == [
+        q for q in NODES["X"] if ends[0] <= q <= ends[-1]]
 
 
 def test_the_fit_volume_and_its_refusals() -> None:
@@ -574,6 +585,19 @@ def test_the_summary_line_by_hand() -> None:
     assert fit.extent("X") == "axis X nodes: measured 200, 400; edge 100; held 0; to zero 300 mm"
     assert fit.extent("Y") == "axis Y nodes: measured 0..200 mm"
     assert fit.extent("Z") == "axis Z nodes: measured -100; edge -200; held 0 mm"
+    # U printed from 2u × 1000 to 2 decimals: 4.994 and 6.994 µm, where 0.1 % more rounds up
+    near = table_fit(rms_recheck=0.001, max_recheck=0.002, u_rms_recheck=0.002497,
+                     u_max_recheck=0.003497)
+    assert near.recheck_text().endswith("RMS 1.00 +- 4.99 um, max 2.00 +- 6.99 um (U = 2u)")
+
+
+def test_node_ranges_by_hand() -> None:
+    from reports.export.tables import node_ranges
+
+    q = NODES["X"]
+    assert node_ranges(q, np.array([True, True, False, True, False])) == "0..100, 300"
+    assert node_ranges(q, np.array([False, True, True, True, True])) == "100..400"
+    assert node_ranges(q, np.zeros(5, bool)) == ""
 
 
 # --- the pieces: interpolation weights, samples, grids, sums, the hold matrix -------------
