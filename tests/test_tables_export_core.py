@@ -488,6 +488,12 @@ def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
     # both at the line's value at 100, 350 a (100 − 100.5) / 249.5
     ((350.0, 400.0), 100.5, [-0.5 * 350 / 249.5, -0.5 * 350 / 249.5, 99.5 * 350 / 249.5,
                              300.0, 400.0], "0..200"),
+    # the reference on the node 100 (measured 350..400): 1.4 a (q − 100), 140 a at 200, 0 at
+    # 100, and 0 held beyond it (the module's "0 when the reference is a node"), not the
+    # line's −140 a one pitch on
+    ((350.0, 400.0), 100.0, [0.0, 0.0, 140.0, 300.0, 400.0], "0..200"),
+    # likewise on the node 300 (measured 0..50): −0.2 a (q − 300), 20 a at 200, 0 at 300, 400
+    ((0.0, 50.0), 300.0, [0.0, 100.0, 20.0, 0.0, 0.0], "200..400"),
 ])
 def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
                                                              zeroed) -> None:

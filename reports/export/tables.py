@@ -730,8 +730,8 @@ def _to_zero(v: np.ndarray, q: np.ndarray, status: np.ndarray, vol, at: float,
              side: np.ndarray) -> None:
     """The held nodes ``side`` (:func:`to_zero_nodes`) on the line from the table's value at
     the volume's edge to 0 at the reference position ``at`` (3); the nodes beyond the
-    reference hold the line's value at the first node beyond it (0 when the reference is a
-    node), so the table is exactly 0 there and goes from its fitted value to 0 outside the
+    reference hold the line's value at the first node at or beyond it (0 when the reference
+    is a node), so the table is exactly 0 there and goes from its fitted value to 0 outside the
     fit volume, where no data constrain it: the fitted nodes are those of the unconstrained
     fit (finding 32: the constraint on the held value moved the barely determined edge node
     instead, 0, +3.2, −3.2 µm at X 0, 100, 200 mm on the demo)."""
@@ -742,8 +742,9 @@ def _to_zero(v: np.ndarray, q: np.ndarray, status: np.ndarray, vol, at: float,
     line = f * (q - at) / (edge - at)
     beyond = side & ((q < at - 1e-9) if at < lo else (q > at + 1e-9))
     v[side & ~beyond] = line[side & ~beyond]
-    if beyond.any():
-        first = int(np.flatnonzero(beyond)[-1 if at < lo else 0])
+    if beyond.any():  # the first node at or beyond the reference: the reference itself (0)
+        reached = side & ((q <= at + 1e-9) if at < lo else (q >= at - 1e-9))  # when a node
+        first = int(np.flatnonzero(reached)[-1 if at < lo else 0])
         v[beyond] = line[first]
 
 
