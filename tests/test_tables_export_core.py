@@ -494,6 +494,8 @@ def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
     ((350.0, 400.0), 100.0, [0.0, 0.0, 140.0, 300.0, 400.0], "0..200"),
     # likewise on the node 300 (measured 0..50): −0.2 a (q − 300), 20 a at 200, 0 at 300, 400
     ((0.0, 50.0), 300.0, [0.0, 100.0, 20.0, 0.0, 0.0], "200..400"),
+    # on the held node next to the volume (200, measured 0..50): 0 there and beyond
+    ((0.0, 50.0), 200.0, [0.0, 100.0, 0.0, 0.0, 0.0], "200..400"),
 ])
 def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
                                                              zeroed) -> None:
@@ -515,6 +517,37 @@ def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
     ends = [float(v) for v in zeroed.split("..")]
     assert list(NODES["X"][fit.status["X"] == "to zero"]) == [
         q for q in NODES["X"] if ends[0] <= q <= ends[-1]]
+
+
+@pytest.mark.parametrize("measured, at", [
+    ((150.0, 250.0), 50.0),  # between the edge node 100 and the held node 0
+    ((150.0, 250.0), 0.5),  # 0.5 mm inside the held node 0
+    ((150.0, 250.0), 350.0),  # between the edge node 300 and the held node 400
+    ((0.0, 50.0), 199.5),  # 0.5 mm short of the held node 200
+])
+def test_fanuc_reference_within_the_fitted_nodes_keeps_the_constrained_fit(measured,
+                                                                           at) -> None:
+    """A reference beyond the fit volume but not at or beyond a held node (within the
+    outermost fitted node's interval, docs/export-tables.md: "within one pitch of its edge")
+    keeps the constrained fit (2): no node goes "to zero", and the table is 0 there all the
+    same."""
+    flat = {k: 0.0 for k in SQ}
+    rng = {"X": measured, "Y": TRAVEL["Y"], "Z": TRAVEL["Z"]}
+    inp = make_input(machine_error(None, flat), squareness=flat, measured_range=rng)
+    fit = export_fit(inp, "fanuc", {"reference_position": {"X": at}})
+    assert "to zero" not in list(fit.status["X"])
+    assert "to zero" not in describe(inp, "lsq", "hold", None, {"X": at, "Y": 0.0, "Z": 0.0})[1]
+    assert np.interp(at, NODES["X"], fit.table("X", "X")) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_describe_volume_edges_just_past_a_node() -> None:
+    """A volume X 99.5..300.5: 0 and 400 are edge (their intervals reach 0.5 mm into it);
+    a volume X 10..50 inside the first interval: 0 and 100 both edge."""
+    inp = make_input()
+    assert describe(inp, volume={"X": (99.5, 300.5)})[1] == (
+        f"axis X nodes: measured 100..300; edge 0, 400 mm ({EDGE})")
+    assert describe(inp, volume={"X": (10.0, 50.0)})[1] == (
+        f"axis X nodes: edge 0..100; held 200..400 mm ({EDGE}; {HELD})")
 
 
 def test_the_fit_volume_and_its_refusals() -> None:
