@@ -496,6 +496,10 @@ def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
     ((0.0, 50.0), 300.0, [0.0, 100.0, 20.0, 0.0, 0.0], "200..400"),
     # on the held node next to the volume (200, measured 0..50): 0 there and beyond
     ((0.0, 50.0), 200.0, [0.0, 100.0, 0.0, 0.0, 0.0], "200..400"),
+    # 0.5 mm short of the node 300 (measured 0..50): 300 and 400 beyond it, both at the line's
+    # value at 300, 50 a (300 − 299.5) / (50 − 299.5)
+    ((0.0, 50.0), 299.5, [0.0, 100.0, 50 * 99.5 / 249.5, -25 / 249.5, -25 / 249.5],
+     "200..400"),
 ])
 def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
                                                              zeroed) -> None:
@@ -517,6 +521,23 @@ def test_fanuc_reference_beyond_the_fit_volume_goes_to_zero(measured, at, table,
     ends = [float(v) for v in zeroed.split("..")]
     assert list(NODES["X"][fit.status["X"] == "to zero"]) == [
         q for q in NODES["X"] if ends[0] <= q <= ends[-1]]
+
+
+def test_fanuc_to_zero_with_held_nodes_on_both_sides() -> None:
+    """Travel X 0..600, measured 250..350: 0, 100 and 500, 600 held, at 250 a and 350 a;
+    the reference 50: the line from the fit's value at the edge 250 (among the fitted nodes
+    200, 300, 400: 250 a, not an interpolation across held nodes) to 0 at 50: 62.5 a at 100,
+    −62.5 a at 0 beyond it; the far side holds 350 a."""
+    flat = {k: 0.0 for k in SQ}
+    travel = {"X": (0.0, 600.0), "Y": TRAVEL["Y"], "Z": TRAVEL["Z"]}
+    rng = {"X": (250.0, 350.0), "Y": TRAVEL["Y"], "Z": TRAVEL["Z"]}
+    inp = make_input(machine_error(None, flat), squareness=flat, measured_range=rng,
+                     travel=travel)
+    fit = export_fit(inp, "fanuc", {"reference_position": {"X": 50.0}})
+    assert fit.table("X", "X") == pytest.approx(
+        SLOPE["X"] * np.array([-62.5, 62.5, 200.0, 300.0, 400.0, 350.0, 350.0]), abs=1e-12)
+    assert list(fit.status["X"]) == ["to zero", "to zero", "edge", "measured", "edge", "held",
+                                     "held"]
 
 
 @pytest.mark.parametrize("measured, at", [
@@ -564,6 +585,10 @@ def test_the_fit_volume_and_its_refusals() -> None:
     assert fit_volume(inp, {"Y": (200.0, 300.0)}) == {"X": (0.0, 250.0), "Y": (200.0, 200.0),
                                                       "Z": (-200.0, 0.0)}
     assert fit_volume(make_input()) == TRAVEL
+    # a volume that touches the travel at one end: that end (a point)
+    assert fit_volume(inp, {"Z": (-300.0, -200.0), "X": (400.0, 700.0)})["Z"] == (-200.0,
+                                                                               -200.0)
+    assert fit_volume(inp, {"X": (400.0, 700.0)})["X"] == (400.0, 400.0)
     for volume, message in (
             ({"X": (5.0, 1.0)}, "volume.X: [5, 1] is not a range"),
             ({"Y": (0.0, float("nan"))}, "volume.Y: [0, nan] is not a range"),
