@@ -785,3 +785,36 @@ def test_the_error_before_the_tables_by_hand() -> None:
     assert fit.rms_before == pytest.approx(k * 400.0 / math.sqrt(12.0), rel=1e-9)
     assert fit.max_before == pytest.approx(k * 200.0, rel=1e-9)
     assert fit.rms_after == pytest.approx(0.0, abs=1e-12)  # a positioning error: all taken
+
+
+def test_pinned_cross_tables_are_the_constrained_least_squares() -> None:
+    """SINUMERIK with every input pinned (``reference_point=300``: X 300, Y 200, Z 0) on the
+    linear + squareness machine, which pinned tables cannot describe exactly: per output, the
+    fit's objective — Σ |e_o − T_o|² over the product grid of the fit's samples (nodes and
+    mid-points, every 50 mm), eq. (1) — equals the minimum found here independently, by a
+    dense least squares over all 225 grid points with the three pins as equality constraints
+    (numpy lstsq of the bordered system), and the pins hold. (Z's a_Z z is zero at Z 0: exact.)"""
+    from reports.export.tables import _hat
+
+    inp = make_input()
+    fit = export_fit(inp, "sinumerik", {"reference_point": 300.0})
+    pins = {"X": 300.0, "Y": 200.0, "Z": 0.0}
+    grid = np.stack(np.meshgrid(*(SAMPLES[a] for a in "XYZ"), indexing="ij"),
+                    axis=-1).reshape(-1, 3)
+    e = machine_error()(grid, None)
+    hats = [_hat(NODES[a], grid[:, k]).toarray() for k, a in enumerate("XYZ")]
+    for k, o in enumerate("XYZ"):
+        design = np.hstack(hats)  # unknowns: the X, Y, Z tables of output o, node by node
+        c = np.zeros((3, design.shape[1]))
+        start = np.cumsum([0] + [len(NODES[a]) for a in "XYZ"])
+        for m, a in enumerate("XYZ"):
+            c[m, start[m]:start[m + 1]] = _hat(NODES[a], np.array([pins[a]])).toarray()[0]
+        n = design.shape[1]
+        kkt = np.block([[design.T @ design, c.T], [c, np.zeros((3, 3))]])
+        sol = np.linalg.lstsq(kkt, np.r_[design.T @ e[:, k], np.zeros(3)], rcond=None)[0][:n]
+        best = float(np.sum((e[:, k] - design @ sol) ** 2))
+        got = np.concatenate([fit.table(a, o) for a in "XYZ"])
+        assert float(np.sum((e[:, k] - design @ got) ** 2)) == pytest.approx(best, rel=1e-9,
+                                                                            abs=1e-18), o
+        assert c @ got == pytest.approx(np.zeros(3), abs=1e-12), o
+        assert (best > 1e-9) == (o != "Z"), o  # premise: X, Y not exact (Z: a_Z z, pinned at 0)
