@@ -262,3 +262,44 @@ def test_the_nonlinear_start_of_two_close_planes_tries_both_sides(k: int, gap: f
     st = self_calibrate(one)
     np.testing.assert_allclose(st.stations[0], STATIONS[k], atol=1e-6)
     np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)
+
+
+def planes_and_a_block(station: np.ndarray, gap: float, lift: float) -> tuple[Network, np.ndarray]:
+    """Station S re-homed between two planes z = 0 (10 points) and z = ``gap`` (6), which it
+    alone sees; stations S2-S4 see those and a block of 12 points around z = ``lift``, which
+    moves the network's centre off the planes. Noise-free relative distances, nominal = truth.
+    Returns it and the dead paths."""
+    rng = np.random.default_rng(3)
+    flat = np.column_stack([rng.uniform(-400, 400, (10, 2)), np.zeros(10)])
+    block = rng.uniform(-400, 400, (12, 3)) * [1, 1, lift / 900.0] + [0, 0, lift]
+    pts = np.vstack([flat, flat[:6] + np.array([0.0, 0.0, gap]), block])
+    point, seg = list(range(16)), [0] * 10 + [1] * 6
+    for k in range(3):
+        point += list(range(28))
+        seg += [2 + k] * 28
+    point, seg = np.array(point), np.array(seg)
+    segment_station = np.array([0, 0, 1, 2, 3])
+    stations = np.vstack([station, STATIONS[1:4]])
+    dead = np.array([50.0, 80.0, 100.0, 120.0, 140.0])
+    ell = np.linalg.norm(pts[point] - stations[segment_station[seg]], axis=1) - dead[seg]
+    net = Network([f"P{i}" for i in range(28)], pts, ["S", "S2", "S3", "S4"],
+                  ["S", "Sb", "S2", "S3", "S4"], segment_station, point, seg, ell, True)
+    return net, dead
+
+
+@pytest.mark.parametrize(("station", "gap", "lift"), [
+    ([0.0, 0.0, -1500.0], 2.0, 300.0), ([100.0, 1200.0, -300.0], 20.0, 300.0),
+    ([0.0, 0.0, 1500.0], 2.0, 0.0), ([-900.0, -700.0, 300.0], 20.0, 0.0)])
+def test_the_nonlinear_start_tries_both_sides_of_the_planes(station, gap: float,
+                                                           lift: float) -> None:
+    """The minimum-norm linear solution of a station between two planes has an arbitrary
+    height (here up to several extents off the planes, on one side): the trial starts are
+    taken on both sides of the planes, not of that solution, or all of them can end at the
+    station's mirror image (measured with starts around the linear solution: 3001, 606, 2999
+    and 587 mm off, fitting these exact readings to 0.02, 0.5, 0.02 and 0.9 mm rms, well
+    within START_MISFIT_MM, so nothing refused it)."""
+    net, dead = planes_and_a_block(np.array(station), gap, lift)
+    st = self_calibrate(net)
+    np.testing.assert_allclose(st.stations[0], station, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(st.stations[1:], STATIONS[1:4], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(st.dead_path, dead, rtol=0, atol=1e-6)

@@ -117,19 +117,29 @@ def _nonlinear_start(p: np.ndarray, ell: np.ndarray, column: np.ndarray, n_seg: 
                      linear: np.ndarray) -> np.ndarray:
     """Station start by nonlinear least squares on eq. 8 (points fixed at nominal), from the
     minimum-norm linear solution moved along the points' least-spread direction: both sides
-    and several distances are tried, the best fit kept. Returns [X, Y, Z, d_1, a_1, ...]."""
+    of the points' mean plane and several distances are tried, the best fit kept. Returns
+    [X, Y, Z, d_1, a_1, ...].
+
+    The linear solution keeps the station's position in the planes and its dead paths, but its
+    height along the normal is the minimum-norm one, which has nothing to do with the points
+    (eq. 9-13 lose it into each segment's a_g): often several extents off the planes, on either
+    side. The trial starts are therefore measured from its foot on the mean plane; from the
+    linear solution itself, all of them could lie on one side, and the fit end at the mirror
+    image of the station through the planes."""
     from scipy.optimize import least_squares
 
-    _, _, vt = np.linalg.svd(p - p.mean(axis=0))
+    centroid = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - centroid)
     normal = vt[-1]
     extent = float(np.linalg.norm(np.ptp(p, axis=0)))
+    foot = linear[:3] - float((linear[:3] - centroid) @ normal) * normal
 
     def residual(x: np.ndarray) -> np.ndarray:
         return np.linalg.norm(p - x[:3], axis=1) - x[3 + column] - ell
 
     best = None
     for offset in extent * np.array([-2.0, -1.0, -0.5, 0.5, 1.0, 2.0]):
-        s0 = linear[:3] + offset * normal
+        s0 = foot + offset * normal
         d0 = np.array([np.median(np.linalg.norm(p[column == g] - s0, axis=1)
                                  - ell[column == g]) for g in range(n_seg)])
         fit = least_squares(residual, np.concatenate([s0, d0]), method="lm")
