@@ -289,7 +289,9 @@ def planes_and_a_block(station: np.ndarray, gap: float, lift: float) -> tuple[Ne
 
 @pytest.mark.parametrize(("station", "gap", "lift"), [
     ([0.0, 0.0, -1500.0], 2.0, 300.0), ([100.0, 1200.0, -300.0], 20.0, 300.0),
-    ([0.0, 0.0, 1500.0], 2.0, 0.0), ([-900.0, -700.0, 300.0], 20.0, 0.0)])
+    ([0.0, 0.0, 1500.0], 2.0, 0.0), ([-900.0, -700.0, 300.0], 20.0, 0.0),
+    ([0.0, 0.0, -3000.0], 2.0, 2000.0), ([0.0, 0.0, 3000.0], 600.0, 0.0),
+    ([0.0, 0.0, -1500.0], 600.0, 2000.0)])
 def test_the_nonlinear_start_tries_both_sides_of_the_planes(station, gap: float,
                                                            lift: float) -> None:
     """The minimum-norm linear solution of a station between two planes has an arbitrary
@@ -297,7 +299,12 @@ def test_the_nonlinear_start_tries_both_sides_of_the_planes(station, gap: float,
     taken on both sides of the planes, not of that solution, or all of them can end at the
     station's mirror image (measured with starts around the linear solution: 3001, 606, 2999
     and 587 mm off, fitting these exact readings to 0.02, 0.5, 0.02 and 0.9 mm rms, well
-    within START_MISFIT_MM, so nothing refused it)."""
+    within START_MISFIT_MM, so nothing refused it). The normal and the mean plane are those of
+    the station's own points: centred on the mean of all their coordinates (one number), the
+    fifth case, 850 mm below the network's centre, ends at the mirror image, 6001 mm off.
+    Planes 600 mm apart and 800 mm wide (the last two) spread least across them, not along
+    their normal: n comes from the points centred per segment (5731 and 3519 mm off from the
+    cloud's own least-spread direction)."""
     net, dead = planes_and_a_block(np.array(station), gap, lift)
     st = self_calibrate(net)
     np.testing.assert_allclose(st.stations[0], station, rtol=0, atol=1e-6)

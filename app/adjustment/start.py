@@ -116,20 +116,27 @@ def _check_plausible(net: Network, k: int, rows: np.ndarray, column: np.ndarray)
 def _nonlinear_start(p: np.ndarray, ell: np.ndarray, column: np.ndarray, n_seg: int,
                      linear: np.ndarray) -> np.ndarray:
     """Station start by nonlinear least squares on eq. 8 (points fixed at nominal), from the
-    minimum-norm linear solution moved along the points' least-spread direction: both sides
+    minimum-norm linear solution moved along the normal of the segments' planes: both sides
     of the points' mean plane and several distances are tried, the best fit kept. Returns
     [X, Y, Z, d_1, a_1, ...].
 
-    The linear solution keeps the station's position in the planes and its dead paths, but its
-    height along the normal is the minimum-norm one, which has nothing to do with the points
-    (eq. 9-13 lose it into each segment's a_g): often several extents off the planes, on either
-    side. The trial starts are therefore measured from its foot on the mean plane; from the
-    linear solution itself, all of them could lie on one side, and the fit end at the mirror
-    image of the station through the planes."""
+    Eq. 9-13 are rank deficient here because every segment's points lie in a plane and the
+    planes are parallel: a move of the station along their common normal n changes each
+    segment's rows by a constant, which its a_g takes. n is the least-spread direction of the
+    points centred per segment (spread 0 along it), not of the cloud as a whole (two planes
+    further apart than they are wide spread least across it). The linear solution keeps the
+    station's position in the planes and its dead paths, but its height along n is the
+    minimum-norm one, which has nothing to do with the points: often several extents off the
+    planes, on either side. The trial starts are therefore measured from its foot on the mean
+    plane; from the linear solution itself, all of them could lie on one side, and the fit end
+    at the mirror image of the station through the planes."""
     from scipy.optimize import least_squares
 
     centroid = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - centroid)
+    in_planes = p.copy()
+    for g in range(n_seg):
+        in_planes[column == g] -= p[column == g].mean(axis=0)
+    _, _, vt = np.linalg.svd(in_planes)
     normal = vt[-1]
     extent = float(np.linalg.norm(np.ptp(p, axis=0)))
     foot = linear[:3] - float((linear[:3] - centroid) @ normal) * normal
