@@ -237,6 +237,32 @@ def test_refusals(exact):
         identify_direct(kin, single, p, t, 2, OPTIONS)
 
 
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_zero_degrees_of_freedom_are_solved_not_refused(noise: float):
+    """4 stations on the 2 × 2 × 2 grid less 5 distances (S1 at P000-P002 and P004, S2 at
+    P003): 27 distances for 11 model parameters + 16 station unknowns. The direct adjustment
+    is then a square system, solved as the network solve solves N = unknowns: it reproduces
+    every distance, noise or not; H = I, so r = 0 everywhere, w and σ0 undefined, nothing
+    scaled and nothing warned (``volmap map --reject`` refuses such a map itself,
+    app/cli/options.py ``refuse_untestable``)."""
+    truth = quadratic_machine() if noise == 0 else ErrorModel.default()
+    p, t = small_geometry(2, OFFSETS4[:1])
+    net, _ = network(truth, p, t, noise, seed=4, stations=STATIONS[:4])
+    drop = np.zeros(net.n_observations, bool)
+    for i, k in [(0, 0), (1, 0), (2, 0), (4, 0), (3, 1)]:
+        drop |= (net.obs_point == i) & (net.obs_station == k)
+    d = identify_direct(_kin(truth), net.subset(~drop), p, t, 2, OPTIONS)
+    P, q = len(d.map.params), 3 * 4 + 4
+    assert (d.network.n_observations, P) == (27, 11)
+    assert d.test.dof == d.map.dof == 0
+    assert np.abs(d.residual / d.sigma).max() < 1e-6  # σ of 0.1 µm + 0.15 ppm
+    assert d.test.chi2 < 1e-12
+    assert np.abs(d.redundancy).max() < 1e-9
+    assert np.isnan(d.normalized_residual).all() and np.isnan(d.test.sigma0)
+    assert d.covariance_scale == 1.0 and d.warnings == []
+    assert d.cov_full.shape == (P + q, P + q) and np.isfinite(d.cov_full).all()
+
+
 def test_iteration_limit_and_divergence():
     truth = ErrorModel.default()
     p, t = small_geometry()
@@ -398,6 +424,27 @@ def test_absorbed_on_two_planes():
     zz = absorbed(kin, [Parameter("EZZ", 2), Parameter("EZZ", 1)], grid, t, np.ones(2),
                   np.array([0.0, 1.0]))
     assert zz == {0: "not separable from the measurement frame's TZ0: fixed to 0"}
+
+
+@pytest.mark.parametrize("coefficient", [2e-6, 0.5e-6, None])
+def test_absorbed_names_frame_terms_by_their_share_of_unit_columns(coefficient):
+    """On one X position the squareness EC0Y (Δx = −EC0Y·y) is a rotation of the reflectors:
+    the measurement frame's RZ0 (ω × (p + t) = (−y, a, 0), t_y = 0, a = x + t_x) less a·TY0.
+    ``absorbed`` names the frame terms by their coefficients with every column scaled to unit
+    norm (so that neither a parameter's unit nor a lever arm decides): EC0Y's is
+    (‖RZ0‖ / ‖y‖)·RZ0 − (a·√n / ‖y‖)·TY0, TY0 named above 1e-6, not at 0.5e-6 (the reflectors
+    1.2 and 0.3 µm from the frame's x = 0), and at a = 500 mm (``None``) as a plain rotation about
+    a point off the origin: RZ0 and TY0 both."""
+    kin = Kinematics(("Y", "X", "Z"), (), TRAVEL, (0.0, 0.0, 0.0))
+    grid = np.array([[300.0, y, z] for y in (200.0, 500.0, 800.0, 1100.0)
+                     for z in (-800.0, -500.0, -200.0)])
+    y = grid[:, 1]
+    a = 500.0 if coefficient is None else coefficient * np.linalg.norm(y) / np.sqrt(len(y))
+    t = np.tile([a - 300.0, 0.0, -100.0], (len(grid), 1))
+    got = absorbed(kin, [Parameter("EC0Y", 0)], grid, t, np.ones(1), np.zeros(1))
+    named = ("the measurement frame's RZ0, the measurement frame's TY0"
+             if coefficient != 0.5e-6 else "the measurement frame's RZ0")
+    assert got == {0: f"not separable from {named}: fixed to 0"}
 
 
 def test_two_planes_direct_map_fixes_the_even_z_orders():
