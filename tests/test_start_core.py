@@ -264,13 +264,14 @@ def test_the_nonlinear_start_of_two_close_planes_tries_both_sides(k: int, gap: f
     np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)
 
 
-def planes_and_a_block(station: np.ndarray, gap: float, lift: float) -> tuple[Network, np.ndarray]:
-    """Station S re-homed between two planes z = 0 (10 points) and z = ``gap`` (6), which it
-    alone sees; stations S2-S4 see those and a block of 12 points around z = ``lift``, which
-    moves the network's centre off the planes. Noise-free relative distances, nominal = truth.
-    Returns it and the dead paths."""
+def planes_and_a_block(station: np.ndarray, gap: float, lift: float, width: float = 800.0
+                       ) -> tuple[Network, np.ndarray]:
+    """Station S re-homed between two planes z = 0 (10 points) and z = ``gap`` (6), ``width``
+    mm wide, which it alone sees; stations S2-S4 see those and a block of 12 points around z =
+    ``lift``, which moves the network's centre off the planes. Noise-free relative distances,
+    nominal = truth. Returns it and the dead paths."""
     rng = np.random.default_rng(3)
-    flat = np.column_stack([rng.uniform(-400, 400, (10, 2)), np.zeros(10)])
+    flat = np.column_stack([rng.uniform(-width / 2, width / 2, (10, 2)), np.zeros(10)])
     block = rng.uniform(-400, 400, (12, 3)) * [1, 1, lift / 900.0] + [0, 0, lift]
     pts = np.vstack([flat, flat[:6] + np.array([0.0, 0.0, gap]), block])
     point, seg = list(range(16)), [0] * 10 + [1] * 6
@@ -287,25 +288,26 @@ def planes_and_a_block(station: np.ndarray, gap: float, lift: float) -> tuple[Ne
     return net, dead
 
 
-@pytest.mark.parametrize(("station", "gap", "lift"), [
-    ([0.0, 0.0, -1500.0], 2.0, 300.0), ([100.0, 1200.0, -300.0], 20.0, 300.0),
-    ([0.0, 0.0, 1500.0], 2.0, 0.0), ([-900.0, -700.0, 300.0], 20.0, 0.0),
-    ([0.0, 0.0, -3000.0], 2.0, 2000.0), ([0.0, 0.0, 3000.0], 600.0, 0.0),
-    ([0.0, 0.0, -1500.0], 600.0, 2000.0)])
-def test_the_nonlinear_start_tries_both_sides_of_the_planes(station, gap: float,
-                                                           lift: float) -> None:
+@pytest.mark.parametrize(("station", "gap", "lift", "width"), [
+    ([0.0, 0.0, -1500.0], 2.0, 300.0, 800.0), ([100.0, 1200.0, -300.0], 20.0, 300.0, 800.0),
+    ([0.0, 0.0, 1500.0], 2.0, 0.0, 800.0), ([-900.0, -700.0, 300.0], 20.0, 0.0, 800.0),
+    ([0.0, 0.0, -3000.0], 2.0, 2000.0, 800.0), ([0.0, 0.0, 3000.0], 600.0, 0.0, 800.0),
+    ([0.0, 0.0, -1500.0], 600.0, 2000.0, 800.0), ([0.0, 0.0, -300.0], 20.0, 2000.0, 200.0)])
+def test_the_nonlinear_start_tries_both_sides_of_the_planes(station, gap: float, lift: float,
+                                                           width: float) -> None:
     """The minimum-norm linear solution of a station between two planes has an arbitrary
     height (here up to several extents off the planes, on one side): the trial starts are
     taken on both sides of the planes, not of that solution, or all of them can end at the
     station's mirror image (measured with starts around the linear solution: 3001, 606, 2999
-    and 587 mm off, fitting these exact readings to 0.02, 0.5, 0.02 and 0.9 mm rms, well
-    within START_MISFIT_MM, so nothing refused it). The normal and the mean plane are those of
-    the station's own points: centred on the mean of all their coordinates (one number), the
-    fifth case, 850 mm below the network's centre, ends at the mirror image, 6001 mm off.
-    Planes 600 mm apart and 800 mm wide (the last two) spread least across them, not along
-    their normal: n comes from the points centred per segment (5731 and 3519 mm off from the
-    cloud's own least-spread direction)."""
-    net, dead = planes_and_a_block(np.array(station), gap, lift)
+    and 587 mm off for the first four, fitting these exact readings to 0.02, 0.5, 0.02 and
+    0.9 mm rms, well within START_MISFIT_MM, so nothing refused it). Planes 600 mm apart and
+    800 mm wide (the 6th and 7th) spread least across them, not along their normal: n comes
+    from the points centred per segment (5731 and 3519 mm off from the cloud's own
+    least-spread direction). The mean plane the starts are measured from is that of the
+    station's own points, here 844 mm (the last case: 200 mm planes, extent 222 mm) below the
+    network's centre: from the plane through the mean of all their coordinates (one number)
+    the last case ends 613 mm off."""
+    net, dead = planes_and_a_block(np.array(station), gap, lift, width)
     st = self_calibrate(net)
     np.testing.assert_allclose(st.stations[0], station, rtol=0, atol=1e-6)
     np.testing.assert_allclose(st.stations[1:], STATIONS[1:4], rtol=0, atol=1e-6)
