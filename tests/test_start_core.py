@@ -292,21 +292,24 @@ def planes_and_a_block(station: np.ndarray, gap: float, lift: float, width: floa
     ([0.0, 0.0, -1500.0], 2.0, 300.0, 800.0), ([100.0, 1200.0, -300.0], 20.0, 300.0, 800.0),
     ([0.0, 0.0, 1500.0], 2.0, 0.0, 800.0), ([-900.0, -700.0, 300.0], 20.0, 0.0, 800.0),
     ([0.0, 0.0, -3000.0], 2.0, 2000.0, 800.0), ([0.0, 0.0, 3000.0], 600.0, 0.0, 800.0),
-    ([0.0, 0.0, -1500.0], 600.0, 2000.0, 800.0), ([0.0, 0.0, -300.0], 20.0, 2000.0, 200.0)])
-def test_the_nonlinear_start_tries_both_sides_of_the_planes(station, gap: float, lift: float,
-                                                           width: float) -> None:
-    """The minimum-norm linear solution of a station between two planes has an arbitrary
-    height (here up to several extents off the planes, on one side): the trial starts are
-    taken on both sides of the planes, not of that solution, or all of them can end at the
-    station's mirror image (measured with starts around the linear solution: 3001, 606, 2999
-    and 587 mm off for the first four, fitting these exact readings to 0.02, 0.5, 0.02 and
-    0.9 mm rms, well within START_MISFIT_MM, so nothing refused it). Planes 600 mm apart and
-    800 mm wide (the 6th and 7th) spread least across them, not along their normal: n comes
-    from the points centred per segment (5731 and 3519 mm off from the cloud's own
-    least-spread direction). The mean plane the starts are measured from is that of the
-    station's own points, here 844 mm (the last case: 200 mm planes, extent 222 mm) below the
-    network's centre: from the plane through the mean of all their coordinates (one number)
-    the last case ends 613 mm off."""
+    ([0.0, 0.0, -1500.0], 600.0, 2000.0, 800.0), ([0.0, 0.0, -300.0], 20.0, 2000.0, 200.0),
+    ([0.0, 0.0, 300.0], 600.0, 0.0, 800.0)])
+def test_the_nonlinear_start_finds_the_station_not_its_mirror_image(station, gap: float,
+                                                                   lift: float,
+                                                                   width: float) -> None:
+    """A station re-homed between two parallel planes: eq. 9-13 lose its height along their
+    normal, and its mirror image through the planes nearly fits. Exact readings give the
+    simulated station and dead paths to 1e-6 mm wherever the planes lie from the network's
+    centre (the block), however far apart and wide they are, and from either side or between
+    them. Measured with the start of session 9 (trial starts at ±0.5, 1, 2 extents along the
+    cloud's least-spread direction from the minimum-norm linear solution): the first four 3001,
+    606, 2999 and 587 mm off (that solution up to several extents off the planes, on one side;
+    the mirror images fit these exact readings to 0.02 … 0.9 mm rms, within START_MISFIT_MM);
+    with the starts moved to the planes' mean plane, planes 600 mm apart and 800 mm wide (the
+    6th and 7th) still 5731 and 3519 mm off (the cloud spreads least across the planes, not
+    along their normal), the 8th 613 mm off from the mean plane of the points' mean coordinate
+    (one number; 844 mm below the network's centre, extent 222 mm), and the last, midway
+    between the planes, refused as a 61 mm blunder (every start outside them)."""
     net, dead = planes_and_a_block(np.array(station), gap, lift, width)
     st = self_calibrate(net)
     np.testing.assert_allclose(st.stations[0], station, rtol=0, atol=1e-6)

@@ -116,42 +116,44 @@ def _check_plausible(net: Network, k: int, rows: np.ndarray, column: np.ndarray)
 def _nonlinear_start(p: np.ndarray, ell: np.ndarray, column: np.ndarray, n_seg: int,
                      linear: np.ndarray) -> np.ndarray:
     """Station start by nonlinear least squares on eq. 8 (points fixed at nominal), from the
-    minimum-norm linear solution moved along the normal of the segments' planes: both sides
-    of the points' mean plane and several distances are tried, the best fit kept. Returns
+    positions on the line of linear solutions where a_g = X² + Y² + Z² − d_g² holds. Returns
     [X, Y, Z, d_1, a_1, ...].
 
     Eq. 9-13 are rank deficient here because every segment's points lie in a plane and the
-    planes are parallel: a move of the station along their common normal n changes each
-    segment's rows by a constant, which its a_g takes. n is the least-spread direction of the
-    points centred per segment (spread 0 along it), not of the cloud as a whole (two planes
-    further apart than they are wide spread least across it). The linear solution keeps the
-    station's position in the planes and its dead paths, but its height along n is the
-    minimum-norm one, which has nothing to do with the points: often several extents off the
-    planes, on either side. The trial starts are therefore measured from its foot on the mean
-    plane; from the linear solution itself, all of them could lie on one side, and the fit end
-    at the mirror image of the station through the planes."""
+    planes are parallel: with n their common normal (the least-spread direction of the points
+    centred per segment, spread 0 along it) and c_g = p·n on segment g's plane, the move
+    X → X + τ n, a_g → a_g + 2 c_g τ leaves every row of the linear system unchanged. The
+    minimum-norm solution ``linear`` is one point of that line, at a height along n that has
+    nothing to do with the station (measured: 888 to 17165 mm off the planes). The station is
+    where the definition of a_g holds again: for each segment
+
+        τ² + 2 τ (X·n − c_g) + X·X − d_g² − a_g = 0,
+
+    whose roots are the station and its mirror image through plane g (a segment's readings fix
+    the station's distance to its plane, not the side). Every root of every segment (the foot
+    on plane g where noise leaves none) starts a Levenberg-Marquardt fit of eq. 8, with the
+    linear dead paths, which do not move along the line; the best fit is kept."""
     from scipy.optimize import least_squares
 
-    centroid = p.mean(axis=0)
     in_planes = p.copy()
     for g in range(n_seg):
         in_planes[column == g] -= p[column == g].mean(axis=0)
     _, _, vt = np.linalg.svd(in_planes)
     normal = vt[-1]
-    extent = float(np.linalg.norm(np.ptp(p, axis=0)))
-    foot = linear[:3] - float((linear[:3] - centroid) @ normal) * normal
+    station, dead, a = linear[:3], linear[3::2], linear[4::2]
 
     def residual(x: np.ndarray) -> np.ndarray:
         return np.linalg.norm(p - x[:3], axis=1) - x[3 + column] - ell
 
     best = None
-    for offset in extent * np.array([-2.0, -1.0, -0.5, 0.5, 1.0, 2.0]):
-        s0 = foot + offset * normal
-        d0 = np.array([np.median(np.linalg.norm(p[column == g] - s0, axis=1)
-                                 - ell[column == g]) for g in range(n_seg)])
-        fit = least_squares(residual, np.concatenate([s0, d0]), method="lm")
-        if best is None or fit.cost < best.cost:
-            best = fit
+    for g in range(n_seg):
+        b = float(station @ normal) - float(np.mean(p[column == g] @ normal))
+        disc = b * b - (float(station @ station) - dead[g] ** 2 - a[g])
+        for tau in ([-b - np.sqrt(disc), -b + np.sqrt(disc)] if disc > 0 else [-b]):
+            fit = least_squares(residual, np.concatenate([station + tau * normal, dead]),
+                                method="lm")
+            if best is None or fit.cost < best.cost:
+                best = fit
     out = np.zeros(3 + 2 * n_seg)
     out[:3] = best.x[:3]
     out[3::2] = best.x[3:]
