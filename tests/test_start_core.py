@@ -262,3 +262,56 @@ def test_the_nonlinear_start_of_two_close_planes_tries_both_sides(k: int, gap: f
     st = self_calibrate(one)
     np.testing.assert_allclose(st.stations[0], STATIONS[k], atol=1e-6)
     np.testing.assert_allclose(st.dead_path, dead, atol=1e-6)
+
+
+def planes_and_a_block(station: np.ndarray, gap: float, lift: float, width: float = 800.0
+                       ) -> tuple[Network, np.ndarray]:
+    """Station S re-homed between two planes z = 0 (10 points) and z = ``gap`` (6), ``width``
+    mm wide, which it alone sees; stations S2-S4 see those and a block of 12 points around z =
+    ``lift``, which moves the network's centre off the planes. Noise-free relative distances,
+    nominal = truth. Returns it and the dead paths."""
+    rng = np.random.default_rng(3)
+    flat = np.column_stack([rng.uniform(-width / 2, width / 2, (10, 2)), np.zeros(10)])
+    block = rng.uniform(-400, 400, (12, 3)) * [1, 1, lift / 900.0] + [0, 0, lift]
+    pts = np.vstack([flat, flat[:6] + np.array([0.0, 0.0, gap]), block])
+    point, seg = list(range(16)), [0] * 10 + [1] * 6
+    for k in range(3):
+        point += list(range(28))
+        seg += [2 + k] * 28
+    point, seg = np.array(point), np.array(seg)
+    segment_station = np.array([0, 0, 1, 2, 3])
+    stations = np.vstack([station, STATIONS[1:4]])
+    dead = np.array([50.0, 80.0, 100.0, 120.0, 140.0])
+    ell = np.linalg.norm(pts[point] - stations[segment_station[seg]], axis=1) - dead[seg]
+    net = Network([f"P{i}" for i in range(28)], pts, ["S", "S2", "S3", "S4"],
+                  ["S", "Sb", "S2", "S3", "S4"], segment_station, point, seg, ell, True)
+    return net, dead
+
+
+@pytest.mark.parametrize(("station", "gap", "lift", "width"), [
+    ([0.0, 0.0, -1500.0], 2.0, 300.0, 800.0), ([100.0, 1200.0, -300.0], 20.0, 300.0, 800.0),
+    ([0.0, 0.0, 1500.0], 2.0, 0.0, 800.0), ([-900.0, -700.0, 300.0], 20.0, 0.0, 800.0),
+    ([0.0, 0.0, -3000.0], 2.0, 2000.0, 800.0), ([0.0, 0.0, 3000.0], 600.0, 0.0, 800.0),
+    ([0.0, 0.0, -1500.0], 600.0, 2000.0, 800.0), ([0.0, 0.0, -300.0], 20.0, 2000.0, 200.0),
+    ([0.0, 0.0, 300.0], 600.0, 0.0, 800.0)])
+def test_the_nonlinear_start_finds_the_station_not_its_mirror_image(station, gap: float,
+                                                                   lift: float,
+                                                                   width: float) -> None:
+    """A station re-homed between two parallel planes: eq. 9-13 lose its height along their
+    normal, and its mirror image through the planes nearly fits. Exact readings give the
+    simulated station and dead paths to 1e-6 mm wherever the planes lie from the network's
+    centre (the block), however far apart and wide they are, and from either side or between
+    them. Measured with the start of session 9 (trial starts at ±0.5, 1, 2 extents along the
+    cloud's least-spread direction from the minimum-norm linear solution): the first four 3001,
+    606, 2999 and 587 mm off (that solution up to several extents off the planes, on one side;
+    the mirror images fit these exact readings to 0.02 … 0.9 mm rms, within START_MISFIT_MM);
+    with the starts moved to the planes' mean plane, planes 600 mm apart and 800 mm wide (the
+    6th and 7th) still 5731 and 3519 mm off (the cloud spreads least across the planes, not
+    along their normal), the 8th 613 mm off from the mean plane of the points' mean coordinate
+    (one number; 844 mm below the network's centre, extent 222 mm), and the last, midway
+    between the planes, refused as a 61 mm blunder (every start outside them)."""
+    net, dead = planes_and_a_block(np.array(station), gap, lift, width)
+    st = self_calibrate(net)
+    np.testing.assert_allclose(st.stations[0], station, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(st.stations[1:], STATIONS[1:4], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(st.dead_path, dead, rtol=0, atol=1e-6)
