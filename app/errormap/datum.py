@@ -102,9 +102,13 @@ class RigidFree:
         A = self.A_quad
         self.centre = w @ (points + self.t)
         G = self._rigid(points)
-        # (Gᵀ W G)⁻¹ Gᵀ W A: the rigid motion (6 × P) of any parameter vector's error field
-        N = np.einsum("n,nia,nib->ab", w, G, G)
-        self.rigid_of = np.linalg.solve(N, np.einsum("n,nia,nij->aj", w, G, A))
+        # (Gᵀ W G)⁻¹ Gᵀ W A: the rigid motion (6 × P) of any parameter vector's error field;
+        # the sums over the points as BLAS products of (w G as 3n × 6)ᵀ, equal to rounding to
+        # einsum("n,nia,nij->aj", w, G, A), whose three-operand loop took 10 of this
+        # constructor's 15 ms on 8000 quadrature points (docs/testing.md, session 10)
+        wG = (w[:, None, None] * G).reshape(-1, G.shape[2])
+        N = wG.T @ G.reshape(-1, G.shape[2])
+        self.rigid_of = np.linalg.solve(N, wG.T @ A.reshape(-1, A.shape[2]))
 
     def _rigid(self, p: np.ndarray) -> np.ndarray:
         return rigid_motion_basis(p + self.t, self.centre, ROTATION_SCALE_MM)
@@ -218,7 +222,7 @@ def rigid_free_figures(error, axes: list[np.ndarray], t=(0.0, 0.0, 0.0), between
         return rigid_motion_basis(p + t3, centre, ROTATION_SCALE_MM)
 
     G = rigid(points)
-    N = np.einsum("n,nia,nib->ab", w, G, G)
+    N = (w[:, None, None] * G).reshape(-1, G.shape[2]).T @ G.reshape(-1, G.shape[2])  # GᵀWG
     rho = np.linalg.solve(N, np.einsum("n,nia,ni->a", w, G, np.asarray(error(points), float)))
 
     def free(p: np.ndarray, field=error) -> np.ndarray:

@@ -38,12 +38,18 @@ class PointInformation:
     B: np.ndarray
 
     def quad(self, X: np.ndarray, Y: np.ndarray | None = None) -> np.ndarray:
-        """Xᵀ W Y for X, Y of shape (n, 3, k) (or (n, 3)); Y defaults to X."""
+        """Xᵀ W Y for X, Y of shape (n, 3, k) (or (n, 3)); Y defaults to X.
+
+        The block-diagonal part Σ_n X_nᵀ D_n Y_n as one product (X as 3n × k)ᵀ (D Y as
+        3n × k): the same sum as ``einsum("nia,nij,njb->ab", X, D, Y)`` in another order
+        (equal to rounding), whose three-operand loop did n·9·k² products without BLAS:
+        23 → 1.5 ms for a 500-point map's normal matrix (bench/einsum_products.py)."""
         X3 = X if X.ndim == 3 else X[:, :, None]
         Y3 = X3 if Y is None else (Y if Y.ndim == 3 else Y[:, :, None])
         n = len(X3)
         Xf, Yf = X3.reshape(3 * n, -1), Y3.reshape(3 * n, -1)
-        out = np.einsum("nia,nij,njb->ab", X3, self.D, Y3) - (self.B.T @ Xf).T @ (self.B.T @ Yf)
+        DY = np.matmul(self.D, Y3).reshape(3 * n, -1)
+        out = Xf.T @ DY - (self.B.T @ Xf).T @ (self.B.T @ Yf)
         return out if X.ndim == 3 else out[0, 0]
 
 
