@@ -120,12 +120,20 @@ def _typed_arrays(value):
     ``plotly.graph_objects.Figure.to_dict`` converts them (``range`` and the like excepted)."""
     from _plotly_utils.utils import is_skipped_key, to_typed_array_spec
 
-    if isinstance(value, dict):
-        return {k: v if is_skipped_key(k) else to_typed_array_spec(v)
-                if isinstance(v, np.ndarray) else _typed_arrays(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):  # arrays in lists stay (plotly writes them as lists)
-        return [_typed_arrays(v) for v in value]
-    return value
+    def copy(value):  # only into dicts, lists and tuples: a figure's hover texts and numbers
+        # are long lists of leaves, each returned as it is (as a call for each did)
+        if isinstance(value, dict):
+            return {k: v if is_skipped_key(k) else to_typed_array_spec(v)
+                    if isinstance(v, np.ndarray) else copy(v) if isinstance(v, NESTED) else v
+                    for k, v in value.items()}
+        # arrays in lists stay (plotly writes them as lists)
+        return [copy(v) if isinstance(v, NESTED) else v for v in value]
+
+    return copy(value) if isinstance(value, NESTED) else value
+
+
+NESTED = (dict, list, tuple)
+"""What :func:`_typed_arrays` looks into."""
 
 
 def fmt(value, digits: int = 2, scale: float = 1.0) -> str:

@@ -140,10 +140,12 @@ def _first_bad(node, key: str = "") -> tuple[str, str] | None:
     items = node.items() if isinstance(node, dict) else (
         enumerate(node) if isinstance(node, list) else ())
     for k, v in items:
-        sub = f"{key}.{k}" if key and isinstance(k, str) else f"{key}[{k}]" if key else str(k)
         if isinstance(k, str) and _bad_value(k):  # named with the character escaped: one line
             shown = printable(k, 40)
             return (f"{key}.{shown}" if key else shown), f"key {_bad_value(k)}"
+        if v is None or isinstance(v, int) or (isinstance(v, float) and math.isfinite(v)):
+            continue  # nothing _bad_value refuses, and no items: the covariance's numbers
+        sub = f"{key}.{k}" if key and isinstance(k, str) else f"{key}[{k}]" if key else str(k)
         found = _first_bad(v, sub)
         if found:
             return found
