@@ -411,7 +411,9 @@ def test_shared_design_is_design_and_keys_by_everything(monkeypatch):
 def test_each_basis_function_and_direction_is_evaluated_once_per_call(monkeypatch, basis_):
     """design's docstring: one basis function per axis and order (the straightness B-splines
     aside, which lose their slope) and one direction unit × r_k per rotation and axis, however
-    many parameters share them (counted by wrapping model.basis and model._unit_cross)."""
+    many parameters share them (counted by wrapping model.basis and model._unit_cross); and
+    evaluate's: the same for the B-splines, every Legendre order of an axis in one call
+    (model._legendre_rows)."""
     kin, p = kin_of("machine tool", basis_, spans=2), points(4)
     tt = np.broadcast_to(OFFSETS[1], p.shape)
     params = parameters(3, kin=kin)
@@ -442,6 +444,18 @@ def test_each_basis_function_and_direction_is_evaluated_once_per_call(monkeypatc
     assert len(calls["basis"]) == len(set(calls["basis"])) == shared
     assert calls["cross"] == 9 + 3  # EA, EB, EC of X, Y, Z; the frame's RX0, RY0, RZ0
     calls["basis"].clear()
+    rows: list[tuple[int, int]] = []  # evaluate's Legendre basis: (positions, top order)
+    real_rows = model._legendre_rows
+
+    def counted_rows(u, top):
+        rows.append((len(u), top))
+        return real_rows(u, top)
+
+    monkeypatch.setattr(model, "_legendre_rows", counted_rows)
     assert evaluate(kin, params, np.ones(len(params)), p, tt) == pytest.approx(
         want @ np.ones(len(params)), abs=1e-12)
-    assert len(calls["basis"]) == shared
+    if basis_ == "legendre":  # every order of an axis at once: per axis one call at the
+        # positions and one at the reference, and no basis function on its own
+        assert calls["basis"] == [] and rows == [(len(p), orders), (1, orders)] * 3, rows
+    else:
+        assert len(calls["basis"]) == shared and rows == []

@@ -268,23 +268,44 @@ def evaluate(kin: Kinematics, params: list[Parameter], coef: np.ndarray, p: np.n
 
     The same sum as ``design(kin, params, p, t) @ coef`` in another order, so equal to it to
     rounding (~1e-16 of |Δp|; tests/test_memo.py holds 1e-12), at a tenth of the time on the
-    refinement's 1372 positions of the volumetric max (:mod:`.volumetric`).
+    refinement's 1372 positions of the volumetric max (:mod:`.volumetric`). For the Legendre
+    basis each axis's six components at once (:func:`_legendre_axis`).
 
     Returns
     -------
     ndarray, shape (n, 3)
     """
-    n = len(p)
-    values: dict[str, np.ndarray] = {}  # component -> Σ_order c f(q)
-    bases: dict[tuple[str, int, bool], np.ndarray] = {}
-    out = np.zeros((n, 3))
+    coef = np.asarray(coef, float)
+    out = np.zeros((len(p), 3))
+    omega = _squareness_and_frame(params, coef, p, out)
+    if kin.basis == "legendre":
+        terms: dict[str, list[tuple[int, int, float]]] = {}  # axis -> (order, slot, c)
+        for c, par in zip(coef, params, strict=True):
+            if par.name in COMPONENTS:
+                terms.setdefault(par.name[2], []).append((par.order, _SLOT[par.name[:2]], c))
+        for axis in AXES:
+            if axis in terms:
+                _legendre_axis(kin, axis, terms[axis], p, t, out)
+    else:
+        _spline_components(kin, params, coef, p, t, out)
+    if omega.any():
+        out += np.cross(omega, p + t)
+    return out
+
+
+_SLOT = {e: i for i, e in enumerate((*TRANSLATION, *ROTATION))}
+"""A component's column in :func:`_legendre_axis`'s (n, 6) values: δ_x, δ_y, δ_z, ε_x, ε_y, ε_z."""
+
+
+def _squareness_and_frame(params: list[Parameter], coef: np.ndarray, p: np.ndarray,
+                          out: np.ndarray) -> np.ndarray:
+    """Squareness and frame translation added to ``out`` (n, 3) mm; the frame rotation ω
+    (3,) rad returned (it acts on p + t, added last)."""
     omega = np.zeros(3)
-    for c, par in zip(np.asarray(coef, float), params, strict=True):
+    for c, par in zip(coef, params, strict=True):
         if par.name in COMPONENTS:
-            f = _shared_basis(kin, par, p, bases)
-            v = values.get(par.name)
-            values[par.name] = c * f if v is None else v + c * f
-        elif par.name == "EC0Y":
+            continue
+        if par.name == "EC0Y":
             out[:, 0] -= c * p[:, 1]
         elif par.name == "EB0Z":
             out[:, 0] += c * p[:, 2]
@@ -294,6 +315,75 @@ def evaluate(kin: Kinematics, params: list[Parameter], coef: np.ndarray, p: np.n
             out[:, FRAME.index(par.name)] += c
         else:
             omega[FRAME.index(par.name) - 3] += c
+    return omega
+
+
+def _legendre_axis(kin: Kinematics, axis: str, terms: list[tuple[int, int, float]],
+                   p: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
+    """Axis ``axis``'s sign · (δ_k + ε_k × r_k) added to ``out`` (n, 3) mm, its components
+    given as ``terms`` (order, :data:`_SLOT`, coefficient).
+
+    F = (V − V_ref) C: V the Legendre-Vandermonde matrix of the axis's normalized positions
+    (:func:`_legendre_rows`: P_0..P_top by their three-term recurrence), V_ref its row at the
+    reference, C (top + 1, 6) the coefficients by order and component: the six component
+    values at every position in one product, then ε_k × r_k written out (as
+    :func:`_unit_cross`). The same sums as adding c · (P_k(u) − P_k(u_ref)) parameter by
+    parameter, equal to rounding (bench/evaluate_vectorized.py)."""
+    k = AXES.index(axis)
+    top = max(order for order, _, _ in terms)
+    C = np.zeros((top + 1, 6))
+    for order, slot, c in terms:
+        C[order, slot] += c
+    C[0] = 0.0  # P_0 − P_0(u_ref) = 0: no component has an order 0 (parameters())
+    V = _legendre_rows(kin.normalized(axis, p[:, k]), top)
+    V -= _legendre_rows(kin.normalized(axis, np.array([kin.reference[k]])), top)[:, :1]
+    F = V.T @ C
+    turn = np.array(F[:, :3])  # δ_k, then + ε_k × r_k
+    if C[:, 3:].any():
+        # r_k (Kinematics.lever_arms): t plus the tool chain's axes after k, or, for the work
+        # chain, t plus the whole tool chain and the work chain's axes up to k
+        if axis in kin.tool_chain:
+            chain = kin.tool_chain[kin.tool_chain.index(axis) + 1:]
+        else:
+            chain = kin.tool_chain + kin.work_chain[: kin.work_chain.index(axis) + 1]
+        r = np.array(np.broadcast_to(t, p.shape), float)
+        for a in chain:
+            r[:, AXES.index(a)] += p[:, AXES.index(a)]
+        e = F[:, 3:]
+        turn[:, 0] += e[:, 1] * r[:, 2] - e[:, 2] * r[:, 1]
+        turn[:, 1] += e[:, 2] * r[:, 0] - e[:, 0] * r[:, 2]
+        turn[:, 2] += e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0]
+    if kin.sign(axis) > 0:
+        out += turn
+    else:
+        out -= turn
+
+
+def _legendre_rows(u: np.ndarray, top: int) -> np.ndarray:
+    """P_0..P_top at u (n,) as rows (top + 1, n): numpy's ``legvander(u, top).T``, by the same
+    recurrence in the same order (so the same bits), P_k = (P_{k−1} u (2k − 1) − P_{k−2}
+    (k − 1)) / k, without its argument handling (a third of :func:`evaluate`'s time)."""
+    V = np.empty((top + 1, len(u)))
+    V[0] = 1.0
+    if top > 0:
+        V[1] = u
+    for i in range(2, top + 1):
+        V[i] = (V[i - 1] * u * (2 * i - 1) - V[i - 2] * (i - 1)) / i
+    return V
+
+
+def _spline_components(kin: Kinematics, params: list[Parameter], coef: np.ndarray,
+                       p: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
+    """The components' sign · (δ_k + ε_k × r_k) added to ``out`` (n, 3) mm, parameter by
+    parameter (each basis function once per call, :func:`_shared_basis`): the B-spline
+    basis."""
+    values: dict[str, np.ndarray] = {}  # component -> Σ_order c f(q)
+    bases: dict[tuple[str, int, bool], np.ndarray] = {}
+    for c, par in zip(coef, params, strict=True):
+        if par.name in COMPONENTS:
+            f = _shared_basis(kin, par, p, bases)
+            v = values.get(par.name)
+            values[par.name] = c * f if v is None else v + c * f
     arms = kin.lever_arms(p, t) if any(k[:2] in ROTATION for k in values) else {}
     for axis in AXES:
         s = kin.sign(axis)
@@ -314,9 +404,6 @@ def evaluate(kin: Kinematics, params: list[Parameter], coef: np.ndarray, p: np.n
         if c is not None:  # (0, 0, c) × r = (−c r_y, c r_x, 0)
             out[:, 0] -= s * c * r[:, 1]
             out[:, 1] += s * c * r[:, 0]
-    if omega.any():
-        out += np.cross(omega, p + t)
-    return out
 
 
 def shared_design(kin: Kinematics, params: list[Parameter], p: np.ndarray, t: np.ndarray
