@@ -16,8 +16,11 @@ spinning threads cost more than the einsum loop).
 2. ``datum.RigidFree`` (the datum-free figures' rigid motion of every parameter, eq. 1): GᵀWG
    and GᵀWA over the 8000 quadrature points of tests/helpers_maps.py's map.
 
-   (The volumetric RMS's gradient ``einsum("n,ni,nij->j", w, e, A)`` was tried as one BLAS
-   product too and kept: on 8000 quadrature points 1.4 ms by einsum, 2.6 ms by BLAS.)
+3. The volumetric RMS's gradient Σ w e_nᵀ A_n (``volumetric.weighted_gradient``, was
+   ``einsum("n,ni,nij->j", w, e, A)``) on the quadrature of the same map's default grid (8000
+   points) and of a 100/100/50 mm grid (28 800; tests/test_compare_verdicts.py's PITCH).
+   (With two BLAS threads on a busy machine the product was the slower one: 2.6 against
+   1.4 ms at 8000 points.)
 
 Usage: ``.venv/bin/python bench/einsum_products.py [--repeat 20]``.
 """
@@ -118,6 +121,23 @@ def main() -> None:
     print(f"{'RigidFree (' + str(len(w)) + ' points)':28s} einsum {t_old * 1e3:8.2f} ms  "
           f"whole RigidFree now {t_new * 1e3:6.2f} ms; rigid_of max diff {diff:.1e} of the "
           "largest")
+
+    from app.errormap.volumetric import max_and_rms, weighted_gradient
+
+    use = [j for j, q in enumerate(m.params) if q.name not in ("TX0", "TY0", "TZ0", "RX0",
+                                                                "RY0", "RZ0")]
+    params = [m.params[j] for j in use]
+    for pitch in (None, {"X": 100.0, "Y": 100.0, "Z": 50.0}):
+        found = max_and_rms(lambda q: design(m.kinematics, params, q, np.zeros_like(q))
+                            @ m.coef[use], region_axes(m, pitch))
+        w, e = found["weights"], found["e"]
+        Aq = design(m.kinematics, params, found["points"], np.zeros_like(found["points"]))
+        a, b = np.einsum("n,ni,nij->j", w, e, Aq), weighted_gradient(w, e, Aq)
+        t_old = best(lambda w=w, e=e, Aq=Aq: np.einsum("n,ni,nij->j", w, e, Aq), args.repeat)
+        t_new = best(lambda w=w, e=e, Aq=Aq: weighted_gradient(w, e, Aq), args.repeat)
+        print(f"{'RMS gradient (' + str(len(w)) + ' points)':28s} einsum {t_old * 1e3:8.2f} ms  "
+              f"BLAS {t_new * 1e3:8.2f} ms  x{t_old / max(t_new, 1e-9):6.1f}  max diff "
+              f"{float(np.abs(a - b).max() / np.abs(a).max()):.1e} of the largest")
 
 if __name__ == "__main__":
     main()

@@ -65,6 +65,7 @@ from .volumetric import (
     figure_model,
     max_and_rms,
     region_axes,
+    weighted_gradient,
     with_lack_of_fit,
 )
 
@@ -175,8 +176,8 @@ def _datum_free(model, pitch, region, t) -> dict:
     # the RMS's gradient Σ w e'ᵀ A' / RMS (eq. 2) = Σ w e'ᵀ A / RMS: Σ w e'ᵀ G = 0 (LS)
     assert np.array_equal(found["points"], rf.points)  # the same quadrature: A kept
     A = rf.A_quad
-    g_rms = (np.einsum("n,ni,nij->j", w, e, A) - np.einsum("n,ni,nia->a", w, e, rf._rigid(
-        found["points"])) @ rf.rigid_of) / rms if rms > 0 else np.zeros(len(coef))
+    g_rms = (weighted_gradient(w, e, A) - weighted_gradient(w, e, rf._rigid(found["points"]))
+             @ rf.rigid_of) / rms if rms > 0 else np.zeros(len(coef))
     best, best_mag = found["at"], found["max"]
     Ak = rf.design(best[None, :])[0]
     g_max = ((Ak @ coef) / best_mag) @ Ak if best_mag > 0 else np.zeros(len(coef))
@@ -262,7 +263,7 @@ def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
     points, w = _quadrature(axes)
     r = field(points, shared=True) - rf._rigid(points) @ found["rigid"]  # r' at the points
     rms, best, peak = found["rms"], np.asarray(found["at"], float), found["max"]
-    g_rms = (np.einsum("n,ni,nij->j", w, r, rf.A_quad) / rms if rms > 0
+    g_rms = (weighted_gradient(w, r, rf.A_quad) / rms if rms > 0
              else np.zeros(len(coef)))  # Σ w r'ᵀ G = 0 (LS), so Σ w r'ᵀ A' = Σ w r'ᵀ A
     r_best = field(best[None, :])[0] - rf._rigid(best[None, :])[0] @ found["rigid"]
     g_max = (r_best / peak) @ rf.design(best[None, :])[0] if peak > 0 else np.zeros(len(coef))

@@ -130,6 +130,18 @@ def max_and_rms(error, axes: list[np.ndarray], between=None) -> dict:
             "nodes": len(nodes), "weights": w, "e": e_quad, "points": quad, "box": box}
 
 
+def weighted_gradient(w: np.ndarray, e: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Σ_n w_n e_nᵀ A_n for weights w (n,), errors e (n, 3) and design matrices A (n, 3, P):
+    the volume RMS's gradient times the RMS, (P,).
+
+    One BLAS product (w e as 3n) · (A as 3n × P): the same sum as ``einsum("n,ni,nij->j", w,
+    e, A)`` in another order (equal to rounding), whose three-operand loop without BLAS took
+    2–3.6 times as long on the quadrature's 8000 and 28 800 points (one BLAS thread, as volmap
+    runs: bench/einsum_products.py)."""
+    n = len(w)
+    return (np.asarray(w, float)[:, None] * e).reshape(3 * n) @ A.reshape(3 * n, -1)
+
+
 def neighbourhood_max(cube: np.ndarray) -> np.ndarray:
     """The largest value of each node's 3 × 3 × 3 neighbourhood in ``cube`` (the node itself
     and every neighbour along and across the axes), the edges repeated beyond the grid: what
@@ -279,7 +291,7 @@ def _volumetric_with_u(model, pitch: dict | None, region: dict | None, t) -> dic
                         lambda p: evaluate(kin, params, coef, p, np.broadcast_to(t3, p.shape)))
     A = machine_design(found["points"], shared=True)
     e, w, rms, box = found["e"], found["weights"], found["rms"], found["box"]
-    g_rms = np.einsum("n,ni,nij->j", w, e, A) / rms if rms > 0 else np.zeros(len(use))
+    g_rms = weighted_gradient(w, e, A) / rms if rms > 0 else np.zeros(len(use))
     best, best_mag = found["at"], found["max"]
     Ak = machine_design(best[None, :])[0]
     ek = Ak @ coef
@@ -327,4 +339,4 @@ def _largest_u(model, pitch, region, t) -> tuple[float, list[float]]:
 
 
 __all__ = ["figure_model", "grid_nodes", "largest_u", "max_and_rms", "region_axes",
-           "region_axes_of", "volumetric_with_u", "with_lack_of_fit"]
+           "region_axes_of", "volumetric_with_u", "weighted_gradient", "with_lack_of_fit"]
