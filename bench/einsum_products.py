@@ -21,6 +21,10 @@ spinning threads cost more than the einsum loop).
    points) and of a 100/100/50 mm grid (28 800; tests/test_compare_verdicts.py's PITCH).
    (With two BLAS threads on a busy machine the product was the slower one: 2.6 against
    1.4 ms at 8000 points.)
+4. app/errormap/products.py: diag(M C Mᵀ) (``row_variances``, was ``einsum("ij,jk,ik->i")``:
+   the assessment's u at the nodes) and A_n C A_nᵀ (``point_covariances``, was
+   ``einsum("nij,jk,nlk->nil")``: ``largest_u``) on the same map's node grids (1331 and
+   4368 nodes).
 
 Usage: ``.venv/bin/python bench/einsum_products.py [--repeat 20]``.
 """
@@ -138,6 +142,26 @@ def main() -> None:
         print(f"{'RMS gradient (' + str(len(w)) + ' points)':28s} einsum {t_old * 1e3:8.2f} ms  "
               f"BLAS {t_new * 1e3:8.2f} ms  x{t_old / max(t_new, 1e-9):6.1f}  max diff "
               f"{float(np.abs(a - b).max() / np.abs(a).max()):.1e} of the largest")
+
+    from app.errormap.products import point_covariances, row_variances
+    from app.errormap.volumetric import _machine_design
+
+    C = m.cov[np.ix_(use, use)]
+    for pitch in (None, {"X": 100.0, "Y": 100.0, "Z": 50.0}):
+        nodes = np.stack(np.meshgrid(*region_axes(m, pitch), indexing="ij"),
+                         axis=-1).reshape(-1, 3)
+        An = _machine_design(m, nodes)[0]
+        M = An.reshape(-1, An.shape[2])
+        for what, f_old, f_new in [
+                ("row_variances", lambda M=M: np.einsum("ij,jk,ik->i", M, C, M),
+                 lambda M=M: row_variances(M, C)),
+                ("point_covariances", lambda An=An: np.einsum("nij,jk,nlk->nil", An, C, An),
+                 lambda An=An: point_covariances(An, C))]:
+            a, b = f_old(), f_new()
+            t_old, t_new = best(f_old, args.repeat), best(f_new, args.repeat)
+            print(f"{what + ' (' + str(len(nodes)) + ' nodes)':28s} einsum {t_old * 1e3:8.2f} "
+                  f"ms  BLAS {t_new * 1e3:8.2f} ms  x{t_old / max(t_new, 1e-9):6.1f}  max diff "
+                  f"{float(np.abs(a - b).max() / np.abs(a).max()):.1e} of the largest")
 
 if __name__ == "__main__":
     main()

@@ -38,6 +38,7 @@ import numpy as np
 
 from .identify import ErrorMap, partners
 from .model import AXES, COMPONENTS, FRAME, SQUARENESS, design
+from .products import point_variances, row_variances
 
 OVERSHOOT = 2.0
 """The modelled error inside the measured region may exceed the measured bound B by this
@@ -209,7 +210,7 @@ def assess(m: ErrorMap, commanded: np.ndarray, offset: np.ndarray, correction: n
             continue
         A = datum_free(design(m.kinematics, [m.params[j] for j in idx], commanded, offset))
         cov = m.cov[np.ix_(idx, idx)]
-        u = float(np.sqrt(np.einsum("nij,jk,nik->ni", A, cov, A).sum(axis=1)).max())
+        u = float(np.sqrt(point_variances(A, cov).sum(axis=1)).max())
         status["u_effect_mm"] = u
         axis = name[3] if name in SQUARENESS else name[2]
         if name in fixed_own:
@@ -246,13 +247,13 @@ def assess(m: ErrorMap, commanded: np.ndarray, offset: np.ndarray, correction: n
         M = A_n.reshape(-1, len(use)) - R  # datum-free error at the nodes
         cov = m.cov[np.ix_(use, use)]
         value = (M @ m.coef[use]).reshape(-1, 3)
-        u = np.sqrt(np.einsum("ij,jk,ik->i", M, cov, M)).reshape(-1, 3)
+        u = np.sqrt(row_variances(M, cov)).reshape(-1, 3)
         mag, umag = np.linalg.norm(value, axis=1), np.linalg.norm(u, axis=1)
         worst_value = max(worst_value, float(np.max(mag - 3 * umag)))
         out.model_max_mm = max(out.model_max_mm, float(mag.max()))
         worst_u = max(worst_u, float(umag.max()))
         rigid = np.linalg.norm((R @ m.coef[use]).reshape(-1, 3), axis=1)
-        urigid = np.linalg.norm(np.sqrt(np.einsum("ij,jk,ik->i", R, cov, R)).reshape(-1, 3),
+        urigid = np.linalg.norm(np.sqrt(row_variances(R, cov)).reshape(-1, 3),
                                 axis=1)
         out.rigid_max_mm = max(out.rigid_max_mm, float(np.max(rigid - 3 * urigid)))
     out.model_u_max_mm = worst_u

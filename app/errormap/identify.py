@@ -36,6 +36,7 @@ from .model import (
     evaluate,
     parameters,
 )
+from .products import point_variances, row_variances
 
 FIT_TEST_ALPHA = 0.05
 """False-alarm rate of the model fit's χ² test (one-sided, upper tail): a correct model's
@@ -188,7 +189,7 @@ class ErrorMap:
         B = np.column_stack([basis(self.kinematics, name, self.params[j].order, q)
                              for j in idx])
         value = B @ self.coef[idx]
-        u = np.sqrt(np.einsum("ij,jk,ik->i", B, self.cov[np.ix_(idx, idx)], B))
+        u = np.sqrt(row_variances(B, self.cov[np.ix_(idx, idx)]))
         return value, u
 
     def scalar(self, name: str) -> tuple[float, float]:
@@ -215,7 +216,7 @@ class ErrorMap:
         t = np.broadcast_to(np.asarray(t, float), p.shape)
         use = [j for j, q in enumerate(self.params) if q.name not in FRAME]
         A = design(self.kinematics, [self.params[j] for j in use], p, t)
-        return np.sqrt(np.einsum("nij,jk,nik->ni", A, self.cov[np.ix_(use, use)], A))
+        return np.sqrt(point_variances(A, self.cov[np.ix_(use, use)]))
 
     def unidentified(self) -> dict[str, str]:
         """Components with every parameter fixed, with the reason."""

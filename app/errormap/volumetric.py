@@ -12,6 +12,7 @@ import numpy as np
 
 from .memo import Memo, fingerprint, items
 from .model import AXES, FRAME, design, evaluate, shared_design
+from .products import point_covariances
 
 
 def travel_axes(travel: dict, pitch: dict | None = None) -> list[np.ndarray]:
@@ -332,7 +333,7 @@ def _largest_u(model, pitch, region, t) -> tuple[float, list[float]]:
     axes = region_axes(model, pitch, region)
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     A, use = _machine_design(model, nodes, t, shared=True)
-    sigma = np.einsum("nij,jk,nlk->nil", A, model.cov[np.ix_(use, use)], A)
+    sigma = point_covariances(A, model.cov[np.ix_(use, use)])
     lam = np.linalg.eigvalsh(sigma)[:, -1]
     k = int(np.argmax(lam))
     return float(np.sqrt(max(lam[k], 0.0))), [float(v) for v in nodes[k]]
