@@ -65,6 +65,7 @@ from .volumetric import (
     figure_model,
     max_and_rms,
     region_axes,
+    weighted_gradient,
     with_lack_of_fit,
 )
 
@@ -102,9 +103,13 @@ class RigidFree:
         A = self.A_quad
         self.centre = w @ (points + self.t)
         G = self._rigid(points)
-        # (Gᵀ W G)⁻¹ Gᵀ W A: the rigid motion (6 × P) of any parameter vector's error field
-        N = np.einsum("n,nia,nib->ab", w, G, G)
-        self.rigid_of = np.linalg.solve(N, np.einsum("n,nia,nij->aj", w, G, A))
+        # (Gᵀ W G)⁻¹ Gᵀ W A: the rigid motion (6 × P) of any parameter vector's error field;
+        # the sums over the points as BLAS products of (w G as 3n × 6)ᵀ, equal to rounding to
+        # einsum("n,nia,nij->aj", w, G, A), whose three-operand loop took 10 of this
+        # constructor's 15 ms on 8000 quadrature points (docs/testing.md, session 10)
+        wG = (w[:, None, None] * G).reshape(-1, G.shape[2])
+        N = wG.T @ G.reshape(-1, G.shape[2])
+        self.rigid_of = np.linalg.solve(N, wG.T @ A.reshape(-1, A.shape[2]))
 
     def _rigid(self, p: np.ndarray) -> np.ndarray:
         return rigid_motion_basis(p + self.t, self.centre, ROTATION_SCALE_MM)
@@ -171,8 +176,8 @@ def _datum_free(model, pitch, region, t) -> dict:
     # the RMS's gradient Σ w e'ᵀ A' / RMS (eq. 2) = Σ w e'ᵀ A / RMS: Σ w e'ᵀ G = 0 (LS)
     assert np.array_equal(found["points"], rf.points)  # the same quadrature: A kept
     A = rf.A_quad
-    g_rms = (np.einsum("n,ni,nij->j", w, e, A) - np.einsum("n,ni,nia->a", w, e, rf._rigid(
-        found["points"])) @ rf.rigid_of) / rms if rms > 0 else np.zeros(len(coef))
+    g_rms = (weighted_gradient(w, e, A) - weighted_gradient(w, e, rf._rigid(found["points"]))
+             @ rf.rigid_of) / rms if rms > 0 else np.zeros(len(coef))
     best, best_mag = found["at"], found["max"]
     Ak = rf.design(best[None, :])[0]
     g_max = ((Ak @ coef) / best_mag) @ Ak if best_mag > 0 else np.zeros(len(coef))
@@ -218,7 +223,7 @@ def rigid_free_figures(error, axes: list[np.ndarray], t=(0.0, 0.0, 0.0), between
         return rigid_motion_basis(p + t3, centre, ROTATION_SCALE_MM)
 
     G = rigid(points)
-    N = np.einsum("n,nia,nib->ab", w, G, G)
+    N = (w[:, None, None] * G).reshape(-1, G.shape[2]).T @ G.reshape(-1, G.shape[2])  # GᵀWG
     rho = np.linalg.solve(N, np.einsum("n,nia,ni->a", w, G, np.asarray(error(points), float)))
 
     def free(p: np.ndarray, field=error) -> np.ndarray:
@@ -258,7 +263,7 @@ def residual_free_with_u(model, axes: list[np.ndarray], t, other) -> dict:
     points, w = _quadrature(axes)
     r = field(points, shared=True) - rf._rigid(points) @ found["rigid"]  # r' at the points
     rms, best, peak = found["rms"], np.asarray(found["at"], float), found["max"]
-    g_rms = (np.einsum("n,ni,nij->j", w, r, rf.A_quad) / rms if rms > 0
+    g_rms = (weighted_gradient(w, r, rf.A_quad) / rms if rms > 0
              else np.zeros(len(coef)))  # Σ w r'ᵀ G = 0 (LS), so Σ w r'ᵀ A' = Σ w r'ᵀ A
     r_best = field(best[None, :])[0] - rf._rigid(best[None, :])[0] @ found["rigid"]
     g_max = (r_best / peak) @ rf.design(best[None, :])[0] if peak > 0 else np.zeros(len(coef))
