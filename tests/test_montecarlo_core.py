@@ -21,7 +21,7 @@ from helpers_small_networks import build
 from scipy.stats import chi2
 
 import app.adjustment.montecarlo as montecarlo_module
-from app.adjustment.montecarlo import monte_carlo
+from app.adjustment.montecarlo import MonteCarloResult, monte_carlo
 from app.adjustment.network import DISTANCE, HZ, Network
 from app.adjustment.solve import Instrument, SolveOptions, adjust
 
@@ -123,8 +123,8 @@ def test_each_copy_is_the_adjusted_readings_plus_noise_of_the_reported_sigma(
         else:
             np.testing.assert_array_equal(copy.refraction, ref.refraction)
         # the caller's options, all of them, but without blunder rejection
-        assert opts == replace(options, reject=False)
-        assert opts.instruments == options.instruments
+        assert not opts.reject
+        assert replace(opts, reject=False) == replace(options, reject=False)
         d = copy.observed_geometric - clean
         d[hz] = (d[hz] + np.pi) % (2 * np.pi) - np.pi
         z.append(d / (result.sigma * np.sqrt(result.covariance_scale)))
@@ -144,3 +144,24 @@ def test_each_copy_is_the_adjusted_readings_plus_noise_of_the_reported_sigma(
     np.testing.assert_allclose(mc.u[:, 3], np.sqrt(np.sum(u_xyz**2, axis=1)), rtol=1e-12)
     np.testing.assert_allclose(mc.ratio, mc.u / result.point_uncertainty, rtol=1e-12)
     assert mc.runs == runs
+
+
+def test_the_seed_makes_the_result_reproducible() -> None:
+    net, _ = build(False)
+    result = adjust(net, OPTIMISTIC)
+    a = monte_carlo(result, OPTIMISTIC, runs=2, seed=0)
+    np.testing.assert_array_equal(monte_carlo(result, OPTIMISTIC, runs=2, seed=0).u, a.u)
+    np.testing.assert_array_equal(monte_carlo(result, OPTIMISTIC, runs=2).u, a.u)  # default 0
+    assert np.all(monte_carlo(result, OPTIMISTIC, runs=2, seed=1).u != a.u)
+
+
+def test_summary_by_hand() -> None:
+    u = np.array([[1.0, 2.0, 2.0, 3.0], [0.0, 0.0, 4.0, 4.0], [0.0, 6.0, 8.0, 10.0],
+                  [1.0, 1.0, 1.0, 2.0]])
+    ratio = np.array([[9.0, 9.0, 9.0, 1.5], [0.1, 0.1, 0.1, 0.5], [5.0, 5.0, 5.0, 1.25],
+                      [7.0, 7.0, 7.0, 0.75]])
+    s = MonteCarloResult(runs=7, u=u, ratio=ratio).summary()
+    # the u column (the last): medians of an even count are the mean of the middle two
+    assert s == {"runs": 7, "ratio_median": (0.75 + 1.25) / 2, "ratio_min": 0.5,
+                 "ratio_max": 1.5, "empirical_u_median_mm": (3.0 + 4.0) / 2}
+    assert all(type(v) is float for k, v in s.items() if k != "runs")
