@@ -161,3 +161,20 @@ def test_the_same_temperature_caveat_only_where_neither_map_records_one() -> Non
     for other in (state("20 C"), state("as measured", {"X": 21.0, "Y": 21.0, "Z": 21.0})):
         assert same_temperature_caveat(bare, other) == ""
         assert same_temperature_caveat(other, bare) == ""
+
+
+def test_the_largest_change_is_taken_over_the_region_not_the_extrapolated_nodes() -> None:
+    """A measured X 0..900 of 0..1500; EXX[P1] a in A, 2 a in B: the change at a node is
+    2 a x / 1500, largest at the region's last node, not at X 1500 where both maps extrapolate
+    (review 7 CQ8)."""
+    from reports.data import grid_nodes
+
+    a = 4e-3
+    measured = {"X": [0, 900], "Y": [0, 1200], "Z": [-1000, 0]}
+    ma, mb = hand({"EXX[P1]": a}), hand({"EXX[P1]": 2 * a})
+    vol = compare_maps(src(ma, "A", measured), src(mb, "B"))["volumetric"]
+    x = grid_nodes(ma, {})[:, 0]
+    last = x[x <= 900 + 1e-6].max()
+    assert 800.0 <= last <= 900.0
+    assert vol["change_max"] == pytest.approx(2 * a * last / 1500 * 1e3, rel=1e-9)
+    assert vol["change_max"] < 0.61 * 2 * a * 1e3  # the change at X 1500: 2 a
