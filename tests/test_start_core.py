@@ -293,7 +293,8 @@ def planes_and_a_block(station: np.ndarray, gap: float, lift: float, width: floa
     ([0.0, 0.0, 1500.0], 2.0, 0.0, 800.0), ([-900.0, -700.0, 300.0], 20.0, 0.0, 800.0),
     ([0.0, 0.0, -3000.0], 2.0, 2000.0, 800.0), ([0.0, 0.0, 3000.0], 600.0, 0.0, 800.0),
     ([0.0, 0.0, -1500.0], 600.0, 2000.0, 800.0), ([0.0, 0.0, -300.0], 20.0, 2000.0, 200.0),
-    ([0.0, 0.0, 300.0], 600.0, 0.0, 800.0)])
+    ([0.0, 0.0, 300.0], 600.0, 0.0, 800.0), ([0.0, 0.0, 800.0], 600.0, 0.0, 800.0),
+    ([300.0, -200.0, 3000.0], 600.0, 0.0, 800.0)])
 def test_the_nonlinear_start_finds_the_station_not_its_mirror_image(station, gap: float,
                                                                    lift: float,
                                                                    width: float) -> None:
@@ -308,10 +309,63 @@ def test_the_nonlinear_start_finds_the_station_not_its_mirror_image(station, gap
     with the starts moved to the planes' mean plane, planes 600 mm apart and 800 mm wide (the
     6th and 7th) still 5731 and 3519 mm off (the cloud spreads least across the planes, not
     along their normal), the 8th 613 mm off from the mean plane of the points' mean coordinate
-    (one number; 844 mm below the network's centre, extent 222 mm), and the last, midway
-    between the planes, refused as a 61 mm blunder (every start outside them)."""
+    (one number; 844 mm below the network's centre, extent 222 mm), and the 9th, midway
+    between the planes, refused as a 61 mm blunder (every start outside them). The last two
+    hold the roots: with c_g taken from the other segment's plane the 10th, with + a_g in
+    their constant or from the feet on the planes alone the 11th end at the mirror image."""
     net, dead = planes_and_a_block(np.array(station), gap, lift, width)
     st = self_calibrate(net)
     np.testing.assert_allclose(st.stations[0], station, rtol=0, atol=1e-6)
     np.testing.assert_allclose(st.stations[1:], STATIONS[1:4], rtol=0, atol=1e-6)
     np.testing.assert_allclose(st.dead_path, dead, rtol=0, atol=1e-6)
+
+
+def random_two_planes(rng: np.random.Generator) -> tuple[Network, np.ndarray, np.ndarray]:
+    """Station S re-homed between two parallel planes of 4-11 points each, which it alone sees:
+    gap 2-600 mm, 200-1600 mm wide, turned at random half the time, S 30-3000 mm above or
+    below them or between them, off their middle by up to 1.5 widths; with 0-29 more points
+    seen by three other stations (with the planes' points) moving the network's centre by up
+    to 3 m. Exact relative distances, nominal = truth. Returns the network, S and S's two
+    dead paths, mm."""
+    turn = Rotation.random(random_state=rng).as_matrix() if rng.random() < 0.5 else np.eye(3)
+    gap = float(rng.choice([2.0, 5.0, 20.0, 100.0, 300.0, 600.0]))
+    size = rng.uniform(100, 800)
+    height = rng.choice([-1, 1]) * rng.choice([30.0, 100.0, 300.0, 800.0, 1500.0, 3000.0])
+    if rng.random() < 0.25:
+        height = rng.uniform(0.1, 0.9) * gap
+    na, nb = rng.integers(4, 12, 2)
+    planes = np.vstack([np.column_stack([rng.uniform(-size, size, (na, 2)), np.zeros(na)]),
+                        np.column_stack([rng.uniform(-size, size, (nb, 2)), np.full(nb, gap)])])
+    shift = rng.uniform(-1000, 1000, 3)
+    station = np.array([*rng.uniform(-1.5, 1.5, 2) * size, height]) @ turn.T + shift
+    block = rng.uniform(-600, 600, (rng.integers(0, 30), 3)) + rng.uniform(-3000, 3000, 3)
+    pts = np.vstack([planes @ turn.T + shift, block])
+    point, seg = list(range(na + nb)), [0] * na + [1] * nb
+    for k in range(3):
+        point += list(range(len(pts)))
+        seg += [2 + k] * len(pts)
+    point, seg = np.array(point), np.array(seg)
+    others = np.array([[-2500, -2000, 1500.0], [2500, -1800, 1200.0], [2000, 2500, -1400.0]])
+    stations = np.vstack([station, others])
+    segment_station = np.array([0, 0, 1, 2, 3])
+    dead = rng.uniform(50, 400, 5)
+    ell = np.linalg.norm(pts[point] - stations[segment_station[seg]], axis=1) - dead[seg]
+    net = Network([f"P{i}" for i in range(len(pts))], pts, ["S", "S2", "S3", "S4"],
+                  ["S", "Sb", "S2", "S3", "S4"], segment_station, point, seg, ell, True)
+    return net, station, dead[:2]
+
+
+def test_random_two_plane_networks_give_the_true_station() -> None:
+    """42 networks of :func:`random_two_planes`: exact readings give S and its two dead paths
+    to 1e-6 mm, the other stations too. Among them every term of the roots matters (measured:
+    b / b for b², + a_g, + d_g² or 2 d_g for − d_g² leave 1-3 of the 42 at the mirror image,
+    184 to 2531 mm off; d_g³ one refused as a blunder), and the roots themselves: from the feet
+    on the two planes alone 4 end at the mirror image (up to 2531 mm off) and 2 are refused."""
+    for seed in range(42):
+        net, station, dead = random_two_planes(np.random.default_rng(seed))
+        st = self_calibrate(net)
+        np.testing.assert_allclose(st.stations[0], station, rtol=0, atol=1e-6, err_msg=seed)
+        np.testing.assert_allclose(st.dead_path[:2], dead, rtol=0, atol=1e-6, err_msg=seed)
+        np.testing.assert_allclose(st.stations[1:], [[-2500, -2000, 1500.0],
+                                                     [2500, -1800, 1200.0],
+                                                     [2000, 2500, -1400.0]], rtol=0, atol=1e-6)
