@@ -369,3 +369,21 @@ def test_random_two_plane_networks_give_the_true_station() -> None:
         np.testing.assert_allclose(st.stations[1:], [[-2500, -2000, 1500.0],
                                                      [2500, -1800, 1200.0],
                                                      [2000, 2500, -1400.0]], rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("k", [0, 5], ids=["above", "below"])
+def test_a_station_re_homed_across_three_planes(k: int) -> None:
+    """Three parallel planes z = 0, 20 and 50 mm (10, 6, 6 points), a segment each: eq. 9-13
+    lose the height as for two; the start, from every segment's roots, is the station and
+    its three dead paths."""
+    rng = np.random.default_rng(4)
+    flat = np.column_stack([rng.uniform(-400, 400, (10, 2)), np.zeros(10)])
+    pts = np.vstack([flat, flat[:6] + np.array([0, 0, 20.0]), flat[4:] + np.array([0, 0, 50.0])])
+    seg = np.array([0] * 10 + [1] * 6 + [2] * 6)
+    dead = np.array([50.0, 80.0, 120.0])
+    ell = np.linalg.norm(pts - STATIONS[k], axis=1) - dead[seg]
+    net = Network([f"P{i}" for i in range(22)], pts, ["S"], ["S", "Sb", "Sc"],
+                  np.array([0, 0, 0]), np.arange(22), seg, ell, True)
+    st = self_calibrate(net)
+    np.testing.assert_allclose(st.stations[0], STATIONS[k], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(st.dead_path, dead, rtol=0, atol=1e-6)
