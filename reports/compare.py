@@ -62,7 +62,7 @@ from reports.data import (
     unit_of,
     volumetric_with_u,
 )
-from reports.decision import ALPHA_DEFAULT, chi_square, iso14253, sidak
+from reports.decision import ALPHA_DEFAULT, chi_square, iso14253, normal_isf, sidak
 
 DIRECTION_STATISTIC = ("volumetric max in the region both maps measured, tool offset 0 "
                        "(modelled)")
@@ -76,9 +76,7 @@ def direction(change: float, u: float, alpha: float) -> tuple[str, float, float]
     Returns (call, z, critical z): "larger" when z = change / u > z_{1−α/4}, "smaller" when
     z < −z_{1−α/4}, else "not significant" (also when u = 0 and there is no change).
     """
-    from scipy.stats import norm
-
-    k = float(norm.isf(alpha / 4.0))
+    k = normal_isf(alpha / 4.0)
     if u > 0:
         z = change / u
     else:

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtrc, ndtr
+from scipy.special import chdtrc, ndtr, ndtri
 
 COVERAGE = "U = 2u (k = 2, coverage probability ≈ 95 %, normal distribution assumed)"
 """How every report, summary and doc states the expanded uncertainty the decisions use."""
@@ -92,6 +92,14 @@ def chi_square(d: np.ndarray, cov: np.ndarray, rtol: float = RANK_RTOL) -> ChiSq
     t = float(np.sum(y**2 / w[keep]))
     dof = int(keep.sum())
     return ChiSquare(t, dof, float(chdtrc(dof, t)))
+
+
+def normal_isf(q: float) -> float:
+    """z with P(Z > z) = q for a standard normal Z: ``scipy.stats.norm.isf(q)`` for a number
+    q, by the function it calls (−ndtri(q), + 0.0 as its location: the same bits, 0.0 at
+    q = ½), without its argument handling (~0.1 ms a call; ``volmap compare``'s direction
+    tests and the re-check's limit ask for it at every verdict)."""
+    return 0.0 - float(ndtri(q))
 
 
 def sidak(alpha: float, m: int) -> float:

@@ -32,9 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from scipy.stats import norm
-
-from reports.decision import sidak
+from reports.decision import normal_isf, sidak
 
 RECHECK_ALPHA = 0.001
 """The re-check verdict's false-alarm rate ("differs" when the tables leave what was
@@ -48,7 +46,7 @@ def limit(alpha: float = RECHECK_ALPHA) -> float:
     """k of eq. (2): the largest |z_f| of a figure that agrees (3.48 at α = 0.1 %)."""
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"the re-check verdict's false-alarm rate {alpha!r} is not in (0, 1)")
-    return float(norm.isf(sidak(alpha, len(FIGURES)) / 2.0))
+    return normal_isf(sidak(alpha, len(FIGURES)) / 2.0)
 
 
 def _number(source: Mapping, key: str, what: str, *, u: bool) -> float:

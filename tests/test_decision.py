@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
+from scipy.stats import chi2, norm
 
-from reports.decision import RANK_RTOL, ChiSquare, chi_square, iso14253, sidak
+from reports.decision import RANK_RTOL, ChiSquare, chi_square, iso14253, normal_isf, sidak
 
 
 def test_full_rank_chi_square_is_d_c_inverse_d() -> None:
@@ -66,6 +66,20 @@ def test_asymmetric_rounding_of_the_covariance_is_symmetrised() -> None:
                                     (np.array([1.0, 2.0]), np.zeros((2, 2)))])
 def test_an_empty_test_never_rejects(d, cov) -> None:
     assert chi_square(d, cov) == ChiSquare(0.0, 0, 1.0)
+
+
+def test_normal_isf_is_scipys_to_the_bit() -> None:
+    """normal_isf(q) is scipy.stats.norm.isf(q), bit for bit (0.0 at ½, ±inf at 0 and 1),
+    and the textbook quantiles: z_{0.975} = 1.959964, z_{0.99875} = 2.807034 (α = 1 %
+    over four sides, compare's direction tests)."""
+    qs = [0.0, 1e-300, 1e-12, 2.5e-3, 0.025, 0.3, 0.5, 0.7, 0.975, 1.0,
+          *np.random.default_rng(3).uniform(0.0, 1.0, 200)]
+    for q in qs:
+        want = float(norm.isf(q))
+        assert np.array_equal(normal_isf(q), want) and np.signbit(normal_isf(q)) == \
+            np.signbit(want), q
+    assert normal_isf(0.025) == pytest.approx(1.959964, abs=1e-6)
+    assert normal_isf(0.01 / 4) == pytest.approx(2.807034, abs=1e-6)
 
 
 def test_sidak_level_by_hand() -> None:
