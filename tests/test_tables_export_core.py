@@ -438,6 +438,14 @@ def test_sinumerik_reference_points_pin_only_the_axes_given() -> None:
             assert np.interp(at, NODES[a], every.table(a, o)) == pytest.approx(0.0, abs=1e-12)
     assert np.interp(200.0, NODES["Y"], export_fit(sq, "sinumerik").table("Y", "X")) == (
         pytest.approx(-SQ["EC0Y"] * 100.0, abs=1e-12))
+    # a measured range smaller than the travel (nodes no sample sees, held): pinned at X 200
+    # inside it, every X table is zero there, every value finite
+    part = make_input(measured_range=RANGE)
+    held = export_fit(part, "sinumerik", {"reference_point": {"X": 200.0}})
+    assert all(np.all(np.isfinite(v)) for v in held.tables.values())
+    for o in "XYZ":
+        assert np.interp(200.0, NODES["X"], held.table("X", o)) == pytest.approx(0.0,
+                                                                                 abs=1e-12)
     # a pin on Y alone (X, before it, not pinned): Y's tables zero at Y 200, X's not at X 300
     y_only = export_fit(sq, "sinumerik", {"reference_point": {"Y": 200.0}})
     for o in "XYZ":
@@ -496,6 +504,13 @@ def test_the_method_extrapolation_and_volume_reach_the_fit() -> None:
     ((0.0, 50.0), 300.0, [0.0, 100.0, 20.0, 0.0, 0.0], "200..400"),
     # on the held node next to the volume (200, measured 0..50): 0 there and beyond
     ((0.0, 50.0), 200.0, [0.0, 100.0, 0.0, 0.0, 0.0], "200..400"),
+    # 0.5 mm beyond the node 100 towards the volume (reference 99.5, measured 350..400): 100
+    # lies between it and the volume, on the line; only 0 is beyond, at its own line value
+    ((350.0, 400.0), 99.5, [-99.5 * 350 / 250.5, 0.5 * 350 / 250.5, 100.5 * 350 / 250.5,
+                            300.0, 400.0], "0..200"),
+    # likewise on the hi side (reference 300.5, measured 0..50): 300 on the line, 400 beyond
+    ((0.0, 50.0), 300.5, [0.0, 100.0, 100.5 * 50 / 250.5, 0.5 * 50 / 250.5,
+                          -99.5 * 50 / 250.5], "200..400"),
     # 0.5 mm short of the node 300 (measured 0..50): 300 and 400 beyond it, both at the line's
     # value at 300, 50 a (300 − 299.5) / (50 − 299.5)
     ((0.0, 50.0), 299.5, [0.0, 100.0, 50 * 99.5 / 249.5, -25 / 249.5, -25 / 249.5],
