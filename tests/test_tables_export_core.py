@@ -722,6 +722,8 @@ def test_samples_thinning_and_the_grid_by_hand() -> None:
         [100.0, 100.0 + 5e-10, 150.0, 200.0, 250.0, 300.0 - 5e-10, 300.0])
     assert list(_samples(q, 100.0 + 2e-9, 300.0)) == pytest.approx(
         [100.0 + 2e-9, 150.0, 200.0, 250.0, 300.0])
+    assert list(_samples(q, 100.0, 300.0 - 2e-9)) == pytest.approx(
+        [100.0, 150.0, 200.0, 250.0, 300.0 - 2e-9])
     assert list(_samples(np.array([5.0]), 0.0, 10.0)) == [0.0, 5.0, 10.0]
     s = np.arange(10.0)
     assert list(_thin(s, 10)) == list(s) and list(_thin(s, 11)) == list(s)
@@ -833,3 +835,31 @@ def test_pinned_cross_tables_are_the_constrained_least_squares() -> None:
                                                                             abs=1e-18), o
         assert c @ got == pytest.approx(np.zeros(3), abs=1e-12), o
         assert (best > 1e-9) == (o != "Z"), o  # premise: X, Y not exact (Z: a_Z z, pinned at 0)
+
+
+def test_before_tables_over_the_volume_at_the_tool_offset_on_the_maps_nodes() -> None:
+    """before_tables: max and RMS of |e(p, t)| over the volume, the RMS by the map's
+    composite 2-point Gauss on the nodes of its pitch. e_x = c (x − 750)² + k t_z is of
+    degree 4 in |e|², so the nodes show (X 100, 200, …, 1400 over REGION, as
+    helpers_hand_maps.composite_gauss integrates it); the tool offset t_z = −100 adds
+    −100 k; the max is at X's ends, c 650² − 100 k."""
+    from helpers_hand_maps import composite_gauss
+
+    from reports.export.tables import before_tables
+
+    c, k = 1e-8, -1e-6
+
+    def volumetric(p, t):
+        p = np.asarray(p, float)
+        return np.stack([c * (p[:, 0] - 750.0) ** 2 + k * t[2], 0 * p[:, 0], 0 * p[:, 0]],
+                        axis=1)
+
+    x, w = composite_gauss(np.arange(100.0, 1401.0, 100.0))
+    rms = float(np.sqrt(np.sum(w * (c * (x - 750.0) ** 2 - 100.0 * k) ** 2) / np.sum(w)))
+    inp = make_input(volumetric, travel=MAP_TRAVEL, pitch=MAP_PITCH)
+    got = before_tables(inp, REGION, (0.0, 0.0, -100.0))
+    assert got["rms"] == pytest.approx(rms, rel=1e-9)
+    assert got["max"] == pytest.approx(c * 650.0**2 - 100.0 * k, rel=1e-9)
+    x2, w2 = composite_gauss(np.r_[100.0, np.arange(150.0, 1351.0, 150.0), 1400.0])
+    other = float(np.sqrt(np.sum(w2 * (c * (x2 - 750.0) ** 2 - 100.0 * k) ** 2) / np.sum(w2)))
+    assert abs(rms / other - 1) > 1e-6  # premise: another node set would show
