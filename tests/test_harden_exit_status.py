@@ -261,3 +261,21 @@ def test_a_denormal_feed_subprocess(tmp_path) -> None:
     no_traceback(proc)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "controller.feed: must be at least 0.001, not 9.99989e-321" in proc.stderr
+
+
+def test_a_machine_url_with_a_superscript_port_subprocess(tmp_path) -> None:
+    """``volmap run --machine modbus://127.0.0.1:²``: '²' passed str.isdigit and int() raised
+    ValueError, a traceback (exit 1), before anything was measured; now one line, nothing
+    written (the in-process URL cases are in tests/test_run.py)."""
+    shutil.copy(ROOT / "examples" / "plan-seed000.toml", tmp_path / "plan.toml")
+    shutil.copy(ROOT / "examples" / "machine-cmm.toml", tmp_path / "machine-cmm.toml")
+    proc = subprocess.run([*PY, "run", str(tmp_path / "plan.toml"), "--machine",
+                           "modbus://127.0.0.1:\u00b2", "--tracker", "manual", "--session",
+                           str(tmp_path / "s.h5"), "--yes"], capture_output=True, text=True,
+                          cwd=ROOT, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT),
+                                         "PYTHONIOENCODING": "utf-8"},
+                          stdin=subprocess.DEVNULL)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "--machine modbus://127.0.0.1:\u00b2: expected modbus://HOST:PORT" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["machine-cmm.toml", "plan.toml"]

@@ -375,7 +375,11 @@ def test_an_operator_text_that_is_not_a_name_is_refused(tmp_path: Path, capsys, 
 
 
 @pytest.mark.parametrize("url", ["tcp://127.0.0.1:502", "modbus://127.0.0.1", "modbus://:502",
-                                 "modbus://host:port"])
+                                 "modbus://host:port",
+                                 # session 10: '²' passed str.isdigit (int() then raised a
+                                 # traceback); 99999 and 0 were tried as unreachable servers
+                                 "modbus://127.0.0.1:\u00b2", "modbus://127.0.0.1:\uff15\uff10\uff12",
+                                 "modbus://127.0.0.1:99999", "modbus://127.0.0.1:0"])
 def test_bad_machine_url_is_exit_2(tmp_path: Path, capsys, url: str) -> None:
     plan = write_plan(tmp_path)
     session = tmp_path / "session.h5"

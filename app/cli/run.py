@@ -50,8 +50,12 @@ def connect_machine(url: str, plan):
     if not url.startswith("modbus://"):
         raise RunError(f"--machine {url}: expected modbus://HOST:PORT, linuxcnc:// or manual")
     host, _, port = url[len("modbus://"):].rpartition(":")
-    if not host or not port.isdigit():
+    # ASCII digits only: str.isdigit() took '²' (then int() raised ValueError, a traceback;
+    # session 10), and a port beyond 65535 was tried 6 times as "no server answers"
+    if not host or not (port.isascii() and port.isdigit()):
         raise RunError(f"--machine {url}: expected modbus://HOST:PORT")
+    if not 1 <= int(port) <= 65535:
+        raise RunError(f"--machine {url}: the port must be 1 … 65535, not {int(port)}")
     kwargs = plan.machine.modbus_kwargs()
     kwargs.pop("host", None), kwargs.pop("port", None)
     return ModbusMachine(host, int(port), **kwargs)
