@@ -338,7 +338,7 @@ def used_segments(records: list[dict]) -> dict[str, int]:
 def _home_number(station: str, segment: str) -> int:
     """n of segment ``station.n`` (:func:`procedures.messages.segment_id`), else 0."""
     head, _, n = segment.rpartition(".")
-    return int(n) if head == station and n.isdigit() else 0
+    return int(n) if head == station and n.isascii() and n.isdigit() else 0
 
 
 _KEY = re.compile(rb'"key":"([^"\\]{1,200})"')

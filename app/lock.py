@@ -70,7 +70,7 @@ def live_holder(session: str | os.PathLike[str]) -> str:
     even a shared lock here could refuse a writer starting at that moment."""
     text = holder(session)
     head = text.split(":", 1)[0].split()
-    if len(head) != 2 or head[0] != "pid" or not head[1].isdigit():
+    if len(head) != 2 or head[0] != "pid" or not (head[1].isascii() and head[1].isdigit()):
         return ""
     try:
         os.kill(int(head[1]), 0)

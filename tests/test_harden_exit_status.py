@@ -279,3 +279,26 @@ def test_a_machine_url_with_a_superscript_port_subprocess(tmp_path) -> None:
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "--machine modbus://127.0.0.1:\u00b2: expected modbus://HOST:PORT" in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["machine-cmm.toml", "plan.toml"]
+
+
+# --------------------------------- 5h. digits that are not ASCII: a lock's pid, a segment's n
+
+
+def test_a_lock_sidecar_naming_a_superscript_pid_subprocess(tmp_path) -> None:
+    """``s.h5.lock`` (a damaged or hand-edited sidecar) reading ``pid ²: ...`` beside a
+    missing session: app.lock.live_holder took '²' as a pid (str.isdigit) and int() raised
+    ValueError, a traceback (exit 1) instead of "file not found"."""
+    (tmp_path / "s.h5.lock").write_text("pid \u00b2: volmap run\n", encoding="utf-8")
+    proc = run("solve", tmp_path / "s.h5", cwd=tmp_path)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.endswith("s.h5: file not found\n"), proc.stderr
+
+
+@pytest.mark.parametrize(("segment", "n"), [("S1.2", 2), ("S1.\u00b2", 0), ("S1.\u0663", 0),
+                                            ("S2.2", 0), ("S1.x", 0)])
+def test_a_segments_home_number_is_ascii_digits(segment, n) -> None:
+    """The journal's segment ``S1.²`` (a damaged journal) raised ValueError in int()."""
+    from app.journal import _home_number
+
+    assert _home_number("S1", segment) == n
