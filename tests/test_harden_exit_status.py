@@ -302,3 +302,29 @@ def test_a_segments_home_number_is_ascii_digits(segment, n) -> None:
     from app.journal import _home_number
 
     assert _home_number("S1", segment) == n
+
+
+# ------------------------------------ 5i. plan new -o a dangling link: an earlier output too
+
+
+@pytest.mark.parametrize("target", ["elsewhere.toml", "p.toml"])  # dangling, a loop
+def test_plan_new_keeps_a_dangling_link_without_force(tmp_path, capsys, target) -> None:
+    """Path.exists() follows the link and says no: ``plan new`` replaced it without --force,
+    where every other writer refuses a dangling link (test_harden_cli's earlier result)."""
+    out = tmp_path / "p.toml"
+    out.symlink_to(target)
+    machine = ROOT / "examples" / "machine-cmm.toml"
+    code, err = volmap(capsys, "plan", "new", machine, "-o", out)
+    one_line(code, err, f"-o {out}: exists; use --force to overwrite it")
+    assert out.is_symlink() and str(out.readlink()) == target
+    assert volmap(capsys, "plan", "new", machine, "-o", out, "--force")[0] == 0
+    assert not out.is_symlink() and out.read_text(encoding="utf-8").startswith("# volmap plan")
+
+
+def test_plan_new_dangling_link_subprocess(tmp_path) -> None:
+    out = tmp_path / "p.toml"
+    out.symlink_to("elsewhere.toml")
+    proc = run("plan", "new", ROOT / "examples" / "machine-cmm.toml", "-o", out)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert out.is_symlink() and not (tmp_path / "elsewhere.toml").exists()

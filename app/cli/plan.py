@@ -70,7 +70,9 @@ def new_command(machine: Path, output: Path, force: bool, tracker_on: str | None
     guard_outputs([("-o", output)], [("MACHINE", machine)], force=True)  # never the machine
     if output.is_dir():
         raise PlanCliError(f"-o {output}: is a directory")
-    if output.exists() and not force:
+    # a dangling (or looping) link counts: exists() follows it and said no, and the link was
+    # replaced without --force (every other writer refuses it: session 10)
+    if (output.exists() or output.is_symlink()) and not force:
         raise PlanCliError(f"-o {output}: exists; use --force to overwrite it")
     folder = output.parent if str(output.parent) else Path(".")
     if not folder.is_dir():
