@@ -321,6 +321,22 @@ def test_plan_new_keeps_a_dangling_link_without_force(tmp_path, capsys, target) 
     assert not out.is_symlink() and out.read_text(encoding="utf-8").startswith("# volmap plan")
 
 
+@pytest.mark.parametrize("command", ["compare", "history"])
+def test_compare_and_history_keep_a_dangling_link_without_force(tmp_path, capsys, demo_run,
+                                                                command) -> None:
+    """The same for their -o (app/cli/report.check_output): replaced without --force."""
+    from helpers_maps import second_map
+
+    a = demo_run(1).out / "map" / "model.json"
+    second_map(a, tmp_path / "b.json")
+    b = tmp_path / "b.json"
+    out = tmp_path / "r.html"
+    out.symlink_to("elsewhere.html")
+    code, err = volmap(capsys, command, a, b, "-o", out)
+    one_line(code, err, f"{out}: the output exists (--force replaces it)")
+    assert out.is_symlink() and not (tmp_path / "elsewhere.html").exists()
+
+
 def test_plan_new_dangling_link_subprocess(tmp_path) -> None:
     out = tmp_path / "p.toml"
     out.symlink_to("elsewhere.toml")
@@ -328,3 +344,17 @@ def test_plan_new_dangling_link_subprocess(tmp_path) -> None:
     no_traceback(proc)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert out.is_symlink() and not (tmp_path / "elsewhere.toml").exists()
+
+
+def test_history_dangling_link_subprocess(tmp_path, demo_run) -> None:
+    from helpers_maps import second_map
+
+    a = demo_run(1).out / "map" / "model.json"
+    second_map(a, tmp_path / "b.json")
+    html = tmp_path / "h.html"
+    html.symlink_to("elsewhere.html")
+    proc = run("history", a, tmp_path / "b.json", "-o", html)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "the output exists (--force replaces it)" in proc.stderr
+    assert html.is_symlink() and not (tmp_path / "elsewhere.html").exists()

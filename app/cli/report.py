@@ -70,7 +70,8 @@ def check_output(out: Path, inputs, force: bool) -> None:
                              "not even with --force)", str(out))
     if out.is_dir():
         raise InputError("the output is a folder; name an HTML file", str(out))
-    if out.exists() and not force:
+    # a dangling link counts as an earlier output (exists() follows it; session 10)
+    if (out.exists() or out.is_symlink()) and not force:
         raise InputError("the output exists (--force replaces it)", str(out))
 
 
