@@ -188,7 +188,8 @@ def _from_map(path: Path, fmt: str, inp, options: dict, label: str) -> Baseline:
     for what, old, new in (("travel", dict(kin.travel), inp.travel),
                            ("tool chain", tuple(kin.tool_chain), tuple(inp.tool_chain)),
                            ("work chain", tuple(kin.work_chain), tuple(inp.work_chain))):
-        if (what == "travel" and any(not np.allclose(old[a], new[a], atol=NODE_TOLERANCE_MM)
+        if (what == "travel" and any(not np.allclose(old[a], new[a], rtol=0,
+                                                     atol=NODE_TOLERANCE_MM)
                                      for a in AXES)) or (what != "travel" and old != new):
             raise InputError(f"{FLAG}: the old map's {what} {old} is not the export's {new}: "
                              "not the same machine's axes; nothing written", label)

@@ -358,3 +358,25 @@ def test_history_dangling_link_subprocess(tmp_path, demo_run) -> None:
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "the output exists (--force replaces it)" in proc.stderr
     assert html.is_symlink() and not (tmp_path / "elsewhere.html").exists()
+
+
+# ------------------------------ 5k. --baseline: the old map's travel to 1e-6 mm, not 1e-5 of it
+
+
+def test_a_baseline_map_of_another_travel_is_named_as_such(tmp_path, demo_run) -> None:
+    """The old map's travel was compared with np.allclose's default rtol (1e-5: 15 µm at
+    X 1500 mm): X 0..1500.005 passed as the same axes and was refused later as grids that
+    "do not match" although both print 0..1500; now the travel itself, to NODE_TOLERANCE_MM."""
+    demo = demo_run(1).out
+    data = json.loads((demo / "map" / "model.json").read_text(encoding="utf-8"))
+    old = json.loads(json.dumps(data))
+    old["kinematics"]["travel"]["X"][1] = 1500.005
+    (tmp_path / "old.json").write_text(json.dumps(old), encoding="utf-8")
+    data["machine_state"]["compensation"] = "on"  # a re-check
+    (tmp_path / "recheck.json").write_text(json.dumps(data), encoding="utf-8")
+    proc = run("export", tmp_path / "recheck.json", "--format", "sinumerik", "-o",
+               tmp_path / "out", "--baseline", tmp_path / "old.json")
+    no_traceback(proc)
+    one_line(proc.returncode, proc.stderr, "--baseline: the old map's travel {'X': (0.0, "
+             "1500.005)", "not the same machine's axes; nothing written")
+    assert not (tmp_path / "out").exists()
