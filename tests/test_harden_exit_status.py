@@ -380,3 +380,19 @@ def test_a_baseline_map_of_another_travel_is_named_as_such(tmp_path, demo_run) -
     one_line(proc.returncode, proc.stderr, "--baseline: the old map's travel {'X': (0.0, "
              "1500.005)", "not the same machine's axes; nothing written")
     assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------- 5l. a terminal that cannot show µ (ASCII)
+
+
+def test_an_ascii_terminal_gets_question_marks_not_a_traceback(tmp_path) -> None:
+    """``PYTHONIOENCODING=ascii`` (a serial console, a stripped-down controller PC): the µm
+    of solve's summary table was a UnicodeEncodeError traceback, exit 1, after the results
+    were written; now '?m' (app/cli/group.py)."""
+    proc = subprocess.run([*PY, "solve", str(SEED000), "--out", str(tmp_path / "o")],
+                          capture_output=True, cwd=ROOT,
+                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT),
+                               "PYTHONIOENCODING": "ascii"})
+    err = proc.stderr.decode("ascii")  # nothing beyond ASCII reached the streams
+    assert "Traceback" not in err and proc.returncode == 0, err
+    assert "0.504 ?m" in proc.stdout.decode("ascii")

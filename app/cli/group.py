@@ -72,6 +72,20 @@ def _one_blas_thread() -> None:
     _BLAS_LIMIT.append(threadpool_limits(limits=1, user_api="blas"))  # those loaded already
 
 
+def _replace_what_the_terminal_cannot_show() -> None:
+    """Standard output and error write '?' for a character their encoding lacks: with an
+    ASCII terminal (``PYTHONIOENCODING=ascii``, a serial console) the µ of a summary was a
+    UnicodeEncodeError traceback, exit 1, after the results were written (session 10). A
+    UTF-8 stream never meets one, so nothing changes there."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None and getattr(stream, "errors", "strict") == "strict":
+            try:
+                reconfigure(errors="replace")
+            except (ValueError, OSError):  # a closed or detached stream: left as it is
+                pass
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user errors print one line and exit 2, never a traceback."""
     import os
@@ -79,6 +93,7 @@ def main(argv: list[str] | None = None) -> None:
     from app import paths
 
     _one_blas_thread()
+    _replace_what_the_terminal_cannot_show()
     try:  # a damaged session HDF5 never finishes reading is given up (app.paths)
         paths.READ_TIMEOUT_S = float(os.environ.get("VOLMAP_READ_TIMEOUT", "60"))
     except ValueError:
