@@ -396,3 +396,19 @@ def test_an_ascii_terminal_gets_question_marks_not_a_traceback(tmp_path) -> None
     err = proc.stderr.decode("ascii")  # nothing beyond ASCII reached the streams
     assert "Traceback" not in err and proc.returncode == 0, err
     assert "0.504 ?m" in proc.stdout.decode("ascii")
+
+
+def test_an_ascii_terminal_typing_a_degree_sign_is_asked_again(tmp_path) -> None:
+    """``volmap run`` at an ASCII terminal: the technician's ``20.3 °C`` (bytes beyond ASCII)
+    was a UnicodeDecodeError traceback in the middle of the run; now the prompt does not
+    understand it and asks again, and ``q`` aborts as documented (exit 1)."""
+    shutil.copy(ROOT / "examples" / "plan-seed000.toml", tmp_path / "plan.toml")
+    shutil.copy(ROOT / "examples" / "machine-cmm.toml", tmp_path / "machine-cmm.toml")
+    proc = subprocess.run([*PY, "run", str(tmp_path / "plan.toml"), "--machine", "manual",
+                           "--tracker", "manual", "--session", str(tmp_path / "s.h5")],
+                          input="20.3 \u00b0C\nq\n".encode("utf-8"), capture_output=True,
+                          cwd=ROOT, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT),
+                                         "PYTHONIOENCODING": "ascii"}, timeout=120)
+    out, err = proc.stdout.decode("ascii"), proc.stderr.decode("ascii")
+    assert "Traceback" not in err and proc.returncode == 1, err
+    assert "not understood" in out + err and "aborted by the technician" in err, out + err

@@ -73,11 +73,13 @@ def _one_blas_thread() -> None:
 
 
 def _replace_what_the_terminal_cannot_show() -> None:
-    """Standard output and error write '?' for a character their encoding lacks: with an
-    ASCII terminal (``PYTHONIOENCODING=ascii``, a serial console) the µ of a summary was a
-    UnicodeEncodeError traceback, exit 1, after the results were written (session 10). A
-    UTF-8 stream never meets one, so nothing changes there."""
-    for stream in (sys.stdout, sys.stderr):
+    """Standard output and error write '?' for a character their encoding lacks, and standard
+    input reads U+FFFD for bytes it cannot decode: with an ASCII terminal
+    (``PYTHONIOENCODING=ascii``, a serial console) the µ of a summary was a UnicodeEncodeError
+    traceback, exit 1, after the results were written, and a typed ``20.3 °C`` a
+    UnicodeDecodeError in the middle of a run (session 10); the prompt now asks again. A UTF-8
+    stream never meets one, so nothing changes there."""
+    for stream in (sys.stdout, sys.stderr, sys.stdin):
         reconfigure = getattr(stream, "reconfigure", None)
         if reconfigure is not None and getattr(stream, "errors", "strict") == "strict":
             try:
