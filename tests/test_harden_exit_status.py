@@ -261,3 +261,154 @@ def test_a_denormal_feed_subprocess(tmp_path) -> None:
     no_traceback(proc)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "controller.feed: must be at least 0.001, not 9.99989e-321" in proc.stderr
+
+
+def test_a_machine_url_with_a_superscript_port_subprocess(tmp_path) -> None:
+    """``volmap run --machine modbus://127.0.0.1:²``: '²' passed str.isdigit and int() raised
+    ValueError, a traceback (exit 1), before anything was measured; now one line, nothing
+    written (the in-process URL cases are in tests/test_run.py)."""
+    shutil.copy(ROOT / "examples" / "plan-seed000.toml", tmp_path / "plan.toml")
+    shutil.copy(ROOT / "examples" / "machine-cmm.toml", tmp_path / "machine-cmm.toml")
+    proc = subprocess.run([*PY, "run", str(tmp_path / "plan.toml"), "--machine",
+                           "modbus://127.0.0.1:\u00b2", "--tracker", "manual", "--session",
+                           str(tmp_path / "s.h5"), "--yes"], capture_output=True, text=True,
+                          cwd=ROOT, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT),
+                                         "PYTHONIOENCODING": "utf-8"},
+                          stdin=subprocess.DEVNULL)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "--machine modbus://127.0.0.1:\u00b2: expected modbus://HOST:PORT" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["machine-cmm.toml", "plan.toml"]
+
+
+# --------------------------------- 5h. digits that are not ASCII: a lock's pid, a segment's n
+
+
+def test_a_lock_sidecar_naming_a_superscript_pid_subprocess(tmp_path) -> None:
+    """``s.h5.lock`` (a damaged or hand-edited sidecar) reading ``pid ²: ...`` beside a
+    missing session: app.lock.live_holder took '²' as a pid (str.isdigit) and int() raised
+    ValueError, a traceback (exit 1) instead of "file not found"."""
+    (tmp_path / "s.h5.lock").write_text("pid \u00b2: volmap run\n", encoding="utf-8")
+    proc = run("solve", tmp_path / "s.h5", cwd=tmp_path)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.endswith("s.h5: file not found\n"), proc.stderr
+
+
+@pytest.mark.parametrize(("segment", "n"), [("S1.2", 2), ("S1.\u00b2", 0), ("S1.\u0663", 0),
+                                            ("S2.2", 0), ("S1.x", 0)])
+def test_a_segments_home_number_is_ascii_digits(segment, n) -> None:
+    """The journal's segment ``S1.²`` (a damaged journal) raised ValueError in int()."""
+    from app.journal import _home_number
+
+    assert _home_number("S1", segment) == n
+
+
+# ------------------------------------ 5i. plan new -o a dangling link: an earlier output too
+
+
+@pytest.mark.parametrize("target", ["elsewhere.toml", "p.toml"])  # dangling, a loop
+def test_plan_new_keeps_a_dangling_link_without_force(tmp_path, capsys, target) -> None:
+    """Path.exists() follows the link and says no: ``plan new`` replaced it without --force,
+    where every other writer refuses a dangling link (test_harden_cli's earlier result)."""
+    out = tmp_path / "p.toml"
+    out.symlink_to(target)
+    machine = ROOT / "examples" / "machine-cmm.toml"
+    code, err = volmap(capsys, "plan", "new", machine, "-o", out)
+    one_line(code, err, f"-o {out}: exists; use --force to overwrite it")
+    assert out.is_symlink() and str(out.readlink()) == target
+    assert volmap(capsys, "plan", "new", machine, "-o", out, "--force")[0] == 0
+    assert not out.is_symlink() and out.read_text(encoding="utf-8").startswith("# volmap plan")
+
+
+@pytest.mark.parametrize("command", ["compare", "history"])
+def test_compare_and_history_keep_a_dangling_link_without_force(tmp_path, capsys, demo_run,
+                                                                command) -> None:
+    """The same for their -o (app/cli/report.check_output): replaced without --force."""
+    from helpers_maps import second_map
+
+    a = demo_run(1).out / "map" / "model.json"
+    second_map(a, tmp_path / "b.json")
+    b = tmp_path / "b.json"
+    out = tmp_path / "r.html"
+    out.symlink_to("elsewhere.html")
+    code, err = volmap(capsys, command, a, b, "-o", out)
+    one_line(code, err, f"{out}: the output exists (--force replaces it)")
+    assert out.is_symlink() and not (tmp_path / "elsewhere.html").exists()
+
+
+def test_plan_new_dangling_link_subprocess(tmp_path) -> None:
+    out = tmp_path / "p.toml"
+    out.symlink_to("elsewhere.toml")
+    proc = run("plan", "new", ROOT / "examples" / "machine-cmm.toml", "-o", out)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert out.is_symlink() and not (tmp_path / "elsewhere.toml").exists()
+
+
+def test_history_dangling_link_subprocess(tmp_path, demo_run) -> None:
+    from helpers_maps import second_map
+
+    a = demo_run(1).out / "map" / "model.json"
+    second_map(a, tmp_path / "b.json")
+    html = tmp_path / "h.html"
+    html.symlink_to("elsewhere.html")
+    proc = run("history", a, tmp_path / "b.json", "-o", html)
+    no_traceback(proc)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "the output exists (--force replaces it)" in proc.stderr
+    assert html.is_symlink() and not (tmp_path / "elsewhere.html").exists()
+
+
+# ------------------------------ 5k. --baseline: the old map's travel to 1e-6 mm, not 1e-5 of it
+
+
+def test_a_baseline_map_of_another_travel_is_named_as_such(tmp_path, demo_run) -> None:
+    """The old map's travel was compared with np.allclose's default rtol (1e-5: 15 µm at
+    X 1500 mm): X 0..1500.005 passed as the same axes and was refused later as grids that
+    "do not match" although both print 0..1500; now the travel itself, to NODE_TOLERANCE_MM."""
+    demo = demo_run(1).out
+    data = json.loads((demo / "map" / "model.json").read_text(encoding="utf-8"))
+    old = json.loads(json.dumps(data))
+    old["kinematics"]["travel"]["X"][1] = 1500.005
+    (tmp_path / "old.json").write_text(json.dumps(old), encoding="utf-8")
+    data["machine_state"]["compensation"] = "on"  # a re-check
+    (tmp_path / "recheck.json").write_text(json.dumps(data), encoding="utf-8")
+    proc = run("export", tmp_path / "recheck.json", "--format", "sinumerik", "-o",
+               tmp_path / "out", "--baseline", tmp_path / "old.json")
+    no_traceback(proc)
+    one_line(proc.returncode, proc.stderr, "--baseline: the old map's travel {'X': (0.0, "
+             "1500.005)", "not the same machine's axes; nothing written")
+    assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------- 5l. a terminal that cannot show µ (ASCII)
+
+
+def test_an_ascii_terminal_gets_question_marks_not_a_traceback(tmp_path) -> None:
+    """``PYTHONIOENCODING=ascii`` (a serial console, a stripped-down controller PC): the µm
+    of solve's summary table was a UnicodeEncodeError traceback, exit 1, after the results
+    were written; now '?m' (app/cli/group.py)."""
+    proc = subprocess.run([*PY, "solve", str(SEED000), "--out", str(tmp_path / "o")],
+                          capture_output=True, cwd=ROOT,
+                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT),
+                               "PYTHONIOENCODING": "ascii"})
+    err = proc.stderr.decode("ascii")  # nothing beyond ASCII reached the streams
+    assert "Traceback" not in err and proc.returncode == 0, err
+    assert "0.504 ?m" in proc.stdout.decode("ascii")
+
+
+def test_an_ascii_terminal_typing_a_degree_sign_is_asked_again(tmp_path) -> None:
+    """``volmap run`` at an ASCII terminal: the technician's ``20.3 °C`` (bytes beyond ASCII)
+    was a UnicodeDecodeError traceback in the middle of the run; now the prompt does not
+    understand it and asks again, and ``q`` aborts as documented (exit 1)."""
+    shutil.copy(ROOT / "examples" / "plan-seed000.toml", tmp_path / "plan.toml")
+    shutil.copy(ROOT / "examples" / "machine-cmm.toml", tmp_path / "machine-cmm.toml")
+    proc = subprocess.run([*PY, "run", str(tmp_path / "plan.toml"), "--machine", "manual",
+                           "--tracker", "manual", "--session", str(tmp_path / "s.h5")],
+                          input="20.3 \u00b0C\nq\n".encode("utf-8"), capture_output=True,
+                          cwd=ROOT, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT),
+                                         "PYTHONIOENCODING": "ascii"}, timeout=120)
+    out, err = proc.stdout.decode("ascii"), proc.stderr.decode("ascii")
+    assert "Traceback" not in err and proc.returncode == 1, err
+    assert "not understood" in out + err and "aborted by the technician" in err, out + err
