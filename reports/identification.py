@@ -234,10 +234,12 @@ def identification(d, given: dict[str, str]) -> Identification:
 
 def css_string(text: str) -> str:
     """``text`` as a CSS string: every character but ASCII letters, digits, space and
-    ``-_.:,`` written as a six-digit CSS escape (``<`` is ``\\00003c``), so that nothing in it
-    can end the string, the rule or the ``<style>`` element."""
+    ``-_.:,`` written as a six-digit CSS escape and one space (``<`` is ``\\00003c ``), so that
+    nothing in it can end the string, the rule or the ``<style>`` element. The space ends the
+    escape and is taken with it (CSS Syntax 3, §4.3.7: one white space after the hex digits
+    is consumed), so a space in the text after an escaped character stays."""
     safe = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 -_.:,")
-    return '"' + "".join(c if c in safe else f"\\{ord(c):06x}" for c in text) + '"'
+    return '"' + "".join(c if c in safe else f"\\{ord(c):06x} " for c in text) + '"'
 
 
 def print_css(report_id: str, draft: bool = False) -> str:
