@@ -195,6 +195,15 @@ def test_covariance_symmetrized_within_its_tolerance(tmp_path):
     data["covariance"][2][2] = -1e-30
     assert refusal(tmp_path, data) == ("covariance: must be symmetric with non-negative "
                                        "variances")
+    # the tolerance itself reads: variances 1 and 1, 1e-6 apart (exactly 1e-6 · 1 · 1)
+    data = copy.deepcopy(GOOD)
+    data["covariance"][i][i] = data["covariance"][j][j] = 1.0
+    data["covariance"][i][j], data["covariance"][j][i] = 1e-6, 0.0
+    m, _ = reads(tmp_path, data)
+    assert m.cov[i, j] == m.cov[j, i] == 5e-7
+    data["covariance"][i][j] = np.nextafter(1e-6, 1.0)
+    assert refusal(tmp_path, data) == ("covariance: must be symmetric with non-negative "
+                                       "variances")
     # zero variances: the tolerance is 1e-300
     data = copy.deepcopy(GOOD)
     data["covariance"][1][2] = 1e-299  # beyond 1e-300: refused
@@ -302,6 +311,10 @@ CASES = [
                                       "parameter)"),
     ("covariance.3", 0.0, f"covariance: must be a {N} x {N} matrix (one row per parameter)"),
     ("covariance.3", ["a"] * N, "covariance[3]: must be a number (got 'a')"),
+    ("covariance", [[0.0] * N] * (N + 1), f"covariance: must be a {N} x {N} matrix (one row "
+                                          "per parameter)"),
+    ("covariance", [[0.0] * N] * (N - 1), f"covariance: must be a {N} x {N} matrix (one row "
+                                          "per parameter)"),
     ("fixed", [], "fixed: must map parameter labels to reasons (text)"),
     ("fixed", {"EXZ[P2]": 1}, "fixed: must map parameter labels to reasons (text)"),
     ("fit", KeyError, "fit: missing"),
@@ -387,6 +400,10 @@ def test_what_is_accepted_at_the_limits(tmp_path):
     assert reads(tmp_path, bs)[0].params[1].order == 3
     bs["parameters"][1]["order"] = 4
     assert refusal(tmp_path, bs) == "parameters[1].order: must be an integer in 1..3 (got 4)"
+    bs["parameters"][1]["order"] = 3
+    for spans in (1, 3, 50):  # the file's spans are the kinematics' (the default is 4)
+        bs["kinematics"]["spans"] = spans
+        assert reads(tmp_path, bs)[0].kinematics.spans == spans
 
 
 def test_text_that_is_no_model(tmp_path):
