@@ -24,7 +24,7 @@ import functools
 
 import numpy as np
 import pytest
-from numpy.polynomial import Legendre, Polynomial
+from numpy.polynomial import Legendre, Polynomial, legendre
 from scipy.integrate import quad
 from scipy.special import eval_legendre
 
@@ -359,10 +359,12 @@ def test_bspline_columns_are_the_splines_along_the_simulated_directions(chain):
         assert evaluate(kin, params, theta, p, tt) == pytest.approx(A @ theta, abs=1e-15)
 
 
-def test_evaluate_is_design_times_coefficients_for_any_subset():
+@pytest.mark.parametrize("basis_", ["legendre", "bspline"])
+def test_evaluate_is_design_times_coefficients_for_any_subset(basis_):
     """Subsets that leave one or two of a carriage's rotations out (each branch of the ε × r
-    sum alone), translations alone, rotations alone, the frame alone."""
-    kin, p = kin_of("machine tool"), points()
+    sum alone), translations alone, rotations alone, the frame alone; for both bases (evaluate
+    sums each in its own code: _legendre_axis, _spline_components)."""
+    kin, p = kin_of("machine tool", basis_), points()
     tt = np.array(OFFSETS)[np.arange(len(p)) % 2]
     allp = parameters(2, kin=kin)
     rng = np.random.default_rng(5)
@@ -493,6 +495,34 @@ def test_legendre_is_p0_to_p4_by_hand_and_scipys_beyond():
                                                                   abs=1e-13)
     value = model._legendre(np.float64(0.6), 2)
     assert np.ndim(value) == 0 and value == pytest.approx(0.04, abs=1e-15)  # (3·0.36 − 1)/2
+
+
+def test_legendre_rows_are_numpys_vandermonde_and_p0_to_p4_by_hand():
+    """_legendre_rows(u, top) = legvander(u, top).T bit for bit (its docstring: the same
+    recurrence in the same order), P0..P4 by hand, for every top from 0 (P_0 alone) to 12."""
+    u = np.array([-1.4, -1.0, -0.6, -0.25, 0.0, 0.3, 0.75, 1.0, 1.2])
+    for top in range(13):
+        rows = model._legendre_rows(u, top)
+        assert rows.shape == (top + 1, len(u))
+        assert np.array_equal(rows, legendre.legvander(u, top).T), top
+        for order in range(min(top, 4) + 1):
+            assert rows[order] == pytest.approx(HAND_P[order](u), abs=1e-13), (top, order)
+
+
+def test_evaluate_takes_integer_positions_and_offsets():
+    """Positions and a tool offset given as integers (a tuple (0, 0, 100)) are the same
+    numbers as floats: evaluate equals design @ θ of the float arrays, rotations included."""
+    kin = kin_of("machine tool")
+    params = parameters(2, kin=kin)
+    theta = np.random.default_rng(2).normal(size=len(params)) * 1e-3
+    p = np.array([[100, 0, -50], [700, 450, -400], [0, -100, 0]])
+    tt = np.broadcast_to([0.0, 0.0, 100.0], p.shape)
+    for q in (p, p + 0.5):  # integer positions; float positions with an integer offset
+        want = design(kin, params, q.astype(float), tt) @ theta
+        assert np.abs(want).max() > 1e-4
+        assert evaluate(kin, params, theta, q, (0, 0, 100)) == pytest.approx(want, abs=1e-13)
+        assert evaluate(kin, params, list(theta), q, np.array([0, 0, 100])) == pytest.approx(
+            want, abs=1e-13)
 
 
 def test_the_reference_value_is_kept_by_travel_reference_and_order(monkeypatch):

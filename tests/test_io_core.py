@@ -593,3 +593,28 @@ def test_a_key_with_a_control_character_is_shown_cut_at_40_characters():
     assert _first_bad({"a": {"k" * 36 + "\x00": 1}}) == ("a." + "k" * 36 + "\\x00", why)
     assert _first_bad({"a": {"k" * 37 + "\x00": 1}}) == ("a." + "k" * 37 + "\\x…", why)
     assert _first_bad({"k" * 60 + "\x00": 1}) == ("k" * 39 + "…", why)
+
+
+def test_first_bad_passes_over_the_leaves(monkeypatch):
+    """The walk calls itself for the containers and the texts only, not for each number, None
+    or bool (a covariance of 39 x 39 numbers: 41 calls, not 1562), and still finds a bad text
+    among them."""
+    from app.errormap import io as model_io
+
+    calls = []
+    real = model_io._first_bad
+
+    def counted(node, key=""):
+        calls.append(key)
+        return real(node, key)
+
+    monkeypatch.setattr(model_io, "_first_bad", counted)
+    assert counted({"a": [1, 2.5, None, True, -0.0, [3, 4.0]], "b": {"c": 7}}) is None
+    assert calls == ["", "a", "a[5]", "b"]
+    calls.clear()
+    assert counted({"cov": [[0.0] * N] * N}) is None
+    assert len(calls) == 2 + N
+    calls.clear()
+    assert counted({"a": [1, 2.0, None, "x\ty", "z\x07"]}) == (
+        "a[4]", "contains a control character (U+0007); control characters and line breaks are "
+                "not allowed in text")
