@@ -195,6 +195,15 @@ def test_covariance_symmetrized_within_its_tolerance(tmp_path):
     data["covariance"][2][2] = -1e-30
     assert refusal(tmp_path, data) == ("covariance: must be symmetric with non-negative "
                                        "variances")
+    # the tolerance itself reads: variances 1 and 1, 1e-6 apart (exactly 1e-6 · 1 · 1)
+    data = copy.deepcopy(GOOD)
+    data["covariance"][i][i] = data["covariance"][j][j] = 1.0
+    data["covariance"][i][j], data["covariance"][j][i] = 1e-6, 0.0
+    m, _ = reads(tmp_path, data)
+    assert m.cov[i, j] == m.cov[j, i] == 5e-7
+    data["covariance"][i][j] = np.nextafter(1e-6, 1.0)
+    assert refusal(tmp_path, data) == ("covariance: must be symmetric with non-negative "
+                                       "variances")
     # zero variances: the tolerance is 1e-300
     data = copy.deepcopy(GOOD)
     data["covariance"][1][2] = 1e-299  # beyond 1e-300: refused
@@ -302,6 +311,10 @@ CASES = [
                                       "parameter)"),
     ("covariance.3", 0.0, f"covariance: must be a {N} x {N} matrix (one row per parameter)"),
     ("covariance.3", ["a"] * N, "covariance[3]: must be a number (got 'a')"),
+    ("covariance", [[0.0] * N] * (N + 1), f"covariance: must be a {N} x {N} matrix (one row "
+                                          "per parameter)"),
+    ("covariance", [[0.0] * N] * (N - 1), f"covariance: must be a {N} x {N} matrix (one row "
+                                          "per parameter)"),
     ("fixed", [], "fixed: must map parameter labels to reasons (text)"),
     ("fixed", {"EXZ[P2]": 1}, "fixed: must map parameter labels to reasons (text)"),
     ("fit", KeyError, "fit: missing"),
@@ -387,6 +400,10 @@ def test_what_is_accepted_at_the_limits(tmp_path):
     assert reads(tmp_path, bs)[0].params[1].order == 3
     bs["parameters"][1]["order"] = 4
     assert refusal(tmp_path, bs) == "parameters[1].order: must be an integer in 1..3 (got 4)"
+    bs["parameters"][1]["order"] = 3
+    for spans in (1, 3, 50):  # the file's spans are the kinematics' (the default is 4)
+        bs["kinematics"]["spans"] = spans
+        assert reads(tmp_path, bs)[0].kinematics.spans == spans
 
 
 def test_text_that_is_no_model(tmp_path):
@@ -576,3 +593,28 @@ def test_a_key_with_a_control_character_is_shown_cut_at_40_characters():
     assert _first_bad({"a": {"k" * 36 + "\x00": 1}}) == ("a." + "k" * 36 + "\\x00", why)
     assert _first_bad({"a": {"k" * 37 + "\x00": 1}}) == ("a." + "k" * 37 + "\\x…", why)
     assert _first_bad({"k" * 60 + "\x00": 1}) == ("k" * 39 + "…", why)
+
+
+def test_first_bad_passes_over_the_leaves(monkeypatch):
+    """The walk calls itself for the containers and the texts only, not for each number, None
+    or bool (a covariance of 39 x 39 numbers: 41 calls, not 1562), and still finds a bad text
+    among them."""
+    from app.errormap import io as model_io
+
+    calls = []
+    real = model_io._first_bad
+
+    def counted(node, key=""):
+        calls.append(key)
+        return real(node, key)
+
+    monkeypatch.setattr(model_io, "_first_bad", counted)
+    assert counted({"a": [1, 2.5, None, True, -0.0, [3, 4.0]], "b": {"c": 7}}) is None
+    assert calls == ["", "a", "a[5]", "b"]
+    calls.clear()
+    assert counted({"cov": [[0.0] * N] * N}) is None
+    assert len(calls) == 2 + N
+    calls.clear()
+    assert counted({"a": [1, 2.0, None, "x\ty", "z\x07"]}) == (
+        "a[4]", "contains a control character (U+0007); control characters and line breaks are "
+                "not allowed in text")
