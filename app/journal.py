@@ -412,10 +412,12 @@ def _keep_copy(copy: Path, data: bytes) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-    _fsync_dir(copy.parent.resolve())
+    fsync_dir(copy.parent.resolve())
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_dir(path: Path) -> None:
+    """fsync the folder ``path`` (its entries: a file created or renamed in it); where the
+    platform cannot open a folder, nothing."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
@@ -481,7 +483,7 @@ class Journal:
         except BaseException:
             journal.close()
             raise
-        _fsync_dir(path.parent.resolve())
+        fsync_dir(path.parent.resolve())
         return journal
 
     @classmethod

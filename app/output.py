@@ -145,7 +145,8 @@ def write_results(result: AdjustmentResult, out_dir: Path, summary: dict,
     """Write points.csv, point_covariance.csv, stations.csv, residuals.csv, summary.json.
 
     Every file is written (and fsynced) to a temporary file in ``out_dir`` first and renamed into
-    place only when all of them are complete, summary.json last; on failure the temporary files
+    place only when all of them are complete, summary.json last, and the folder is fsynced after
+    the renames; on failure the temporary files
     (and ``out_dir``, if this call created it) are removed and earlier results stay as they were.
     """
     out_dir = Path(out_dir)
@@ -177,6 +178,9 @@ def write_results(result: AdjustmentResult, out_dir: Path, summary: dict,
     for name, tmp in staged:
         os.replace(tmp, out_dir / name)
         written.append(out_dir / name)
+    from app.journal import fsync_dir
+
+    fsync_dir(out_dir)  # the renames themselves survive a power loss
     return written
 
 
