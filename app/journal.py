@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from app import __version__
+from app.durable import fsync_dir
 from app.errors import InputError
 
 FORMAT = "volmap.journal"
@@ -413,21 +414,6 @@ def _keep_copy(copy: Path, data: bytes) -> None:
     finally:
         os.close(fd)
     fsync_dir(copy.parent.resolve())
-
-
-def fsync_dir(path: Path) -> None:
-    """fsync the folder ``path`` (its entries: a file created or renamed in it); where the
-    platform cannot open a folder, nothing."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return  # not possible on this platform
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 class Journal:

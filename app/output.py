@@ -13,6 +13,7 @@ from app.adjustment import AdjustmentResult
 from app.adjustment.model import ARCSEC
 from app.adjustment.network import DISTANCE, KIND_NAMES
 from app.csvout import Column, write_csv
+from app.durable import fsync_dir
 
 MM = "%.9f"  # mm to the picometre: far below any uncertainty, exact enough to re-read
 
@@ -178,8 +179,6 @@ def write_results(result: AdjustmentResult, out_dir: Path, summary: dict,
     for name, tmp in staged:
         os.replace(tmp, out_dir / name)
         written.append(out_dir / name)
-    from app.journal import fsync_dir
-
     fsync_dir(out_dir)  # the renames themselves survive a power loss
     return written
 

@@ -18,6 +18,7 @@ import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from app.durable import fsync_dir, fsync_file
 from app.errors import InputError
 
 READ_TIMEOUT_S: float | None = None
@@ -178,7 +179,8 @@ def publish_folder(out_dir: str | os.PathLike[str], write: Callable[[Path], list
     ``write(staging)`` writes them into a hidden staging folder on ``out_dir``'s file system
     (inside it when it exists, beside it otherwise) and returns their paths; each is then
     checked (:func:`guard_folder` against ``inputs``; an existing file only with ``force``)
-    and renamed into ``out_dir``, which is made only now. On any error nothing is left behind:
+    and renamed into ``out_dir``, which is made only now; each file is fsynced before its
+    rename and the folders after (app/durable.py). On any error nothing is left behind:
     no staging folder, no empty ``out_dir``. (Beside an existing ``out_dir`` that is a mount
     point, e.g. a USB stick's root, the rename crossed file systems: "Invalid cross-device
     link"; session 10.)
@@ -214,11 +216,15 @@ def publish_folder(out_dir: str | os.PathLike[str], write: Callable[[Path], list
                                  str(out / n))
         created = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
+        for n in names:  # the data on the medium before any name points at them
+            fsync_file(staging / n)
         written = []
         for n in names:
             (out / n).parent.mkdir(parents=True, exist_ok=True)
             os.replace(staging / n, out / n)
             written.append(out / n)
+        for folder in dict.fromkeys([out, *(p.parent for p in written)]):
+            fsync_dir(folder)  # the names too: a USB stick pulled after "written" holds them
         return written
     except OSError as exc:
         if created and out.is_dir() and not any(out.iterdir()):
