@@ -136,7 +136,8 @@ def _distinct_counts(key: np.ndarray, value: np.ndarray, size: int) -> np.ndarra
     return np.count_nonzero(seen.reshape(size, width), axis=1)
 
 
-def station_rank_defect(R_ss: np.ndarray, N_ss: np.ndarray) -> tuple[int, np.ndarray, float]:
+def station_rank_defect(R_ss: np.ndarray, N_ss: np.ndarray, tolerance: float = RANK_TOLERANCE
+                        ) -> tuple[int, np.ndarray, float]:
     """Rank defect of the (point-eliminated) station system and its null vectors.
 
     R_ss is scaled by the diagonal of the station normal matrix before elimination (N_ss), so
@@ -147,7 +148,8 @@ def station_rank_defect(R_ss: np.ndarray, N_ss: np.ndarray) -> tuple[int, np.nda
     Returns
     -------
     defect : int
-        Number of zero eigenvalues, at least the datum's 6 where q >= 6.
+        Number of zero eigenvalues (below ``tolerance`` times the largest, at least 1), at
+        least the datum's 6 where q >= 6.
     null : ndarray, shape (q, defect)
         Their eigenvectors (scaled back).
     condition : float
@@ -155,7 +157,7 @@ def station_rank_defect(R_ss: np.ndarray, N_ss: np.ndarray) -> tuple[int, np.nda
     """
     d = np.sqrt(np.maximum(np.diag(N_ss), 1e-300))
     eig, vec = np.linalg.eigh(R_ss / np.outer(d, d))
-    zero = eig < RANK_TOLERANCE * max(float(eig.max()), 1.0)
+    zero = eig < tolerance * max(float(eig.max()), 1.0)
     zero[: min(DATUM_DEFECT, len(eig))] = True  # the datum is there whatever rounding says
     nonzero = eig[~zero]
     condition = float(np.sqrt(nonzero.max() / nonzero.min())) if len(nonzero) else float("inf")
@@ -219,6 +221,57 @@ def failure_cause(net: Network, state: State, failure: str) -> str:
                     f"{s[-1] / np.sqrt(net.n_stations):.2f} mm), so {failure}; move at least one "
                     "station out of that plane")
     return failure
+
+
+BALANCED_TOLERANCE = 1e-6
+"""A rank defect is blamed on the weights only when the same system with balanced weights has
+no eigenvalue beyond the datum's below this (10⁴ above :data:`RANK_TOLERANCE`): a layout near a
+degenerate one is not called fine (4 stations in one plane: 3.2e-10 weighted, 3.7e-10
+balanced; the seed 001 panel: 1.4e-2 balanced, 4e-12 weighted with 1e-7 arcsec angles)."""
+
+WEIGHT_SPAN = 1.0 / np.sqrt(RANK_TOLERANCE)
+"""Sigmas (mm across, for angles) that differ by more than about this factor give weights
+(1/σ²) further apart than 1 / :data:`RANK_TOLERANCE`: what the smaller weight alone determines
+is then lost in rounding (measured on the seed 001 panel, 4 trackers with angles, median range
+4.6 m, distances 7.7e-4 mm: angles of 1e-6 arcsec, 2.2e-8 mm across, solved, a ratio of 3.6e4;
+1e-7 arcsec refused, 3.6e5)."""
+
+
+def describe_weighting(net: Network, state: State, sigma: np.ndarray) -> str:
+    """Name the weights as the cause of a rank defect the layout does not have (the caller
+    found the network determined with balanced weights). ``sigma``: every observation's
+    1-sigma (mm, rad for angles)."""
+    r = np.sqrt(np.sum((state.points[net.obs_point] - state.stations[net.obs_station]) ** 2,
+                       axis=1))
+    distance = net.obs_kind == DISTANCE
+    head = ("the weights make the normal matrix ill-conditioned (the station layout is fine: it "
+            "determines the network with balanced weights): ")
+    tail = (f"bring them within a factor of about {_power(WEIGHT_SPAN)} of each other (their "
+            f"weights 1/σ² within {_power(1 / RANK_TOLERANCE)})")
+    sd = float(np.median(sigma[distance]))
+    if not distance.all():
+        sa = float(np.median(sigma[~distance] * r[~distance]))
+        small, large = ("angles", "distances") if sa < sd else ("distances", "angles")
+        lost = " (the network's scale)" if sa < sd else ""
+        return (head + f"the angles' 1-sigma (--sigma-angle / --angle-weight: {sa:.2g} mm "
+                f"across at the median range) is {max(sa, sd) / min(sa, sd):.2g} times "
+                f"{'smaller' if sa < sd else 'larger'} than the distances' (--sigma-offset, "
+                f"--sigma-ppm / --range-weight: {sd:.2g} mm, median), so the {small} outweigh "
+                f"the {large} {(max(sa, sd) / min(sa, sd)) ** 2:.2g} times and what only the "
+                f"{large} fix{lost} is lost in rounding; {tail}")
+    per_station = np.array([np.median(sigma[distance & (net.obs_station == k)])
+                            for k in range(net.n_stations)])
+    lo, hi = int(np.argmin(per_station)), int(np.argmax(per_station))
+    span = per_station[hi] / per_station[lo]
+    return (head + f"the distance 1-sigmas span a factor of {span:.2g} "
+            f"from station {net.station_ids[lo]} ({per_station[lo]:.2g} mm) to station "
+            f"{net.station_ids[hi]} ({per_station[hi]:.2g} mm; --instruments, --sigma-offset, "
+            f"--sigma-ppm); {tail}")
+
+
+def _power(x: float) -> str:
+    """A power of ten as ``1e5``."""
+    return f"{x:.0e}".replace("e+0", "e").replace("e+", "e")
 
 
 def describe_weak_geometry(net: Network, state: State, defect: int) -> str:

@@ -359,7 +359,7 @@ def _adjust_once(net: Network, options: SolveOptions) -> AdjustmentResult:
         # stations) that the iteration then converges onto
         defect, _, condition = checks.station_rank_defect(red.R_ss, red.N_ss)
         if defect > DATUM_DEFECT:
-            raise NetworkError(checks.describe_weak_geometry(net, state, defect))
+            raise NetworkError(_rank_defect_cause(net, state, sigma, cols, G_soa, h, defect))
         if options.solver == "sparse":
             delta_p, delta_s = sparse.solve_step(red)
         else:
@@ -427,6 +427,25 @@ def _adjust_once(net: Network, options: SolveOptions) -> AdjustmentResult:
         dropped_singular_values=dropped, condition_number=condition,
         covariance_scale=cov_scale, message=message, warnings=warnings,
     )
+
+
+def _rank_defect_cause(net: Network, state: State, sigma: np.ndarray, cols: Layout,
+                       G_soa: np.ndarray, h: np.ndarray, defect: int) -> str:
+    """Why the station system has a rank defect beyond the datum: the layout, or the weights.
+
+    The same system is formed again with balanced weights (every distance 1 mm, every angle
+    1 mm across at its range: sigma = 1 / L_ik rad). If the layout determines the network
+    there with a margin (:data:`checks.BALANCED_TOLERANCE`), the defect came from the sigmas
+    alone (e.g. ``--sigma-angle 1e-6 --angle-weight 999999``: the angles weigh ~1e21 times the
+    distances, whose information, the network's scale, falls below
+    :data:`checks.RANK_TOLERANCE`).
+    """
+    balanced = np.where(net.obs_kind == DISTANCE, 1.0,
+                        1.0 / np.maximum(ranges(net, state), 1e-9))
+    red = sparse.reduce(net, linearize(net, state, balanced), cols, G_soa, h)
+    if checks.station_rank_defect(red.R_ss, red.N_ss, checks.BALANCED_TOLERANCE)[0] == DATUM_DEFECT:
+        return checks.describe_weighting(net, state, sigma)
+    return checks.describe_weak_geometry(net, state, defect)
 
 
 def _largest_correction(delta_p: np.ndarray, delta_s: np.ndarray, cols: Layout,
