@@ -318,7 +318,7 @@ def probe_read(path: str | os.PathLike[str], read: Callable[[], object],
         if time.monotonic() > deadline:
             os.kill(pid, signal.SIGKILL)
             os.waitpid(pid, 0)
-            raise InputError(f"{what} is damaged: reading it did not finish in {limit:.0f} s "
+            raise InputError(f"{what} is damaged: reading it did not finish in {limit:.3g} s "
                              "(HDF5 loops on a damaged heap)", str(path))
         time.sleep(0.005)
     if os.WIFSIGNALED(status):

@@ -96,11 +96,9 @@ def main(argv: list[str] | None = None) -> None:
 
     _one_blas_thread()
     _replace_what_the_terminal_cannot_show()
-    try:  # a damaged session HDF5 never finishes reading is given up (app.paths)
-        paths.READ_TIMEOUT_S = float(os.environ.get("VOLMAP_READ_TIMEOUT", "60"))
-    except ValueError:
-        paths.READ_TIMEOUT_S = 60.0
     try:
+        # a damaged session HDF5 that never finishes reading is given up (app.paths)
+        paths.READ_TIMEOUT_S = read_timeout(os.environ.get("VOLMAP_READ_TIMEOUT"))
         cli.main(args=argv, prog_name="volmap", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("volmap: aborted", err=True)
@@ -115,6 +113,33 @@ def main(argv: list[str] | None = None) -> None:
         click.echo(f"volmap: error: {_os_error(exc)}", err=True)
         sys.exit(2)
     sys.exit(0)
+
+
+READ_TIMEOUT_RANGE = (0.1, 86400.0)
+"""VOLMAP_READ_TIMEOUT, s: a tenth of a second (a good read of the 0.24 MB test session takes
+~0.06 s) to a day. Outside it every session read would be given up as damaged (``-1`` said
+"did not finish in -0 s", session 10) or never."""
+
+
+def read_timeout(text: str | None) -> float:
+    """The session read limit from VOLMAP_READ_TIMEOUT (None: unset, 60 s).
+
+    Raises
+    ------
+    VolmapError
+        One line naming the variable, its value and the allowed range: not an ASCII decimal
+        (app/cells.py's rule) or outside :data:`READ_TIMEOUT_RANGE`.
+    """
+    from app.cells import decimal
+
+    if text is None:
+        return 60.0
+    value = decimal(text)
+    lo, hi = READ_TIMEOUT_RANGE
+    if value is None or not lo <= value <= hi:
+        raise VolmapError(f"environment variable VOLMAP_READ_TIMEOUT='{text}': must be a "
+                          f"number of seconds from {lo:g} to {hi:g} (unset: 60)")
+    return value
 
 
 def _one_line(text: str) -> str:
