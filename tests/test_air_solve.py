@@ -71,3 +71,52 @@ def test_edlen_needs_air_data(tmp_path, capsys) -> None:
     assert solve(path, tmp_path / "o", "--air", "edlen") == 2
     err = capsys.readouterr().err
     assert "temperature" in err and len(err.strip().splitlines()) == 1
+
+
+def test_monte_carlo_of_uncompensated_readings_follows_the_reported_u(tmp_path,
+                                                                      capsys) -> None:
+    """``--air edlen --monte-carlo``: the copies must be the adjusted readings plus noise,
+    times each reading's air index (app/adjustment/montecarlo.py). Copies given the geometric
+    lengths instead are 270 ppm short, a network ~0.1 mm smaller: ratios of 50 … 160
+    (tests/test_montecarlo_core.py), far over the bound here.
+
+    Seed 000 with its noise (seed 4), the readings an uncompensated interferometer counts
+    under a 2 °C drift. Every coordinate's empirical / reported 1-sigma (monte_carlo.csv
+    against points.csv) inside the two-sided interval of sqrt(χ²_R/R), R = 20, Bonferroni over
+    the 108 coordinates at α = 0.001 (each coordinate of the linearised adjustment is normal:
+    its mean square over R independent copies is exactly χ²_R/R times its variance), so a
+    false-alarm rate ≤ 0.1 % (fixed seed 7: it either passes or fails, always). Every u ratio
+    of the summary is then inside the same interval (u² is a weighted mean of the coordinates'
+    squares)."""
+    import pandas as pd
+    from scipy.stats import chi2
+
+    sim = seed000(seed=4)
+    n_obs = len(sim.distance)
+    t = 20.0 + 2.0 * np.linspace(0.0, 1.0, n_obs)
+    p, h = np.full(n_obs, 101325.0), np.full(n_obs, 50.0)
+    sim.distance[:] = refractive_index(t, p, h) * sim.distance  # optical path, noise included
+    path = tmp_path / "uncompensated.csv"
+    sim.to_csv(path)
+    lines = path.read_text().splitlines()
+    head = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+    lines[head] += ",temperature,pressure,humidity"
+    for k, i in enumerate(range(head + 1, len(lines))):
+        lines[i] += f",{t[k]:.6f},{p[k]:.1f},{h[k]:.1f}"
+    path.write_text("\n".join(lines) + "\n")
+
+    runs = 20
+    out = tmp_path / "mc"
+    assert solve(path, out, "--air", "edlen", "--monte-carlo", str(runs), "--seed", "7") == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["air"].startswith("edlen") and summary["monte_carlo"]["runs"] == runs
+    reported = pd.read_csv(out / "points.csv", comment="#").set_index("point")
+    empirical = pd.read_csv(out / "monte_carlo.csv").set_index("point")
+    assert len(reported) == len(empirical) == 36
+    ratio = (empirical[["ux", "uy", "uz"]] / reported.loc[empirical.index, ["ux", "uy", "uz"]]
+             ).to_numpy()
+    a = 0.001 / ratio.size
+    lo, hi = (float(np.sqrt(chi2.ppf(q, runs) / runs)) for q in (a / 2, 1 - a / 2))
+    assert lo < ratio.min() and ratio.max() < hi, (ratio.min(), ratio.max(), lo, hi)
+    mc = summary["monte_carlo"]
+    assert lo < mc["ratio_min"] <= mc["ratio_median"] <= mc["ratio_max"] < hi, mc
