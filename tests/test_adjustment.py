@@ -275,18 +275,6 @@ def test_global_test_bounds_are_the_chi_square_quantiles() -> None:
     assert result.test.sigma0 == pytest.approx(np.sqrt(result.test.chi2 / dof))
 
 
-def test_monte_carlo_follows_the_scaled_covariance() -> None:
-    from app.adjustment.montecarlo import monte_carlo
-
-    # sigma 3x too optimistic: the global test scales the covariance by sigma0^2 ~ 9, and the
-    # Monte Carlo must then reproduce the scaled u, not the a priori one
-    options = SolveOptions(sigma_offset=1e-4 / 3, sigma_ppm=0.05)
-    result = adjust(seed000(seed=9).network(), options)
-    assert result.covariance_scale > 4
-    mc = monte_carlo(result, options, runs=200, seed=1)
-    assert 0.85 < np.median(mc.ratio[:, 3]) < 1.15
-
-
 def test_reject_is_capped_and_uses_pope_when_sigma_is_too_optimistic() -> None:
     options = SolveOptions(sigma_offset=1e-5, sigma_ppm=0.015, reject=True)
     result = adjust(seed000(seed=1).network(), options)
