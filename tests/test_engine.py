@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -387,6 +388,18 @@ def test_the_manual_trackers_plausibility_target_is_the_reflectors_nominal() -> 
             Msg("checkpoint", {"key": "S1/P0"}), Msg("close_station", {"station": "S1"})]
     assert engine(m, t, MemoryJournal()).run(msgs) is State.FINISHED
     assert targets == [(101.0, 198.0, -20.0)]
+
+
+def test_a_reading_records_the_samples_the_tracker_averaged() -> None:
+    """The plan asks 3 samples; a tracker that averaged 2 (a sample dropped) says so in its
+    reply, and the journal keeps the tracker's count, not the plan's (review 7 EN8)."""
+    m = FakeMachine()
+    t = FakeTracker(m)
+    real = t.measure
+    t.measure = lambda samples: dataclasses.replace(real(samples), samples=samples - 1)
+    j = MemoryJournal()
+    assert engine(m, t, j).run(plan(stations=("S1",), points=2)) is State.FINISHED
+    assert [r["samples"] for r in j.of("reading")] == [2, 2]
 
 
 def test_a_rehome_that_fails_asks_again() -> None:

@@ -69,3 +69,28 @@ def test_a_css_string_reads_back_as_its_text(text) -> None:
     value, rest = read_css_string(css)
     assert value == text and rest == ""
     assert "<" not in css and "\n" not in css and css.count('"') == 2
+
+
+def test_a_repeat_pass_measures_further_points_at_the_same_nominal(tmp_path: Path) -> None:
+    """``repeats = 2``: every grid point is measured twice per station and offset; the second
+    pass is the point ``<id>~2`` (one point id names one reading per segment; review 7 CA1),
+    at the same commanded position, with its own stop key ``<id>:2``."""
+    from procedures.calibration import calibration
+
+    plan = write_plan(tmp_path)
+    plan.write_text(plan.read_text(encoding="utf-8").replace("samples = 1\n",
+                                                             "samples = 1\nrepeats = 2\n"),
+                    encoding="utf-8")
+    p = load_plan(plan)
+    measures = [m.args for m in calibration(p, [s.id for s in p.stations])
+                if m.command == "measure"]
+    first = [m for m in measures if m["key"].startswith(f"{p.stations[0].id}/")]
+    by_point = {m["point"]: m for m in first}
+    assert len(by_point) == len(first)  # no point id twice in one station's pass
+    ones = [k for k in by_point if "~" not in k]
+    assert ones and sorted(f"{k}~2" for k in ones) == sorted(k for k in by_point if "~" in k)
+    for k in ones:
+        again = by_point[f"{k}~2"]
+        assert (again["x"], again["y"], again["z"]) == (by_point[k]["x"], by_point[k]["y"],
+                                                        by_point[k]["z"])
+        assert by_point[k]["key"].endswith(":1") and again["key"].endswith(":2")
