@@ -39,3 +39,9 @@ def test_a_pitch_longer_than_its_travel_is_refused(tmp_path: Path) -> None:
                        ) as info:
         load_machine(machine_with(tmp_path, old, "max = 1500.0\npitch = 1501.0"))
     assert "machine.toml" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_an_axis_whose_min_is_its_max_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="min 1500 mm must be less than max 1500 mm"):
+        load_machine(machine_with(tmp_path, "min = 0.0\nmax = 1500.0",
+                                  "min = 1500.0\nmax = 1500.0"))

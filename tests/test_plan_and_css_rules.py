@@ -94,3 +94,17 @@ def test_a_repeat_pass_measures_further_points_at_the_same_nominal(tmp_path: Pat
         assert (again["x"], again["y"], again["z"]) == (by_point[k]["x"], by_point[k]["y"],
                                                         by_point[k]["z"])
         assert by_point[k]["key"].endswith(":1") and again["key"].endswith(":2")
+
+
+@pytest.mark.parametrize(("samples", "refused"), [(100_000, False), (100_001, True)])
+def test_the_plans_samples_up_to_the_protocols_limit(tmp_path: Path, samples, refused) -> None:
+    plan = write_plan(tmp_path)
+    plan.write_text(plan.read_text(encoding="utf-8").replace("samples = 1\n",
+                                                             f"samples = {samples}\n"),
+                    encoding="utf-8")
+    if refused:
+        with pytest.raises(InputError, match=r"must be at most 100000 \(the tracker protocol's "
+                                             r"limit\), not 100001"):
+            load_plan(plan)
+    else:
+        assert load_plan(plan).measure.samples == samples

@@ -107,6 +107,19 @@ def test_measure_timeout_grows_with_samples() -> None:
         assert tracker._port.timeouts == [pytest.approx(1.5), 0.5]
 
 
+def test_the_sample_counts_at_the_protocols_limits() -> None:
+    """1 and 100 000 samples are asked as they are (docs/tracker-protocol.md); 0 and 100 001
+    are refused before anything is sent (review 7 ST9)."""
+    pairs = [("MEAS? 1", "MEAS 1 nan nan 0 1"), ("ENV?", ENV),
+             ("MEAS? 100000", "MEAS 1 nan nan 0.0001 100000"), ("ENV?", ENV)]
+    with expected_protocol(SerialTracker, pairs, sample_period=1e-9) as tracker:
+        assert tracker.measure(1).samples == 1
+        assert tracker.measure(100_000).samples == 100_000
+        for bad in (0, 100_001):
+            with pytest.raises(ValueError, match=r"samples must be 1\.\.100000"):
+                tracker.measure(bad)
+
+
 def test_angles_policy() -> None:
     pairs = [("MEAS? 1", "MEAS 10.0 45.5 90.25 nan 1"), ("ENV?", ENV)]
     with expected_protocol(SerialTracker, pairs, has_angles=False) as tracker:
