@@ -178,3 +178,16 @@ def test_the_largest_change_is_taken_over_the_region_not_the_extrapolated_nodes(
     assert 800.0 <= last <= 900.0
     assert vol["change_max"] == pytest.approx(2 * a * last / 1500 * 1e3, rel=1e-9)
     assert vol["change_max"] < 0.61 * 2 * a * 1e3  # the change at X 1500: 2 a
+
+
+def test_the_tolerances_are_the_explicit_files_else_as_else_bs() -> None:
+    """(review 7 CQ3) A's machine file's tolerances judge the change unless a machine file is
+    given; B's only when A has none."""
+    a, b = hand({"EXX[P1]": 1e-3}), hand({"EXX[P1]": 1e-3, "EAZ[P1]": 1e-7})
+    ta, tb, given = {"EXX_um": 1.0}, {"EXX_um": 100.0}, {"EXX_um": 7.0}
+    for kw_a, kw_b, extra, want in (({"tolerances": ta}, {"tolerances": tb}, None, 1.0),
+                                    ({}, {"tolerances": tb}, None, 100.0),
+                                    ({"tolerances": ta}, {"tolerances": tb}, given, 7.0)):
+        args = {"tolerances": extra} if extra else {}
+        r = compare_maps(src(a, "A", **kw_a), src(b, "B", **kw_b), **args)
+        assert r["components"]["EXX"]["tolerance"] == want, (kw_a, kw_b, extra)
