@@ -12,6 +12,19 @@ from app.cli import main
 from app.simulation import seed000
 
 
+def with_air_columns(sim, path, t, p, h):
+    """``sim``'s measurement table at ``path`` with a temperature, pressure and humidity column
+    (°C, Pa, %) per reading."""
+    sim.to_csv(path)
+    lines = path.read_text().splitlines()
+    head = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+    lines[head] += ",temperature,pressure,humidity"
+    for k, i in enumerate(range(head + 1, len(lines))):
+        lines[i] += f",{t[k]:.6f},{p[k]:.1f},{h[k]:.1f}"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def uncompensated(tmp_path, drift_c: float):
     """Seed-000 readings as an uncompensated interferometer counts them, with the air's
     temperature drifting by ``drift_c`` over the run: l_opt = n (L - d) (dead path alike)."""
@@ -23,14 +36,7 @@ def uncompensated(tmp_path, drift_c: float):
     rng = np.linalg.norm(sim.true_points[sim.obs_point] - sim.stations[sim.obs_segment], axis=1)
     dead_opt = sim.dead_path * refractive_index(20.0, 101325.0, 50.0)
     sim.distance[:] = n * rng - dead_opt[sim.obs_segment]  # |p - S| = (d + l) / n
-    path = tmp_path / "uncompensated.csv"
-    sim.to_csv(path)
-    lines = path.read_text().splitlines()
-    head = next(i for i, line in enumerate(lines) if not line.startswith("#"))
-    lines[head] += ",temperature,pressure,humidity"
-    for k, i in enumerate(range(head + 1, len(lines))):
-        lines[i] += f",{t[k]:.6f},{p[k]:.1f},{h[k]:.1f}"
-    path.write_text("\n".join(lines) + "\n")
+    path = with_air_columns(sim, tmp_path / "uncompensated.csv", t, p, h)
     return sim, path
 
 
@@ -96,14 +102,7 @@ def test_monte_carlo_of_uncompensated_readings_follows_the_reported_u(tmp_path,
     t = 20.0 + 2.0 * np.linspace(0.0, 1.0, n_obs)
     p, h = np.full(n_obs, 101325.0), np.full(n_obs, 50.0)
     sim.distance[:] = refractive_index(t, p, h) * sim.distance  # optical path, noise included
-    path = tmp_path / "uncompensated.csv"
-    sim.to_csv(path)
-    lines = path.read_text().splitlines()
-    head = next(i for i, line in enumerate(lines) if not line.startswith("#"))
-    lines[head] += ",temperature,pressure,humidity"
-    for k, i in enumerate(range(head + 1, len(lines))):
-        lines[i] += f",{t[k]:.6f},{p[k]:.1f},{h[k]:.1f}"
-    path.write_text("\n".join(lines) + "\n")
+    path = with_air_columns(sim, tmp_path / "uncompensated.csv", t, p, h)
 
     runs = 20
     out = tmp_path / "mc"
