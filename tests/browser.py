@@ -49,9 +49,12 @@ page costs the headless shell ~20 % less CPU (bench/browser_cpu.py; docs/testing
 
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
-         "--host-resolver-rules=MAP * ~NOTFOUND", "--remote-debugging-pipe")
+         "--host-resolver-rules=MAP * ~NOTFOUND", "--remote-debugging-pipe",
+         "--renderer-process-limit=1")
 """Chromium's flags: headless, no GPU, nothing from the network (every host name resolves to
-nothing), no first-run or sync traffic, commands over the pipe."""
+nothing), no first-run or sync traffic, commands over the pipe; every page in one renderer
+process (one V8 isolate: a script compiled for one page is V8's to reuse for the next,
+tests/test_report.py ``PAGE_NAME``)."""
 
 
 def _group_stats(group: int) -> list[list[str]]:
@@ -101,6 +104,9 @@ class Chromium:
 
     def __init__(self, executable: str, user_dir: Path, timeout: float = 60.0) -> None:
         self.timeout = timeout
+        self.user_dir = user_dir
+        self.plotly_holder: Page | None = None
+        """A page its user keeps open for the browser's life (tests/test_report.py)."""
         self._lock = threading.Condition()
         self._next_id = 0
         self._responses: dict[int, dict] = {}

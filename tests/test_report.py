@@ -307,6 +307,60 @@ def _shared_view(views: dict[str, View], browser, probed_text: str, probed: Path
     return view
 
 
+PAGE_NAME = "page.html"
+"""Every probe-instrumented page is loaded from this one file in the browser's own folder
+(``Chromium.user_dir``), written anew for each load: V8 reuses a script it compiled
+(plotly.js's 4.8 MB, and every function of it compiled since) only for the same source at
+the same URL, line and column, in the same renderer process (tests/browser.py's
+``--renderer-process-limit=1``) while the script it compiled lives (PLOTLY_HOLDER). The page
+is still loaded whole, every script of it run; only the compiling is done once
+(docs/testing.md, "Session 10 (browser)")."""
+PLOTLY_LINE = 160
+"""The line of the probe-instrumented page (0-based) where the embedded plotly.js starts:
+the probe's scripts are followed by as many empty lines as put it there (_padding), so that
+it starts at the same line and column in every page (volmap's pages: after
+``<script type="text/javascript">`` at the start of a line)."""
+PLOTLY_HOLDER = "</script></head><body></body></html>"
+"""The end of the page that holds the compiled plotly.js open in each browser: the start of
+the first page rendered in it, up to its plotly.js, then this (_hold_plotly)."""
+
+
+def _plotly_bundle() -> str:
+    """The plotly.js volmap's pages embed (``reports/html.py``), read once."""
+    global _BUNDLE
+    if _BUNDLE is None:
+        import plotly.offline
+
+        _BUNDLE = plotly.offline.get_plotlyjs()
+    return _BUNDLE
+
+
+_BUNDLE: str | None = None
+
+
+def _padding(text: str, head: str) -> str:
+    """The empty lines that put ``text``'s plotly.js at line PLOTLY_LINE once ``head`` is put
+    after its ``<head>`` ("" for a page without it, or whose plotly.js starts further down)."""
+    at = text.find(_plotly_bundle())
+    if at < 0 or text.find("<head>") > at:
+        return ""
+    return "\n" * max(0, PLOTLY_LINE - text.count("\n", 0, at) - head.count("\n"))
+
+
+def _hold_plotly(browser, probed: Path, probed_text: str) -> None:
+    """Once per browser: a page at ``probed``'s URL holding only ``probed_text``'s start up
+    to the end of its plotly.js (PLOTLY_HOLDER), loaded and kept open, so that V8 keeps the
+    plotly.js it compiled (with the functions compiled since) for every later page's."""
+    if browser.plotly_holder is not None:
+        return
+    bundle = _plotly_bundle()
+    at = probed_text.find(bundle)
+    if at < 0 or probed_text.count("\n", 0, at) != PLOTLY_LINE:
+        return
+    probed.write_text(probed_text[:at + len(bundle)] + PLOTLY_HOLDER, encoding="utf-8")
+    browser.plotly_holder = browser.open(probed.as_uri(), 1400, 3000)
+
+
 def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
            width: int = 1400, pdf: Path | None = None, own_gl_ratio: bool = False,
            share: bool | dict[str, View] = False) -> dict:
@@ -325,12 +379,13 @@ def render(chromium, page: Path, tmp: Path, screenshot: str | None = None,
     views = None if pdf is not None or share is False else SHARED if share is True else share
     if views is not None:
         head += RECORD_FIGURES
-    probed_text = (text.replace("<head>", "<head>" + head, 1)
+    probed_text = (text.replace("<head>", "<head>" + head + _padding(text, head), 1)
                    .replace("</body>", PROBE_TAIL + "</body>", 1))
-    probed = tmp / f"probe-{width}-{page.name}"
     # every test calls the browser after all its other assertions: VOLMAP_NO_CHROMIUM skips
     # only the browser checks (tests/test_report_layout.py is browser-only)
     browser = chromium()
+    probed = browser.user_dir / PAGE_NAME
+    _hold_plotly(browser, probed, probed_text)
     if views is not None:
         view = _shared_view(views, browser, probed_text, probed, width)
     else:
