@@ -504,3 +504,459 @@ def test_a_redo_never_reaches_back_across_a_new_dead_path() -> None:
     rows = j.of("reading")
     assert [(r["key"], r["segment"]) for r in rows] == [("S1/P0", "S1"), ("S1/P1", "S1.2"),
                                                         ("S1/P2", "S1.2")]
+
+
+# ------------------------------------ issue 16: the engine's mutation survivors (mutmut run)
+
+
+class Tracker1(FakeTracker):
+    """A FakeTracker whose readings differ in every field (each one checked to its place)."""
+
+    def measure(self, samples):
+        self.calls += 1
+        if self.calls in self.faults:
+            raise self.faults[self.calls]
+        std = self.std.pop(0) if self.std else 1e-5
+        n = self.calls
+        return TrackerReading(1000.0 + n, 10.0 + n, 90.0 + n, std, samples, 20.0 + n,
+                              101000.0 + n, 40.0 + n, 1.7e9 + n)
+
+
+def test_a_reading_record_holds_the_stop_and_the_reading_field_by_field() -> None:
+    """Every field of the reading record from where it belongs: the measure message (key,
+    point, offset, nominal, tool offset defaulting to 0), the station and segment, and the
+    tracker's reading; the default samples is 1; settle_s only after a settle (once)."""
+    m = FakeMachine()
+    t = Tracker1(m)
+    got = []
+    orig = t.measure
+    t.measure = lambda samples: got.append(samples) or orig(samples)  # type: ignore
+    msgs = [Msg("open_station", {"station": "S7", "position": [1.0, 2.0, 3.0]}),
+            Msg("home", {}),
+            Msg("move", {"key": "S7/A", "x": 1.0, "y": 2.0, "z": 3.0}),
+            Msg("settle", {"key": "S7/A", "seconds": 2.0}),
+            Msg("measure", {"key": "S7/A", "point": "A", "offset": "T2", "samples": 4,
+                            "x": 1.0, "y": 2.0, "z": 3.0, "tx": 0.5, "ty": -0.5, "tz": 9.0}),
+            Msg("checkpoint", {"key": "S7/A"}),
+            Msg("move", {"key": "S7/B", "x": 4.0, "y": 5.0, "z": 6.0}),
+            Msg("measure", {"key": "S7/B", "point": "B", "x": 4.0, "y": 5.0, "z": 6.0}),
+            Msg("checkpoint", {"key": "S7/B"}),
+            Msg("close_station", {"station": "S7"})]
+    now = [100.0]
+    j = MemoryJournal()
+
+    def sleep(s):
+        now[0] += s
+
+    e = RunEngine(m, t, j, decide=lambda f: Choice.ABORT, prompt=lambda s: None,
+                  sleep=sleep, clock=lambda: now[0])
+    assert e.run(msgs) is State.FINISHED
+    a, b = j.of("reading")
+    assert a == {"type": "reading", "key": "S7/A", "station": "S7", "segment": "S7",
+                 "point": "A", "offset": "T2", "x": 1.0, "y": 2.0, "z": 3.0,
+                 "tx": 0.5, "ty": -0.5, "tz": 9.0, "distance": 1001.0, "hz": 11.0,
+                 "vt": 91.0, "std": 1e-5, "samples": 4, "temperature": 21.0,
+                 "pressure": 101001.0, "humidity": 41.0, "time": 1.7e9 + 1, "settle_s": 2.0}
+    assert b == {"type": "reading", "key": "S7/B", "station": "S7", "segment": "S7",
+                 "point": "B", "offset": None, "x": 4.0, "y": 5.0, "z": 6.0,
+                 "tx": 0.0, "ty": 0.0, "tz": 0.0, "distance": 1002.0, "hz": 12.0,
+                 "vt": 92.0, "std": 1e-5, "samples": 1, "temperature": 22.0,
+                 "pressure": 101002.0, "humidity": 42.0, "time": 1.7e9 + 2}  # no settle_s
+    assert got == [4, 1] and e.measured == 2
+    assert j.of("station_begin") == [{"type": "station_begin", "station": "S7",
+                                      "position": [1.0, 2.0, 3.0]}]
+    assert j.of("station_end") == [{"type": "station_end", "station": "S7"}]
+    assert [r for r in j.of("event") if r["kind"] == "home"] == [
+        {"type": "event", "kind": "home", "station": "S7", "segment": "S7",
+         "message": "interferometer homed"}]
+
+
+def test_a_settle_of_zero_seconds_neither_sleeps_nor_reads_the_clock() -> None:
+    """seconds 0: settle_s 0.0 without a wait or a clock read (against volmap sim each read is
+    a round trip); a positive settle sleeps once, between two clock reads."""
+    calls = []
+    m = FakeMachine()
+    j = MemoryJournal()
+    msgs = [Msg("open_station", {"station": "S1"}), Msg("home", {})]
+    for k, s in enumerate((0.0, 0.25)):
+        key = f"S1/P{k}"
+        msgs += [Msg("move", {"key": key, "x": 1.0 + k, "y": 0.0, "z": 0.0}),
+                 Msg("settle", {"key": key, "seconds": s}),
+                 Msg("measure", {"key": key, "point": f"P{k}", "x": 1.0, "y": 0.0, "z": 0.0}),
+                 Msg("checkpoint", {"key": key})]
+    e = RunEngine(m, FakeTracker(m), j, decide=lambda f: Choice.ABORT, prompt=lambda s: None,
+                  sleep=lambda s: calls.append(("sleep", s)),
+                  clock=lambda: calls.append("clock") or 10.0 * len(calls))
+    assert e.run(msgs) is State.FINISHED
+    assert calls == ["clock", ("sleep", 0.25), "clock"]
+    assert [r["settle_s"] for r in j.of("reading")] == [0.0, 20.0]
+
+
+def test_the_default_station_placement_asks_the_technician_with_the_rough_position() -> None:
+    m = FakeMachine()
+    asked = []
+    msgs = plan(stations=("S1",), points=1)
+    msgs[0] = Msg("open_station", {"station": "S1", "position": (1, 2, 3)})
+    msgs += [Msg("open_station", {"station": "S2"}), Msg("close_station", {"station": "S2"})]
+    e = RunEngine(m, FakeTracker(m), MemoryJournal(), decide=lambda f: Choice.ABORT,
+                  prompt=asked.append, sleep=lambda s: None)
+    assert e.run(msgs) is State.FINISHED
+    assert asked == ["place the tracker at station S1 (about (1, 2, 3))",
+                     "place the tracker at station S2"]
+    placed = []
+    e = RunEngine(m, FakeTracker(m), MemoryJournal(), decide=lambda f: Choice.ABORT,
+                  prompt=asked.append, sleep=lambda s: None,
+                  place_station=lambda sid, pos: placed.append((sid, pos)))
+    assert e.run(msgs) is State.FINISHED
+    assert placed == [("S1", (1, 2, 3)), ("S2", None)] and len(asked) == 2
+
+
+def test_a_prompt_is_shown_then_the_offset_mounted_and_journaled() -> None:
+    order = []
+    m = FakeMachine()
+    j = MemoryJournal()
+    msgs = [Msg("open_station", {"station": "S1"}),
+            Msg("prompt", {"text": "mount T1", "offset": "T1", "t": (0.0, 0.0, 50.0)}),
+            Msg("prompt", {"text": "check the air sensor"}),
+            Msg("close_station", {"station": "S1"})]
+    e = RunEngine(m, FakeTracker(m), j, decide=lambda f: Choice.ABORT,
+                  prompt=lambda s: order.append(("prompt", s)), sleep=lambda s: None,
+                  place_station=lambda sid, pos: None,
+                  mount_offset=lambda name, t: order.append(("mount", name, t)))
+    assert e.run(msgs, stops_total=0, stations_total=1) is State.FINISHED
+    assert order == [("prompt", "mount T1"), ("mount", "T1", (0.0, 0.0, 50.0)),
+                     ("prompt", "check the air sensor")]
+    assert [(r["kind"], r["message"], r["offset"]) for r in j.of("event")] == [
+        ("prompt", "mount T1", "T1"), ("prompt", "check the air sensor", None)]
+    # without a mount_offset the prompt is still shown and journaled
+    e = engine(m, FakeTracker(m), MemoryJournal())
+    assert e.run(msgs) is State.FINISHED
+
+
+def test_an_unknown_plan_message_is_refused() -> None:
+    m = FakeMachine()
+    e = engine(m, FakeTracker(m), MemoryJournal())
+    with pytest.raises(ValueError, match="unknown plan message 'jump'"):
+        e.run([Msg("open_station", {"station": "S1"}), Msg("jump", {})])
+
+
+def test_totals_are_counted_from_the_plan_unless_both_are_given() -> None:
+    """Without both totals the plan is listed and counted (stops: measure messages; stations:
+    open_station); a resumed run starts at the stops done; started is this run's
+    ``time.monotonic``."""
+    import time
+
+    m = FakeMachine()
+    before = time.monotonic()
+    e = engine(m, FakeTracker(m), MemoryJournal(), completed={"S1/P0"})
+    assert e.run(plan(stations=("S1", "S2"), points=3), stops_total=99) is State.FINISHED
+    assert (e.progress.stops_total, e.progress.stations_total) == (6, 2)
+    assert e.progress.stops_at_start == 1 and e.progress.stops_done == 6
+    assert before <= e.progress.started <= time.monotonic()
+    e = engine(m, FakeTracker(m), MemoryJournal())
+    assert e.run(plan(stations=("S1", "S2"), points=3), stations_total=7) is State.FINISHED
+    assert (e.progress.stops_total, e.progress.stations_total) == (6, 2)
+    e = engine(m, FakeTracker(m), MemoryJournal())
+    assert e.run(plan(stations=("S1",), points=3), stops_total=9,
+                 stations_total=7) is State.FINISHED
+    assert (e.progress.stops_total, e.progress.stations_total) == (9, 7)
+
+
+def test_time_left_is_nan_before_this_runs_first_stop_then_finite() -> None:
+    from procedures.engine import Progress
+
+    p = Progress(stops_total=10)
+    assert math.isnan(p.time_left_s)
+    p.stops_done = 1
+    assert 0.0 <= p.time_left_s < math.inf
+    p.stops_done = 10
+    assert p.time_left_s == 0.0
+
+
+def test_a_resume_does_nothing_for_the_stops_done_not_even_a_settle() -> None:
+    """A completed stop is passed over whole: no move, settle, measure or checkpoint (the
+    count of stops done is the plan's, not more)."""
+    m = FakeMachine()
+    sleeps = []
+    seen = []
+    e = RunEngine(m, FakeTracker(m), MemoryJournal(), decide=lambda f: Choice.ABORT,
+                  prompt=lambda s: None, sleep=sleeps.append,
+                  completed={"S1/P0", "S1/P2"}, on_progress=lambda p: seen.append(p.stops_done))
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert sleeps == [0.1] and len(m.moves) == 1 and e.progress.stops_done == 3
+    assert seen == [2, 3]
+
+
+def test_the_fault_tells_the_decision_its_stop_streak_and_readings() -> None:
+    """The Fault handed to decide: the message and error of the step, the stop's key, the
+    readings this run made before it; abort_reason is its description and the stop."""
+    m = FakeMachine(faults={3: DeviceTimeout("no answer")})
+    asked = []
+    e = RunEngine(m, FakeTracker(m), MemoryJournal(),
+                  decide=lambda f: asked.append(f) or Choice.ABORT,
+                  prompt=lambda s: None, sleep=lambda s: None)
+    assert e.run(plan(stations=("S1",))) is State.ABORTED
+    (f,) = asked
+    assert (f.msg.command, f.key, f.streak, f.readings) == ("move", "S1/P2", 0, 2)
+    assert f.describe() == "DeviceTimeout during move: no answer"
+    assert e.abort_reason == "DeviceTimeout during move: no answer (stop S1/P2)"
+    assert e.progress.faults == 1 and e.progress.stops_done == 2
+
+
+def test_the_journal_says_what_the_fault_was_and_what_was_chosen() -> None:
+    m = FakeMachine(faults={2: DeviceTimeout("no answer")})
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m), j, choices=[Choice.RETRY])
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    ev = [r for r in j.of("event") if r["kind"] in ("interruption", "choice")]
+    assert ev == [{"type": "event", "kind": "interruption",
+                   "message": "DeviceTimeout during move: no answer", "key": "S1/P1",
+                   "command": "move"},
+                  {"type": "event", "kind": "choice", "message": "retry", "key": "S1/P1"}]
+    assert t_homes(e) == 1 and m.stops == 1  # a retry of a move does not re-home
+
+
+def t_homes(e: RunEngine) -> int:
+    return e.tracker.homes  # type: ignore[attr-defined]
+
+
+def test_an_operator_abort_ends_the_run_without_asking() -> None:
+    from drivers.base import DriverError
+
+    class Quit(DriverError):
+        operator_abort = True
+
+    m = FakeMachine()
+    j = MemoryJournal()
+    asked = []
+    e = RunEngine(m, FakeTracker(m, faults={2: Quit("q typed")}), j,
+                  decide=lambda f: asked.append(f) or Choice.RETRY, prompt=lambda s: None,
+                  sleep=lambda s: None)
+    assert e.run(plan(stations=("S1",))) is State.ABORTED
+    assert asked == [] and e.progress.faults == 0
+    assert e.abort_reason == "Quit during measure: q typed (stop S1/P1)"
+    assert [r["message"] for r in j.of("event") if r["kind"] == "choice"] == ["abort"]
+
+
+def test_skip_and_defer_journal_their_events_and_count_the_stop_once() -> None:
+    m = FakeMachine(faults={1: DeviceTimeout("a"), 4: DeviceTimeout("b")})
+    j = MemoryJournal()
+    seen = []
+    e = engine(m, FakeTracker(m), j, choices=[Choice.SKIP, Choice.DEFER],
+               on_progress=lambda p: seen.append(p.stops_done))
+    assert e.run(plan(stations=("S1",), points=4)) is State.FINISHED
+    assert [r for r in j.of("event") if r["kind"] in ("skip", "defer")] == [
+        {"type": "event", "kind": "skip", "message": "stop S1/P0 skipped", "key": "S1/P0",
+         "by": "technician"},
+        {"type": "event", "kind": "defer", "key": "S1/P3",
+         "message": "stop S1/P3 left for a resumed run (DeviceTimeout during move: b)"}]
+    # the deferred stop is tried again at the close_station (move 5): measured
+    assert [r["key"] for r in j.of("reading")] == ["S1/P1", "S1/P2", "S1/P3"]
+    assert [r for r in j.of("event") if r["kind"] == "retry_deferred"] == [
+        {"type": "event", "kind": "retry_deferred", "key": "S1/P3",
+         "message": "stop S1/P3 tried again before the run leaves its reflector block at "
+                    "station S1"}]
+    assert e.progress.stops_done == 4 and seen[-1] == 4 and e.skipped == ["S1/P0"]
+
+
+@pytest.mark.parametrize("choice", [Choice.SKIP, Choice.DEFER])
+def test_a_beam_break_passed_over_homes_before_the_next_reading(choice) -> None:
+    """The interferometer count is lost with the beam: the next stop's reading starts a new
+    segment (a home first), whether the broken stop is skipped or deferred."""
+    m = FakeMachine()
+    t = FakeTracker(m, faults={2: BeamBroken("beam broken")})
+    j = MemoryJournal()
+    e = engine(m, t, j, choices=[choice])
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    rows = [(r["key"], r["segment"]) for r in j.of("reading")]
+    assert rows[:2] == [("S1/P0", "S1"), ("S1/P2", "S1.2")] and t.homes == 2
+
+
+def test_a_timeout_passed_over_keeps_the_segment() -> None:
+    m = FakeMachine()
+    t = FakeTracker(m, faults={2: DeviceTimeout("silent")})
+    j = MemoryJournal()
+    e = engine(m, t, j, choices=[Choice.SKIP])
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [r["segment"] for r in j.of("reading")] == ["S1", "S1"] and t.homes == 1
+
+
+def test_a_plan_without_a_home_homes_before_its_first_reading() -> None:
+    m = FakeMachine()
+    t = FakeTracker(m)
+    j = MemoryJournal()
+    msgs = [x for x in plan(stations=("S1",)) if x.command != "home"]
+    assert engine(m, t, j).run(msgs) is State.FINISHED
+    assert t.homes == 1 and {r["segment"] for r in j.of("reading")} == {"S1"}
+
+
+def test_a_failed_home_retried_homes_again_without_placing_the_station_again() -> None:
+    """A step outside any stop (the home) retried: that step again, not the station's
+    placement before it."""
+    m = FakeMachine()
+    t = FakeTracker(m)
+    fails = [DeviceTimeout("tracker silent")]
+
+    def home():
+        t.homes += 1
+        if fails:
+            raise fails.pop()
+
+    t.home = home  # type: ignore[method-assign]
+    placed = []
+    j = MemoryJournal()
+    e = RunEngine(m, t, j, decide=lambda f: Choice.RETRY, prompt=lambda s: None,
+                  sleep=lambda s: None, place_station=lambda sid, pos: placed.append(sid))
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert placed == ["S1"] and len(j.of("station_begin")) == 1 and t.homes == 2
+    assert {r["segment"] for r in j.of("reading")} == {"S1"}  # the failed home named none
+
+
+def test_a_machine_without_a_reset_is_left_as_it_is_and_a_reset_is_journaled() -> None:
+    from drivers.base import MachineFault, MachineState
+
+    m = FakeMachine(faults={2: MachineFault("fault 5", code=5)})
+    assert engine(m, FakeTracker(m), MemoryJournal(), choices=[Choice.RETRY]).run(
+        plan(stations=("S1",))) is State.FINISHED
+    m = ResettableMachine({2: MachineFault("fault 5", code=5)}, [MachineState.IN_POSITION])
+    j = MemoryJournal()
+    assert engine(m, FakeTracker(m), j, choices=[Choice.RETRY]).run(
+        plan(stations=("S1",))) is State.FINISHED
+    assert [r for r in j.of("event") if r["kind"] == "reset"] == [
+        {"type": "event", "kind": "reset", "key": "S1/P1",
+         "message": "machine reset sent after MachineFault: state IN_POSITION"}]
+    # a fault that is not the machine's is not reset; a skip of a machine fault is not either
+    m = ResettableMachine({2: DeviceTimeout("silent")}, [])
+    assert engine(m, FakeTracker(m), MemoryJournal(), choices=[Choice.RETRY]).run(
+        plan(stations=("S1",))) is State.FINISHED
+    m2 = ResettableMachine({2: MachineFault("fault 5", code=5)}, [])
+    assert engine(m2, FakeTracker(m2), MemoryJournal(), choices=[Choice.SKIP]).run(
+        plan(stations=("S1",))) is State.FINISHED
+    assert m.resets == m2.resets == 0
+
+
+def test_a_machine_stop_that_fails_does_not_end_the_pause() -> None:
+    from drivers.base import MachineFault
+
+    class Stubborn(FakeMachine):
+        def stop(self):
+            self.stops += 1
+            raise MachineFault("no answer to stop")
+
+    m = Stubborn(faults={2: DeviceTimeout("silent")})
+    e = engine(m, FakeTracker(m), MemoryJournal(), choices=[Choice.RETRY])
+    assert e.run(plan(stations=("S1",))) is State.FINISHED and m.stops == 1
+
+
+def test_std_above_the_limit_after_every_attempt_is_a_fault_and_nothing_is_kept() -> None:
+    """remeasure 2: three readings above the limit, a std_limit event, then StdAboveLimit
+    asked about; retried, the stop is read again (a fresh set of attempts)."""
+    from procedures.engine import StdAboveLimit
+
+    m = FakeMachine()
+    t = FakeTracker(m, std=[0.01, 0.02, 0.03, 0.5e-3])
+    j = MemoryJournal()
+    asked = []
+    e = RunEngine(m, t, j, decide=lambda f: asked.append(f) or Choice.RETRY,
+                  prompt=lambda s: None, sleep=lambda s: None, std_limit_mm=0.001)
+    assert e.run(plan(stations=("S1",), points=1)) is State.FINISHED
+    assert t.calls == 4 and [r["std"] for r in j.of("reading")] == [0.5e-3]
+    (f,) = asked
+    assert isinstance(f.error, StdAboveLimit)
+    assert str(f.error) == ("sample std 30 µm above the plan's std_limit_mm (1 µm) after 3 "
+                            "readings (a vibrating stand, a reflector still settling?)")
+    ev = [(r["kind"], r["message"]) for r in j.of("event")
+          if r["kind"] in ("remeasure", "std_limit")]
+    assert ev == [("remeasure", "std 0.010000 mm > 0.001 mm (attempt 1)"),
+                  ("remeasure", "std 0.020000 mm > 0.001 mm (attempt 2)"),
+                  ("std_limit", "std 0.030000 mm > 0.001 mm after 3 readings: not kept")]
+    assert [r.get("std") for r in j.of("event") if r["kind"] == "std_limit"] == [0.03]
+    assert all(r["key"] == "S1/P0" for r in j.of("event")
+               if r["kind"] in ("remeasure", "std_limit"))
+
+
+def test_a_std_at_the_limit_or_nan_is_kept() -> None:
+    m = FakeMachine()
+    t = FakeTracker(m, std=[0.001, math.nan])
+    j = MemoryJournal()
+    e = engine(m, t, j, std_limit_mm=0.001, remeasure=0)
+    assert e.run(plan(stations=("S1",), points=2)) is State.FINISHED
+    assert t.calls == 2 and len(j.of("reading")) == 2
+
+
+def test_the_reading_check_sees_the_reading_the_stop_and_the_station_and_can_refuse() -> None:
+    from drivers.base import ImplausibleReading
+
+    m = FakeMachine()
+    seen = []
+
+    def check(reading, args, station):
+        seen.append((reading.distance, args["key"], station))
+        if len(seen) == 1:
+            raise ImplausibleReading("distance beyond the range")
+
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m), j, choices=[Choice.RETRY], check=check)
+    assert e.run(plan(stations=("S1",), points=1)) is State.FINISHED
+    d = math.hypot(0.0, 10.0, -5.0)
+    assert seen == [(d, "S1/P0", "S1"), (d, "S1/P0", "S1")] and len(j.of("reading")) == 1
+
+
+def test_the_manual_tracker_is_told_the_station_segment_and_rough_position() -> None:
+    m = FakeMachine()
+    t = FakeTracker(m)
+    told = []
+    t.expect = lambda **kw: told.append(kw)
+    msgs = plan(stations=("S1",), points=1)
+    msgs[0] = Msg("open_station", {"station": "S1", "position": (5.0, 6.0, 7.0)})
+    assert engine(m, t, MemoryJournal()).run(msgs) is State.FINISHED
+    assert told == [{"station": "S1", "segment": "S1", "rough": (5.0, 6.0, 7.0),
+                     "target": (0.0, 10.0, -5.0)}]
+
+
+def test_a_redo_is_journaled_with_the_stop_redone() -> None:
+    from drivers.base import DriverError
+
+    class Redo(DriverError):
+        redo_last = True
+
+    m = FakeMachine()
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m, faults={3: Redo("r typed")}), j)
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [r for r in j.of("event") if r["kind"] == "redo"] == [
+        {"type": "event", "kind": "redo", "key": "S1/P1",
+         "message": "stop S1/P1 measured again (r typed)"}]
+    assert m.moves[2:] == [(200.0, 10.0, -5.0), (100.0, 10.0, -5.0), (200.0, 10.0, -5.0)]
+
+
+def test_an_abort_while_redoing_ends_the_run() -> None:
+    from drivers.base import DriverError
+
+    class Redo(DriverError):
+        redo_last = True
+
+    m = FakeMachine(faults={3: DeviceTimeout("silent")})  # the redo's move
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m, faults={2: Redo("r typed")}), j, choices=[Choice.ABORT])
+    assert e.run(plan(stations=("S1",))) is State.ABORTED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P0"] and m.calls == 3
+
+
+def test_a_redo_at_the_first_stop_of_a_station_is_an_ordinary_fault() -> None:
+    """open_station forgets the last stop: a redo at the next station's first stop does not
+    measure the previous station's last stop (its tracker is elsewhere)."""
+    from drivers.base import DriverError
+
+    class Redo(DriverError):
+        redo_last = True
+
+    m = FakeMachine()
+    msgs = [x for x in plan(stations=("S1", "S2"), points=1) if x.command != "home"]
+    asked = []
+    j = MemoryJournal()
+    e = RunEngine(m, FakeTracker(m, faults={2: Redo("r")}), j,
+                  decide=lambda f: asked.append(f) or Choice.RETRY, prompt=lambda s: None,
+                  sleep=lambda s: None)
+    assert e.run(msgs) is State.FINISHED
+    assert len(asked) == 1 and [r["key"] for r in j.of("reading")] == ["S1/P0", "S2/P0"]
