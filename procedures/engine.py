@@ -366,6 +366,7 @@ class RunEngine:
                 self._station = a["station"]
                 self._position = a.get("position")
                 self._last_stop = None  # a redo does not reach back to another station
+                self.segment = None  # the tracker moved: the next reading homes first
                 self.progress.station = a["station"]
                 self.place_station(a["station"], a.get("position"))
                 self.journal.append({"type": "station_begin", "station": a["station"],

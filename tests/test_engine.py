@@ -960,3 +960,17 @@ def test_a_redo_at_the_first_stop_of_a_station_is_an_ordinary_fault() -> None:
                   sleep=lambda s: None)
     assert e.run(msgs) is State.FINISHED
     assert len(asked) == 1 and [r["key"] for r in j.of("reading")] == ["S1/P0", "S2/P0"]
+
+
+def test_a_new_station_never_reads_on_the_last_stations_dead_path() -> None:
+    """The tracker moved to another station: its interferometer count is gone. A plan that
+    does not home after open_station (the engine homes before a reading with no segment) must
+    not journal the new station's readings on the old station's segment."""
+    m = FakeMachine()
+    t = FakeTracker(m)
+    j = MemoryJournal()
+    msgs = [x for x in plan(stations=("S1", "S2"), points=2) if x.command != "home"]
+    assert engine(m, t, j).run(msgs) is State.FINISHED
+    assert [(r["station"], r["segment"]) for r in j.of("reading")] == [
+        ("S1", "S1"), ("S1", "S1"), ("S2", "S2"), ("S2", "S2")]
+    assert t.homes == 2
