@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers.base import BeamBroken, DeviceTimeout, EStop, TrackerReading
+from drivers.base import BeamBroken, DeviceTimeout, DriverError, EStop, TrackerReading
 from procedures.engine import Choice, RunEngine, State
 from procedures.messages import Msg
 
@@ -974,3 +974,224 @@ def test_a_new_station_never_reads_on_the_last_stations_dead_path() -> None:
     assert [(r["station"], r["segment"]) for r in j.of("reading")] == [
         ("S1", "S1"), ("S1", "S1"), ("S2", "S2"), ("S2", "S2")]
     assert t.homes == 2
+
+
+# --------------------------------------------- issue 16: the survivors of the first mutmut run
+
+
+class Redo(DriverError):
+    redo_last = True
+
+
+class TimedMachine(FakeMachine):
+    def __init__(self, faults=None) -> None:
+        super().__init__(faults)
+        self.timeouts: list[float] = []
+
+    def move_to(self, x, y, z, timeout):
+        self.timeouts.append(timeout)
+        super().move_to(x, y, z, timeout)
+
+
+def bare_stops(n: int = 2, settle: bool = False) -> list[Msg]:
+    """Stops alone: no open_station, no home, no settle (unless asked)."""
+    msgs = []
+    for p in range(n):
+        key, xyz = f"P{p}", {"x": 10.0 * (p + 1), "y": 0.0, "z": 0.0}
+        msgs += [Msg("move", {"key": key, **xyz})]
+        if settle:
+            msgs += [Msg("settle", {"key": key, "seconds": 1.0})]
+        msgs += [Msg("measure", {"key": key, "point": key, **xyz}),
+                 Msg("checkpoint", {"key": key})]
+    return msgs
+
+
+def test_moves_are_given_the_move_timeout() -> None:
+    m = TimedMachine()
+    assert engine(m, FakeTracker(m), MemoryJournal()).run(bare_stops(2)) is State.FINISHED
+    assert m.timeouts == [120.0, 120.0]
+    m = TimedMachine()
+    assert engine(m, FakeTracker(m), MemoryJournal(), move_timeout_s=7.5).run(bare_stops(1)) \
+        is State.FINISHED
+    assert m.timeouts == [7.5]
+
+
+def test_a_plan_of_bare_stops_homes_at_station_unknown_and_journals_no_settle() -> None:
+    """No open_station: the readings name no station, the home's station is "?" and its
+    segment "?"; the tracker's expect gets no rough position; no settle, no settle_s; a
+    finished run has no abort reason."""
+    m = FakeMachine()
+    t = FakeTracker(m)
+    told = []
+    t.expect = lambda **kw: told.append(kw)
+    j = MemoryJournal()
+    e = engine(m, t, j)
+    assert e.run(bare_stops(2)) is State.FINISHED
+    assert e.abort_reason is None and t.homes == 1
+    rows = j.of("reading")
+    assert [(r["station"], r["segment"]) for r in rows] == [(None, "?"), (None, "?")]
+    assert all("settle_s" not in r for r in rows)
+    assert [(r["station"], r["segment"]) for r in j.of("event") if r["kind"] == "home"] == [
+        ("?", "?")]
+    assert [(k["station"], k["segment"], k["rough"]) for k in told] == [(None, "?", None)] * 2
+
+
+def test_a_redo_before_any_reading_is_an_ordinary_fault() -> None:
+    """Redo asked for at the run's first move (nothing measured yet), and at the first move of
+    a new station (its last stop is another station's): both asked about, nothing redone."""
+    m = FakeMachine(faults={1: Redo("r")})
+    asked = []
+    j = MemoryJournal()
+    e = RunEngine(m, FakeTracker(m), j, decide=lambda f: asked.append(f) or Choice.RETRY,
+                  prompt=lambda s: None, sleep=lambda s: None)
+    assert e.run(bare_stops(2)) is State.FINISHED
+    assert len(asked) == 1 and not [r for r in j.of("event") if r["kind"] == "redo"]
+    m = FakeMachine(faults={2: Redo("r")})  # S2/P0's move
+    msgs = [x for x in plan(stations=("S1", "S2"), points=1) if x.command != "home"]
+    asked.clear()
+    e = RunEngine(m, FakeTracker(m), MemoryJournal(),
+                  decide=lambda f: asked.append(f) or Choice.RETRY, prompt=lambda s: None,
+                  sleep=lambda s: None)
+    assert e.run(msgs) is State.FINISHED
+    assert [f.key for f in asked] == ["S2/P0"]
+
+
+def test_an_abort_at_the_retry_of_a_deferred_stop_ends_the_run_there() -> None:
+    m = FakeMachine(faults={2: DeviceTimeout("a"), 4: DeviceTimeout("b")})
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m), j, choices=[Choice.DEFER, Choice.ABORT])
+    assert e.run(plan(stations=("S1", "S2"))) is State.ABORTED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P2"]
+    assert j.of("station_end") == [] and len(j.of("station_begin")) == 1
+    assert e.abort_reason == "DeviceTimeout during move: b (stop S1/P1)"
+
+
+def test_a_redo_after_a_retried_deferred_stop_redoes_that_stop() -> None:
+    """The deferred stop measured at the end of its block is the last stop measured: a redo
+    asked for at the next stop (after a prompt that does not change the reflector) measures
+    it again."""
+    msgs = [Msg("open_station", {"station": "S1"}), Msg("home", {})]
+    msgs += [m for m in plan(stations=("S1",), points=2) if m.key is not None]
+    msgs += [Msg("prompt", {"text": "check the air sensor"}),
+             Msg("move", {"key": "S1/P9", "x": 900.0, "y": 0.0, "z": 0.0}),
+             Msg("measure", {"key": "S1/P9", "point": "P9", "x": 900.0, "y": 0.0, "z": 0.0}),
+             Msg("checkpoint", {"key": "S1/P9"}), Msg("close_station", {"station": "S1"})]
+    m = FakeMachine(faults={1: DeviceTimeout("a")})  # S1/P0 deferred; P1 read; P0 again
+    t = FakeTracker(m, faults={3: Redo("r")})  # at S1/P9's reading
+    j = MemoryJournal()
+    e = engine(m, t, j, choices=[Choice.DEFER])
+    assert e.run(msgs) is State.FINISHED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P1", "S1/P0", "S1/P0", "S1/P9"]
+    assert [r["key"] for r in j.of("event") if r["kind"] == "redo"] == ["S1/P0"]
+
+
+def test_faults_and_deferrals_in_a_row_are_counted() -> None:
+    """Three stops deferred one after the other: streaks 0, 1, 2; progress counts every fault
+    (the three, then the retries' none)."""
+    m = FakeMachine(faults={1: DeviceTimeout("a"), 2: DeviceTimeout("b"),
+                            3: DeviceTimeout("c")})
+    seen = []
+    e = RunEngine(m, FakeTracker(m), MemoryJournal(),
+                  decide=lambda f: seen.append(f.streak) or Choice.DEFER,
+                  prompt=lambda s: None, sleep=lambda s: None)
+    assert e.run(plan(stations=("S1",), points=4)) is State.FINISHED
+    assert seen == [0, 1, 2] and e.progress.faults == 3
+
+
+def test_an_abort_outside_a_stop_names_no_stop() -> None:
+    m = FakeMachine()
+    t = FakeTracker(m)
+    t.home = lambda: (_ for _ in ()).throw(DeviceTimeout("tracker silent"))  # type: ignore
+    e = engine(m, t, MemoryJournal(), choices=[Choice.ABORT])
+    assert e.run(plan(stations=("S1",))) is State.ABORTED
+    assert e.abort_reason == "DeviceTimeout during home: tracker silent"
+
+
+def test_a_stop_listed_twice_is_measured_once_as_a_resume_would() -> None:
+    """A key measured (or skipped) is done for the rest of the run, as for a resumed run
+    (completed_keys): a plan that lists it again does not measure it again."""
+    msgs = plan(stations=("S1",), points=3)
+    again = [x for x in msgs if x.key in ("S1/P0", "S1/P1")]
+    msgs = msgs[:-1] + again + msgs[-1:]
+    m = FakeMachine(faults={2: DeviceTimeout("a")})  # S1/P1 skipped
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m), j, choices=[Choice.SKIP])
+    assert e.run(msgs) is State.FINISHED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P2"] and m.calls == 3
+
+
+def test_a_skip_chosen_during_a_redo_skips_the_redo_only() -> None:
+    """The redo's move fails and the technician skips: the redone stop is not read again
+    (its first reading stands), and the stop that asked for the redo is measured."""
+    m = FakeMachine(faults={3: DeviceTimeout("a")})  # the redo's move back to S1/P0
+    t = FakeTracker(m, faults={2: Redo("r")})  # at S1/P1's reading
+    j = MemoryJournal()
+    e = engine(m, t, j, choices=[Choice.SKIP])
+    assert e.run(plan(stations=("S1",))) is State.FINISHED
+    assert [r["key"] for r in j.of("reading")] == ["S1/P0", "S1/P1", "S1/P2"]
+
+
+def test_progress_names_the_station() -> None:
+    m = FakeMachine()
+    seen = []
+    e = engine(m, FakeTracker(m), MemoryJournal(), on_progress=lambda p: seen.append(p.station))
+    assert e.run(plan(stations=("S1", "S2"), points=1)) is State.FINISHED
+    assert seen == [None, "S1", "S2"]
+
+
+def test_a_retried_stop_with_a_pre_move_starts_again_at_its_first_move() -> None:
+    """A stop with an approach move (calibration's ``pre``): a fault at its reading retried
+    moves to the approach point first, then the target, and journals the reading."""
+    key = "S1/P0"
+    msgs = [Msg("open_station", {"station": "S1"}), Msg("home", {}),
+            Msg("move", {"key": key, "x": 5.0, "y": 0.0, "z": 0.0}),
+            Msg("move", {"key": key, "x": 10.0, "y": 0.0, "z": 0.0}),
+            Msg("settle", {"key": key, "seconds": 0.1}),
+            Msg("measure", {"key": key, "point": "P0", "x": 10.0, "y": 0.0, "z": 0.0}),
+            Msg("checkpoint", {"key": key}), Msg("close_station", {"station": "S1"})]
+    m = FakeMachine()
+    j = MemoryJournal()
+    e = engine(m, FakeTracker(m, faults={1: DeviceTimeout("a")}), j, choices=[Choice.RETRY])
+    assert e.run(msgs) is State.FINISHED
+    assert m.moves == [(5.0, 0.0, 0.0), (10.0, 0.0, 0.0)] * 2
+    assert [r["key"] for r in j.of("reading")] == [key] and e.progress.stops_done == 1
+
+
+def test_the_std_limit_fault_states_the_std_in_micrometres() -> None:
+    m = FakeMachine()
+    asked = []
+    e = RunEngine(m, FakeTracker(m, std=[0.999]), MemoryJournal(),
+                  decide=lambda f: asked.append(f) or Choice.ABORT, prompt=lambda s: None,
+                  sleep=lambda s: None, std_limit_mm=0.5, remeasure=0)
+    assert e.run(plan(stations=("S1",), points=1)) is State.ABORTED
+    assert str(asked[0].error).startswith("sample std 999 µm above the plan's std_limit_mm "
+                                          "(500 µm) after 1 readings")
+
+
+def test_the_reset_messages_in_full() -> None:
+    """A reset whose state is a bare number is journaled as that number; a reset leaving the
+    e-stop or the fault raises with the whole instruction."""
+    from drivers.base import MachineFault, MachineState
+
+    m = ResettableMachine({2: MachineFault("fault 5", code=5)}, [0])
+    j = MemoryJournal()
+    assert engine(m, FakeTracker(m), j, choices=[Choice.RETRY]).run(
+        plan(stations=("S1",), points=2)) is State.FINISHED
+    assert [r["message"] for r in j.of("event") if r["kind"] == "reset"] == [
+        "machine reset sent after MachineFault: state 0"]
+    for state, text in ((MachineState.ESTOP, "the machine is still in emergency stop after "
+                         "the reset: release the e-stop at the machine first"),
+                        (MachineState.FAULT, "the machine is still in fault after the reset: "
+                         "clear the fault at the machine first")):
+        m = ResettableMachine({2: MachineFault("fault 5", code=5)}, [state])
+        asked: list = []
+
+        def decide(f, asked=asked):
+            asked.append(f)
+            return Choice.RETRY if len(asked) == 1 else Choice.ABORT
+
+        e = RunEngine(m, FakeTracker(m), MemoryJournal(), decide=decide,
+                      prompt=lambda s: None, sleep=lambda s: None)
+        assert e.run(plan(stations=("S1",), points=2)) is State.ABORTED
+        assert str(asked[1].error) == text
+        assert asked[1].error.code == (5 if state == MachineState.FAULT else None)
