@@ -577,3 +577,119 @@ def test_a_skip_chosen_whose_skip_event_was_lost_is_kept_skipped(tmp_path: Path)
     with Journal.open(path) as j:
         assert j.next_seq == 12
     assert len(read_journal(path)) == 12
+
+
+# -- the survivors of the first mutmut run -------------------------------------------------------
+def test_only_a_reopen_takes_a_skip_back() -> None:
+    """Later events of a skipped stop's key (a choice, an interruption) leave it skipped; a
+    reopen of a key never skipped, or a skip confirmed by the technician with nothing pending,
+    changes nothing."""
+    recs = [{"type": "event", "kind": "skip", "key": "B"},
+            {"type": "event", "kind": "choice", "message": "retry", "key": "B"},
+            {"type": "event", "kind": "interruption", "key": "B"},
+            {"type": "station_end", "kind": "reopen", "key": "B"}]  # not an event
+    assert completed_keys(recs) == {"B"}
+    assert unconfirmed_skips(recs) == ["B"]
+    assert unconfirmed_skips([{"type": "event", "kind": "reopen", "key": "Z"},
+                              {"type": "event", "kind": "skip", "key": "Y", "by": "technician"},
+                              {"type": "reading", "key": "X"}]) == []
+
+
+def test_used_segments_after_a_record_of_no_station_and_a_station_with_homes_only() -> None:
+    recs = [{"seq": 0, "type": "journal"}, {"type": "start"},
+            {"type": "event", "kind": "home", "station": "S1"},
+            {"type": "event", "kind": "home", "station": "S1"},
+            {"type": "reading", "station": "S2", "segment": "S2.3"}]
+    assert used_segments(recs) == {"S1": 2, "S2": 3}
+
+
+def test_a_copy_that_cannot_be_made_is_refused_naming_it(tmp_path: Path, monkeypatch) -> None:
+    path = tmp_path / "j"
+    data = damaged_journal(path)
+    copy = tmp_path / "j.line4.damaged"
+    copy.write_bytes(b"other bytes")
+    with pytest.raises(InputError) as e:
+        Journal.open(path, drop_damaged=True)
+    assert e.value.message == ("exists and does not hold the damaged line's bytes: move it "
+                               "away, then resume again")
+    assert e.value.path == str(copy)
+    copy.unlink()
+    real = os.open
+
+    def refuse(p, flags, *args, **kw):
+        if str(p).endswith(".damaged"):
+            raise PermissionError(13, "Permission denied")
+        return real(p, flags, *args, **kw)
+
+    monkeypatch.setattr(os, "open", refuse)
+    with pytest.raises(InputError) as e:
+        Journal.open(path, drop_damaged=True)
+    assert e.value.message == "cannot write the copy of a damaged line (Permission denied)"
+    assert e.value.path == str(copy) and path.read_bytes() == data
+
+
+def test_the_copy_of_a_damaged_line_survives_short_writes(tmp_path: Path, monkeypatch) -> None:
+    path = tmp_path / "j"
+    data = damaged_journal(path)
+    real = os.write
+    calls = [0]
+
+    def short(fd, chunk):  # at most 5 bytes a call (a signal, a pipe), and never for ever
+        calls[0] += 1
+        assert calls[0] < 10_000
+        return real(fd, chunk[:5])
+
+    monkeypatch.setattr(os, "write", short)
+    with Journal.open(path, drop_damaged=True):
+        pass
+    assert (tmp_path / "j.line4.damaged").read_bytes() == data.splitlines()[3]
+
+
+def test_a_lost_skip_is_kept_whatever_other_events_of_its_stop_follow(tmp_path: Path) -> None:
+    """Only a reading, a skip or a reopen of the key settles a chosen skip."""
+    path = tmp_path / "j"
+    recs = [HEADER, {"seq": 1, "type": "start"},
+            {"seq": 2, "type": "event", "kind": "choice", "message": "skip", "key": "A"},
+            {"seq": 3, "type": "event", "kind": "interruption", "key": "A"},
+            {"seq": 4, "type": "station_end", "kind": "skip", "key": "A"}]
+    path.write_bytes(b"".join(line(r) for r in recs) + b"junk\n"
+                     + line({"seq": 6, "type": "e"}))
+    with Journal.open(path, drop_damaged=True):
+        pass
+    added = [r for r in read_journal(path) if r["seq"] > 6]
+    assert [r["kind"] for r in added] == ["damaged", "skip"] and added[1]["key"] == "A"
+
+
+def test_a_key_with_bytes_that_are_not_utf8_is_still_legible() -> None:
+    d = jm.DamagedLine(3, 0, b'"type":"reading","key":"S1/P\xff1"', 1, 1, 3, False)
+    assert damaged_keys([], d) == (["S1/P\ufffd1"], "legible")
+
+
+def test_the_start_record_kept_anywhere_makes_a_lost_seq_1_recoverable(tmp_path: Path
+                                                                       ) -> None:
+    """The refusal is for a lost start record: a journal whose start record is intact (not at
+    seq 1) drops a damaged line that held seq 1; the refusal names the file, line and why."""
+    path = tmp_path / "j"
+    path.write_bytes(line(HEADER) + b"junk\n" + line({"seq": 2, "type": "start"}))
+    with Journal.open(path, drop_damaged=True) as j:
+        assert j.dropped[0]["lost_seq"] == [1]
+    path.write_bytes(line(HEADER) + b"junk\n" + line({"seq": 2, "type": "e"}))
+    with pytest.raises(InputError) as e:
+        Journal.open(path, drop_damaged=True)
+    assert (e.value.path, e.value.line) == (str(path), 2)
+    assert e.value.message == (
+        "this damaged line held the run's start record (plan, operator, tracker identity and "
+        "calibration, software): without it the readings cannot be traced, so the run cannot "
+        "be recovered; keep the journal as evidence and start a new session")
+
+
+def test_the_drop_message_lists_every_key(tmp_path: Path) -> None:
+    path = tmp_path / "j"
+    recs = [HEADER, {"seq": 1, "type": "start"}, {"seq": 2, "type": "reading", "key": "S1/P1"}]
+    path.write_bytes(b"".join(line(r) for r in recs) + b"junk\n"
+                     + line({"seq": 4, "type": "reading", "key": "S1/P3"}))
+    with Journal.open(path, drop_damaged=True) as j:
+        (ev,) = j.dropped
+    assert ev["keys"] == ["S1/P1", "S1/P3"]
+    assert ev["message"].endswith("; its stop not legible: the stops of the records around it: "
+                                  "S1/P1, S1/P3)")
