@@ -324,7 +324,7 @@ def test_damaged_keys_legible_keyless_or_the_neighbours() -> None:
 def test_create_writes_the_header_and_refuses_an_existing_file(tmp_path: Path) -> None:
     path = tmp_path / "j"
     with Journal.create(path, {"plan": "p.toml"}) as j:
-        assert j.next_seq == 1 and list(j.recovered) == [] and not j.torn and j.dropped == []
+        assert j.path == path and j.next_seq == 1 and list(j.recovered) == [] and not j.torn and j.dropped == []
     (head,) = read_journal(path)
     assert {k: head[k] for k in ("seq", "type", "format", "version", "header")} == {
         "seq": 0, "type": "journal", "format": "volmap.journal", "version": 1,
@@ -334,9 +334,10 @@ def test_create_writes_the_header_and_refuses_an_existing_file(tmp_path: Path) -
     with Journal.create(tmp_path / "k") as j:
         pass
     assert read_journal(tmp_path / "k")[0]["header"] == {}
-    with pytest.raises(InputError, match=r"journal exists already \(resume the run, or remove "
-                       r"it\)"):
+    with pytest.raises(InputError) as e:
         Journal.create(path)
+    assert e.value.message == "journal exists already (resume the run, or remove it)"
+    assert e.value.path == str(path)
     with pytest.raises(InputError, match="cannot create the journal") as e:
         Journal.create(tmp_path / "no" / "j")
     assert e.value.path == str(tmp_path / "no" / "j")
@@ -394,8 +395,9 @@ def test_a_failed_write_leaves_no_torn_line_and_the_next_append_goes_on(tmp_path
     assert j.append({"type": "event", "kind": "k2"}) == 2
     j.close()
     j.close()  # twice: harmless
-    with pytest.raises(ValueError, match="the journal is closed"):
+    with pytest.raises(ValueError) as closed:
         j.append({"type": "event"})
+    assert str(closed.value) == "the journal is closed"
     assert [r["seq"] for r in read_journal(path)] == [0, 1, 2] and not read_journal(path).torn
 
 
@@ -429,9 +431,9 @@ def test_open_goes_on_after_the_last_record_cutting_a_torn_line(tmp_path: Path) 
 def test_open_refuses_what_it_cannot_append_to(tmp_path: Path, monkeypatch) -> None:
     path = tmp_path / "j"
     path.write_bytes(b"")
-    with pytest.raises(InputError, match=r"journal has no intact header \(the run never "
-                       r"started\)") as e:
+    with pytest.raises(InputError) as e:
         Journal.open(path)
+    assert e.value.message == "journal has no intact header (the run never started)"
     assert e.value.path == str(path)
     with Journal.create(tmp_path / "k"):
         pass
