@@ -324,7 +324,8 @@ def test_damaged_keys_legible_keyless_or_the_neighbours() -> None:
 def test_create_writes_the_header_and_refuses_an_existing_file(tmp_path: Path) -> None:
     path = tmp_path / "j"
     with Journal.create(path, {"plan": "p.toml"}) as j:
-        assert j.path == path and j.next_seq == 1 and list(j.recovered) == [] and not j.torn and j.dropped == []
+        assert j.path == path and j.next_seq == 1 and list(j.recovered) == []
+        assert not j.torn and j.dropped == []
     (head,) = read_journal(path)
     assert {k: head[k] for k in ("seq", "type", "format", "version", "header")} == {
         "seq": 0, "type": "journal", "format": "volmap.journal", "version": 1,
