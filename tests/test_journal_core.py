@@ -89,6 +89,10 @@ def test_plain_values_are_json_numpy_unwrapped_non_finite_as_null() -> None:
         jm._plain({"x": object()})
     with pytest.raises(TypeError, match="not set"):
         jm._plain([{1}])
+    import array
+
+    with pytest.raises(TypeError, match="not array"):  # a tolist() alone is not numpy's
+        jm._plain({"a": array.array("d", [1.0])})
 
 
 # -- reading -------------------------------------------------------------------------------------
