@@ -168,7 +168,13 @@ def test_damaged_lines_are_listed_with_their_place_and_the_seq_they_held(tmp_pat
     path.write_bytes(lines[0] + lines[1] + b"bad\n" + b"".join(lines[3:]))
     with pytest.raises(InputError) as e:
         read_journal(path)
-    assert "more damaged" not in str(e.value) and e.value.line == 3
+    assert e.value.message == f"damaged journal line (bad checksum or format): {jm.DROP_HINT}"
+    assert e.value.line == 3
+    path.write_bytes(lines[0] + lines[1] + b"bad\n" + b"bad too\n" + b"".join(lines[4:]))
+    with pytest.raises(InputError) as e:
+        read_journal(path)
+    assert e.value.message == ("damaged journal line (bad checksum or format) (and 1 more "
+                               f"damaged line(s)): {jm.DROP_HINT}")
 
 
 def test_a_damaged_line_before_the_end_with_nothing_intact_after_it(tmp_path: Path) -> None:
@@ -204,8 +210,8 @@ def test_seq_must_be_the_next_integer(tmp_path: Path, seq, where) -> None:
     path = write(tmp_path / "j", HEADER, {"seq": 1, "type": "start"}, {"seq": seq, "type": "e"})
     with pytest.raises(InputError, match="out of sequence") as e:
         read_journal(path)
-    assert e.value.line == 3
-    assert f"has seq {seq!r}, expected 2" in str(e.value)
+    assert (e.value.path, e.value.line) == (str(path), 3)
+    assert e.value.message == f"journal line has seq {seq!r}, expected 2 (out of sequence)"
 
 
 def test_after_damage_seq_may_jump_but_not_stay(tmp_path: Path) -> None:
@@ -233,7 +239,9 @@ def test_the_header_says_which_format_and_version(tmp_path: Path, header, match)
     path = write(tmp_path / "j", header, {"seq": 1, "type": "start"})
     with pytest.raises(InputError, match=match) as e:
         read_journal(path)
-    assert e.value.line == 1
+    assert (e.value.path, e.value.line) == (str(path), 1)
+    if match == "no header line":
+        assert e.value.message == "not a volmap journal (no header line)"
     ok = write(tmp_path / "k", {**HEADER, "version": 0}, {"seq": 1, "type": "start"})
     assert len(read_journal(ok)) == 2
 
