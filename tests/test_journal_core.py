@@ -65,7 +65,7 @@ def test_decode_takes_only_an_intact_line() -> None:
     bad = [b"", b"{", good[1:], good[:-1], good.replace(b'","record":', b'","rekord":'),
            good.replace(b'"kind":"k"', b'"kind":"j"'),  # the body changed: CRC mismatch
            good[:8] + crc.upper() + good[16:] if crc != crc.upper() else b"x",
-           b' ' + good]
+           b' ' + good, good[:-1] + b"]"]  # the closing brace changed: the body is intact
     for b in bad:
         assert jm._decode(b) is None, b
     # intact CRC over a body that is not a JSON object, or not UTF-8 JSON at all
@@ -131,8 +131,9 @@ def test_a_folder_is_not_a_journal(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"cannot read the journal \(Is a directory\)") as e:
         read_journal(tmp_path)
     assert e.value.path == str(tmp_path)
-    with pytest.raises(InputError, match="journal not found") as e:
+    with pytest.raises(InputError) as e:
         read_journal(tmp_path / "none")
+    assert e.value.message == "journal not found"
     assert e.value.path == str(tmp_path / "none")
 
 
@@ -251,7 +252,8 @@ def test_a_record_after_the_header_needs_a_type(tmp_path: Path, kind) -> None:
     path = write(tmp_path / "j", HEADER, {"seq": 1, "type": kind})
     with pytest.raises(InputError, match="journal record has no valid type") as e:
         read_journal(path)
-    assert e.value.line == 2 and f"({kind!r})" in str(e.value)
+    assert (e.value.path, e.value.line) == (str(path), 2)
+    assert e.value.message == f"journal record has no valid type ({kind!r})"
 
 
 # -- what a resume reads from the records ------------------------------------------------------
