@@ -125,6 +125,11 @@ def test_a_bad_line_followed_only_by_nul_bytes_is_torn_not_damaged(tmp_path: Pat
     with pytest.raises(InputError, match="damaged journal line") as info:
         read_journal(path)
     assert info.value.line == 3
+    for after in (b"x", b"X"):  # one byte after the newline, even a letter of the NUL strip
+        path = write(tmp_path / "k", *recs, tail=b'{"crc":"junk\n' + after)
+        with pytest.raises(InputError, match="damaged journal line") as info:
+            read_journal(path)
+        assert info.value.line == 3
 
 
 def test_a_folder_is_not_a_journal(tmp_path: Path) -> None:
@@ -139,10 +144,14 @@ def test_a_folder_is_not_a_journal(tmp_path: Path) -> None:
 
 def test_a_damaged_header_is_refused_as_unrecoverable(tmp_path: Path) -> None:
     path = write(tmp_path / "j", HEADER, {"seq": 1, "type": "start"})
-    path.write_bytes(b"x" + path.read_bytes())
-    with pytest.raises(InputError, match="header line is damaged") as e:
-        read_journal(path, damaged_ok=True)
-    assert e.value.line == 1
+    for data in (b"x" + path.read_bytes(), b"\n" + path.read_bytes()):  # an empty first line
+        path.write_bytes(data)
+        with pytest.raises(InputError) as e:
+            read_journal(path, damaged_ok=True)
+        assert (e.value.path, e.value.line) == (str(path), 1)
+        assert e.value.message == (
+            "the journal's header line is damaged (bad checksum or format): it cannot be "
+            "recovered (nothing says which journal format and version the rest is)")
 
 
 def test_damaged_lines_are_listed_with_their_place_and_the_seq_they_held(tmp_path: Path
@@ -187,6 +196,7 @@ def test_a_damaged_line_before_the_end_with_nothing_intact_after_it(tmp_path: Pa
     assert got.torn and got.torn_line == 4
     (d,) = got.damaged
     assert (d.line, d.index, d.after_seq, d.before_seq) == (3, 2, 1, None)
+    assert d.offset == len(line(HEADER) + line({"seq": 1, "type": "start"})) and d.data == b"bad"
     assert d.lost_seq == [2]
 
 
