@@ -93,3 +93,27 @@ def test_distance_sigmas_far_apart_name_both_stations() -> None:
     text = describe_weighting(net, state, sigma)
     assert f"station {net.station_ids[1]} (1e-09 mm)" in text
     assert "a factor of 1e+06" in text and "--instruments" in text
+
+
+def test_one_stations_tiny_sigma_is_named_not_the_points_directions(tmp_path: Path,
+                                                                     capsys) -> None:
+    """An instruments file giving S1 sigma_offset = 1e-9 mm (the others 0.1 µm + 0.15 ppm):
+    S1 outweighs the other stations ~1e10 times, the points' 3x3 blocks lose the others'
+    directions in rounding, and the refusal said "the station directions do not span 3D
+    space" of points seen from 4 stations. It names the sigmas now (app/adjustment/solve.
+    _point_defect_cause); the same file with S1 at 1e-6 mm solves."""
+    seed = ROOT / "app" / "examples" / "seed000.csv"
+    inst = tmp_path / "instruments.toml"
+    inst.write_text("[default]\nsigma_offset = 0.0001\nsigma_ppm = 0.15\n"
+                    "[station.S1]\nsigma_offset = 1e-9\nsigma_ppm = 0\n")
+    err = refusal(["solve", str(seed), "--instruments", str(inst), "--out",
+                   str(tmp_path / "never")], capsys)
+    assert "point(s) P1-01" in err and "do not span 3D space" not in err, err
+    assert "the weights make the normal matrix ill-conditioned" in err
+    assert "from station S1 (1e-09 mm)" in err and "--instruments" in err
+    assert not (tmp_path / "never").exists()
+    inst.write_text("[default]\nsigma_offset = 0.0001\nsigma_ppm = 0.15\n"
+                    "[station.S1]\nsigma_offset = 1e-6\nsigma_ppm = 0\n")
+    with pytest.raises(SystemExit) as info:
+        main(["solve", str(seed), "--instruments", str(inst), "--out", str(tmp_path / "ok")])
+    assert info.value.code in (0, None)

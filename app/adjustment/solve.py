@@ -354,7 +354,10 @@ def _adjust_once(net: Network, options: SolveOptions) -> AdjustmentResult:
     for iterations in range(1, options.max_iterations + 1):
         lin = linearize(net, state, sigma)
         h = -np.einsum("nij,ni->j", G, state.points - nominal)
-        red = sparse.reduce(net, lin, cols, G_soa, h)
+        try:
+            red = sparse.reduce(net, lin, cols, G_soa, h)
+        except NetworkError as exc:  # a point block without rank: the layout's or the weights'
+            raise _point_defect_cause(net, state, sigma, cols, G_soa, h, exc) from None
         # every iteration: start values may sit just off a degenerate geometry (e.g. coplanar
         # stations) that the iteration then converges onto
         defect, _, condition = checks.station_rank_defect(red.R_ss, red.N_ss)
@@ -446,6 +449,24 @@ def _rank_defect_cause(net: Network, state: State, sigma: np.ndarray, cols: Layo
     if checks.station_rank_defect(red.R_ss, red.N_ss, checks.BALANCED_TOLERANCE)[0] == DATUM_DEFECT:
         return checks.describe_weighting(net, state, sigma)
     return checks.describe_weak_geometry(net, state, defect)
+
+
+def _point_defect_cause(net: Network, state: State, sigma: np.ndarray, cols: Layout,
+                        G_soa: np.ndarray, h: np.ndarray, exc: NetworkError) -> NetworkError:
+    """Why points' 3x3 blocks lost rank (``exc``, from :func:`sparse.cholesky_point_blocks`):
+    their station directions, or the sigmas alone. With balanced weights (as
+    :func:`_rank_defect_cause`) the blocks of a layout that sees every point from 3 directions
+    have full rank; then one station's sigma far below the others' (``sigma_offset = 1e-9``
+    in an instruments file) outweighs them and the others' directions are lost in rounding."""
+    balanced = np.where(net.obs_kind == DISTANCE, 1.0,
+                        1.0 / np.maximum(ranges(net, state), 1e-9))
+    try:
+        sparse.reduce(net, linearize(net, state, balanced), cols, G_soa, h)
+    except NetworkError:
+        return exc  # the layout
+    points = str(exc).split(": the station directions", 1)[0]
+    return NetworkError(f"{points}: {checks.describe_weighting(net, state, sigma)}",
+                        observation=exc.observation, column=exc.column)
 
 
 def _largest_correction(delta_p: np.ndarray, delta_s: np.ndarray, cols: Layout,
