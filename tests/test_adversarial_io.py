@@ -280,6 +280,30 @@ def test_interactive_pause_prints_tracker_text_literally(monkeypatch) -> None:
     assert "ERR [/] [bold red]beam[/bold red] (stop S1/T1/P[/])" in console.export_text()
 
 
+def test_skip_is_refused_for_a_step_that_belongs_to_no_stop(monkeypatch) -> None:
+    """A failed home or station prompt has no stop: "skip" would only try the step again, so
+    the menu says so and asks again; "s" at a stop is taken."""
+    import io
+
+    from rich.console import Console
+
+    from app.cli.run import Screen, interactive_decide
+
+    class Fault:
+        key = None
+
+        def describe(self) -> str:
+            return "DeviceTimeout during home: tracker silent"
+
+    console = Console(record=True, width=200, force_terminal=False)
+    monkeypatch.setattr("sys.stdin", io.StringIO("s\nskip\nq\n"))
+    assert interactive_decide(Screen(console))(Fault()).value == "abort"
+    assert console.export_text().count("nothing to skip: this step belongs to no stop") == 2
+    Fault.key = "S1/P1:1"
+    monkeypatch.setattr("sys.stdin", io.StringIO("s\n"))
+    assert interactive_decide(Screen(console))(Fault()).value == "skip"
+
+
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.text(min_size=1, max_size=12))
 def test_any_machine_name_either_loads_verbatim_or_is_refused(tmp_path_factory, name) -> None:

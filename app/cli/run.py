@@ -258,6 +258,11 @@ def interactive_decide(screen: Screen):
                         and isinstance(fault.error, MachineFault) and not reset_confirmed(screen):
                     menu()
                     continue
+                if answer in by_answer and by_answer[answer] is Choice.SKIP and not fault.key:
+                    # a home or a station prompt is no stop: "skip" would only try it again
+                    screen.echo("nothing to skip: this step belongs to no stop; retry, "
+                                "re-home or abort")
+                    continue
                 if answer in by_answer:
                     return by_answer[answer]
                 if answer != "?":
